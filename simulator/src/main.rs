@@ -1,0 +1,289 @@
+//! `axlewatch-sim`: simulate runs, validate the physics, measure speed.
+
+use anyhow::{bail, Context, Result};
+use axlewatch_sim::geo::Route;
+use axlewatch_sim::npy::{Dtype, NpyWriter};
+use axlewatch_sim::scenario::Scenario;
+use axlewatch_sim::sim::{SimOptions, Simulation, CHANNELS, CHANNEL_NAMES};
+use axlewatch_sim::truth::Truth;
+use axlewatch_sim::validation;
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+#[derive(Parser)]
+#[command(
+    name = "axlewatch-sim",
+    version,
+    about = "Vehicle–track dynamics simulator for axlewatch"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Simulate a scenario and write the axle-box signals as .npy files plus truth.json.
+    Signals {
+        /// Scenario TOML file.
+        scenario: PathBuf,
+        /// Output directory (created; files are replaced atomically).
+        #[arg(long)]
+        out: PathBuf,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Run the physics checks; exit 1 when one fails.
+    Validate {
+        /// Print the checks as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Real-time factor and peak memory (metro-b, 8 channels, 20 m/s, one thread).
+    Bench {
+        /// Simulated track length of the speed run.
+        #[arg(long, default_value_t = 400.0)]
+        length_m: f64,
+        /// Also compare peak memory of a 2 km and a 20 km run (each in a child process).
+        #[arg(long)]
+        memory: bool,
+    },
+    /// (internal) run a scenario of the given length and print the peak RSS.
+    #[command(hide = true)]
+    MemoryProbe { length_m: f64 },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Signals {
+            scenario,
+            out,
+            quiet,
+        } => signals(&scenario, &out, quiet).map(|_| true),
+        Command::Validate { json } => validate(json),
+        Command::Bench { length_m, memory } => bench(length_m, memory).map(|_| true),
+        Command::MemoryProbe { length_m } => memory_probe(length_m).map(|_| true),
+    };
+    match result {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("axlewatch-sim: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn signals(path: &Path, out: &Path, quiet: bool) -> Result<()> {
+    let scenario = Scenario::from_file(path)?;
+    let route = Route::from_track(&scenario.track)?;
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("cannot create output directory {}", out.display()))?;
+    let mut sim = Simulation::new(&scenario, &SimOptions::default());
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(scenario.track.length_m.ceil() as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} m ({eta} left)")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    bar.set_message("simulating");
+    let create = |name: &str, dtype, cols| {
+        let p = out.join(name);
+        NpyWriter::create(&p, dtype, cols).with_context(|| format!("cannot write {}", p.display()))
+    };
+    let mut accel = create("accel.npy", Dtype::F32, CHANNELS)?;
+    let mut time = create("time_s.npy", Dtype::F64, 0)?;
+    let mut chain = create("chainage_m.npy", Dtype::F64, 0)?;
+    let mut speed = create("speed_mps.npy", Dtype::F32, 0)?;
+    let truth = Truth::of(&scenario, &route);
+    // Per defect: the largest |acceleration| of axle 1 on its rail within ±1 m of it.
+    let mut peaks = vec![0f32; truth.defects.len()];
+    let mut healthy = (0.0f64, 0u64);
+    let mut n = 0u64;
+    while let Some(s) = sim.next_sample() {
+        let mut near = false;
+        for (d, p) in truth.defects.iter().zip(peaks.iter_mut()) {
+            if s.chainage_m > d.start_m - 1.0 && s.chainage_m < d.end_m + 1.0 {
+                near = true;
+                let ch = if d.rail == axlewatch_sim::scenario::RailSide::Right {
+                    1
+                } else {
+                    0
+                };
+                *p = p.max(s.accel_mps2[ch].abs());
+            }
+        }
+        if !near {
+            healthy.0 += (s.accel_mps2[0] as f64).powi(2);
+            healthy.1 += 1;
+        }
+        accel.push_f32(&s.accel_mps2)?;
+        time.push_f64(&[s.time_s])?;
+        chain.push_f64(&[s.chainage_m])?;
+        speed.push_f32(&[s.speed_mps])?;
+        n += 1;
+        if n % 4096 == 0 {
+            bar.set_position(s.chainage_m as u64);
+        }
+    }
+    bar.finish_and_clear();
+    for w in [accel, time, chain, speed] {
+        w.finish().context("cannot finish an output file")?;
+    }
+    write_json_atomic(
+        &out.join("channels.json"),
+        &serde_json::json!({
+            "channels": CHANNEL_NAMES,
+            "sample_rate_hz": scenario.sample_rate_hz,
+            "unit": "m/s^2",
+            "sign": "vertical, positive up",
+        }),
+    )?;
+    write_json_atomic(&out.join("truth.json"), &truth)?;
+    eprintln!(
+        "wrote {n} samples × {CHANNELS} channels to {}",
+        out.display()
+    );
+    if !quiet {
+        let rms = (healthy.0 / healthy.1.max(1) as f64).sqrt();
+        println!("healthy track: axle-1 RMS {rms:.2} m/s²");
+        println!(
+            "{:<12} {:>5} {:>6} {:>10} {:>10} {:>16}",
+            "defect", "TSS", "rail", "start_m", "end_m", "axle-1 peak m/s²"
+        );
+        for (d, p) in truth.defects.iter().zip(&peaks) {
+            println!(
+                "{:<12} {:>5} {:>6} {:>10.2} {:>10.2} {:>16.1}",
+                d.kind.name(),
+                d.tss,
+                format!("{:?}", d.rail).to_lowercase(),
+                d.start_m,
+                d.end_m,
+                p
+            );
+        }
+    }
+    Ok(())
+}
+
+fn write_json_atomic(path: &Path, value: &impl serde::Serialize) -> Result<()> {
+    let tmp = path.with_extension("json.partial");
+    let text = serde_json::to_string_pretty(value)?;
+    std::fs::write(&tmp, text + "\n").with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+fn validate(json: bool) -> Result<bool> {
+    let checks = validation::all_checks();
+    let ok = checks.iter().all(|c| c.pass);
+    if json {
+        println!("{}", serde_json::to_string_pretty(&checks)?);
+    } else {
+        for c in &checks {
+            println!(
+                "{} {:<34} {:>11.4} {:<4} vs {:>11.4} {:<4} ({}) — {}; ref: {}",
+                if c.pass { "PASS" } else { "FAIL" },
+                c.name,
+                c.value,
+                c.unit,
+                c.reference,
+                c.unit,
+                c.tolerance,
+                c.what,
+                c.source
+            );
+        }
+        let failed = checks.iter().filter(|c| !c.pass).count();
+        println!("{} passed, {} failed", checks.len() - failed, failed);
+    }
+    Ok(ok)
+}
+
+fn bench_scenario(length_m: f64) -> Scenario {
+    let text = format!(
+        "seed = 5\n[vehicle]\npreset = \"metro-b\"\n[track]\nlength_m = {length_m}\nirregularity = \"good\"\n\
+         [[speed]]\nat_m = 0.0\nmps = 20.0\n\
+         [[defect]]\nkind = \"squat\"\nat_m = {}\nrail = \"left\"\n",
+        length_m / 2.0
+    );
+    Scenario::from_toml_str(&text, "<bench>").expect("bench scenario is valid")
+}
+
+fn bench(length_m: f64, memory: bool) -> Result<()> {
+    if length_m < 50.0 {
+        bail!("--length-m {length_m} is too short for a meaningful figure (>= 50)");
+    }
+    let sc = bench_scenario(length_m);
+    let start = Instant::now();
+    let mut sim = Simulation::new(&sc, &SimOptions::default());
+    let setup_s = start.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let mut last = 0.0;
+    let mut n = 0u64;
+    while let Some(s) = sim.next_sample() {
+        last = s.time_s;
+        n += 1;
+        std::hint::black_box(s);
+    }
+    let wall = t.elapsed().as_secs_f64();
+    println!("metro-b, {CHANNELS} channels, 20 m/s, {length_m} m, one thread");
+    println!("  simulated   {last:.2} s ({n} samples per channel)");
+    println!("  wall        {wall:.2} s (+ {setup_s:.3} s set-up)");
+    println!("  real-time factor {:.2} (target >= 5)", last / wall);
+    println!("  peak RSS    {:.1} MiB", peak_rss_kib()? as f64 / 1024.0);
+    if memory {
+        let exe = std::env::current_exe()?;
+        let mut rss = Vec::new();
+        for len in [2000.0, 20000.0] {
+            let outp = std::process::Command::new(&exe)
+                .args(["memory-probe", &len.to_string()])
+                .output()
+                .context("cannot run the memory probe")?;
+            let text = String::from_utf8_lossy(&outp.stdout);
+            let kib: f64 = text
+                .trim()
+                .parse()
+                .with_context(|| format!("memory probe said {text:?}"))?;
+            println!(
+                "  peak RSS of a {:>6.0} m run: {:.1} MiB",
+                len,
+                kib / 1024.0
+            );
+            rss.push(kib);
+        }
+        println!(
+            "  20 km / 2 km peak RSS: {:.3} (target within 0.90..1.10)",
+            rss[1] / rss[0]
+        );
+    }
+    Ok(())
+}
+
+fn memory_probe(length_m: f64) -> Result<()> {
+    let mut sim = Simulation::new(&bench_scenario(length_m), &SimOptions::default());
+    while let Some(s) = sim.next_sample() {
+        std::hint::black_box(s);
+    }
+    println!("{}", peak_rss_kib()?);
+    Ok(())
+}
+
+fn peak_rss_kib() -> Result<u64> {
+    let status =
+        std::fs::read_to_string("/proc/self/status").context("cannot read /proc/self/status")?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .context("no VmHWM in /proc/self/status")
+}

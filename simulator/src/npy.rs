@@ -1,0 +1,136 @@
+//! Streaming writer of NumPy `.npy` files (format 1.0), so runs of any length are written
+//! without holding them in memory.
+
+use std::fs::File;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+/// Element types written.
+#[derive(Debug, Clone, Copy)]
+pub enum Dtype {
+    /// Little-endian f32.
+    F32,
+    /// Little-endian f64.
+    F64,
+}
+
+impl Dtype {
+    fn descr(self) -> &'static str {
+        match self {
+            Dtype::F32 => "<f4",
+            Dtype::F64 => "<f8",
+        }
+    }
+}
+
+/// Fixed header size: room for any shape we write, a multiple of 64 as the format asks.
+const HEADER_LEN: usize = 128;
+
+/// An `.npy` file being written row by row; the header is finalised by [`NpyWriter::finish`].
+///
+/// `columns > 0` writes a 2-D array of shape `[columns, rows]` in Fortran order, so that
+/// interleaved rows (one value per column per time step) stream straight to disk and NumPy
+/// still loads `[channels, samples]`.
+pub struct NpyWriter {
+    out: BufWriter<File>,
+    tmp: PathBuf,
+    path: PathBuf,
+    dtype: Dtype,
+    columns: usize,
+    rows: u64,
+}
+
+impl NpyWriter {
+    /// Starts writing `path` (via a temporary file renamed on finish).
+    pub fn create(path: &Path, dtype: Dtype, columns: usize) -> std::io::Result<NpyWriter> {
+        let tmp = path.with_extension("npy.partial");
+        let mut out = BufWriter::new(File::create(&tmp)?);
+        out.write_all(&[0u8; HEADER_LEN])?;
+        Ok(NpyWriter {
+            out,
+            tmp,
+            path: path.to_path_buf(),
+            dtype,
+            columns,
+            rows: 0,
+        })
+    }
+
+    /// Appends f32 values (one row of `columns` values, or one value for 1-D).
+    pub fn push_f32(&mut self, v: &[f32]) -> std::io::Result<()> {
+        for x in v {
+            self.out.write_all(&x.to_le_bytes())?;
+        }
+        self.rows += 1;
+        Ok(())
+    }
+
+    /// Appends f64 values.
+    pub fn push_f64(&mut self, v: &[f64]) -> std::io::Result<()> {
+        for x in v {
+            self.out.write_all(&x.to_le_bytes())?;
+        }
+        self.rows += 1;
+        Ok(())
+    }
+
+    /// Writes the header and moves the file into place.
+    pub fn finish(mut self) -> std::io::Result<()> {
+        let shape = if self.columns > 0 {
+            format!("({}, {})", self.columns, self.rows)
+        } else {
+            format!("({},)", self.rows)
+        };
+        let dict = format!(
+            "{{'descr': '{}', 'fortran_order': {}, 'shape': {}, }}",
+            self.dtype.descr(),
+            if self.columns > 0 { "True" } else { "False" },
+            shape
+        );
+        let mut header = Vec::with_capacity(HEADER_LEN);
+        header.extend_from_slice(b"\x93NUMPY\x01\x00");
+        let len = (HEADER_LEN - 10) as u16;
+        header.extend_from_slice(&len.to_le_bytes());
+        header.extend_from_slice(dict.as_bytes());
+        if header.len() >= HEADER_LEN {
+            return Err(std::io::Error::other("npy header too long"));
+        }
+        header.resize(HEADER_LEN - 1, b' ');
+        header.push(b'\n');
+        self.out.flush()?;
+        let mut f = self.out.into_inner().map_err(|e| e.into_error())?;
+        f.seek(SeekFrom::Start(0))?;
+        f.write_all(&header)?;
+        f.sync_all()?;
+        std::fs::rename(&self.tmp, &self.path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_is_valid_npy() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.npy");
+        let mut w = NpyWriter::create(&p, Dtype::F32, 2).unwrap();
+        w.push_f32(&[1.0, 2.0]).unwrap();
+        w.push_f32(&[3.0, 4.0]).unwrap();
+        w.finish().unwrap();
+        let b = std::fs::read(&p).unwrap();
+        assert_eq!(&b[..6], b"\x93NUMPY");
+        assert_eq!(b.len(), 128 + 16);
+        let h = String::from_utf8_lossy(&b[10..128]);
+        assert!(
+            h.contains("'shape': (2, 2)") && h.contains("'fortran_order': True"),
+            "{h}"
+        );
+        assert_eq!(b[127], b'\n');
+        assert_eq!(
+            f32::from_le_bytes(b[128 + 4..128 + 8].try_into().unwrap()),
+            2.0
+        );
+        assert!(!p.with_extension("npy.partial").exists());
+    }
+}

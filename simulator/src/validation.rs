@@ -1,0 +1,564 @@
+//! Physics checks, each against a reference this code did not produce: hand calculations,
+//! analytic solutions, a published empirical formula, and the study's reported signatures.
+//!
+//! Every check returns its figure, the reference and the tolerance; `axlewatch-sim validate`
+//! prints them and the test suite asserts them.
+
+use crate::rail::{Fastener, RailParams, RailSegment};
+use crate::scenario::Scenario;
+use crate::sensor::{filtfilt, Biquad};
+use crate::sim::{SimOptions, Simulation};
+use crate::spectral::dft_at;
+use crate::vehicle::VehicleParams;
+use serde::Serialize;
+use std::f64::consts::PI;
+
+/// The outcome of one check.
+#[derive(Debug, Clone, Serialize)]
+pub struct Check {
+    /// Short identifier.
+    pub name: String,
+    /// What was measured, in words.
+    pub what: String,
+    /// The simulated figure.
+    pub value: f64,
+    /// The reference figure (or bound).
+    pub reference: f64,
+    /// Unit of both.
+    pub unit: String,
+    /// The tolerance, in words.
+    pub tolerance: String,
+    /// Where the reference comes from.
+    pub source: String,
+    /// Whether the figure is within tolerance.
+    pub pass: bool,
+}
+
+fn rel_check(
+    name: &str,
+    what: &str,
+    value: f64,
+    reference: f64,
+    unit: &str,
+    tol: f64,
+    source: &str,
+) -> Check {
+    Check {
+        name: name.into(),
+        what: what.into(),
+        value,
+        reference,
+        unit: unit.into(),
+        tolerance: format!("±{:.0}%", tol * 100.0),
+        source: source.into(),
+        pass: ((value - reference) / reference).abs() <= tol,
+    }
+}
+
+fn range_check(
+    name: &str,
+    what: &str,
+    value: f64,
+    lo: f64,
+    hi: f64,
+    unit: &str,
+    source: &str,
+) -> Check {
+    Check {
+        name: name.into(),
+        what: what.into(),
+        value,
+        reference: 0.5 * (lo + hi),
+        unit: unit.into(),
+        tolerance: format!("within [{lo}, {hi}]"),
+        source: source.into(),
+        pass: (lo..=hi).contains(&value),
+    }
+}
+
+/// Internal step used by the stand-alone rail checks (the simulator's default rate).
+const DT_S: f64 = 1.0 / 61_440.0;
+
+/// A scenario for the checks: straight smooth track, constant speed, no noise.
+pub fn check_scenario(
+    length_m: f64,
+    speed_mps: f64,
+    irregularity: &str,
+    defects: &str,
+) -> Scenario {
+    let text = format!(
+        "seed = 11\nspeed_jitter = 0.0\n[vehicle]\npreset = \"metro-b\"\npayload = \"aw2\"\n\
+         [track]\nlength_m = {length_m}\nirregularity = \"{irregularity}\"\n\
+         [sensor]\nnoise_rms_mps2 = 0.0\n[[speed]]\nat_m = 0.0\nmps = {speed_mps}\n{defects}"
+    );
+    Scenario::from_toml_str(&text, "<validation>").expect("validation scenario is valid")
+}
+
+// ---------------------------------------------------------------- static
+
+/// Rail deflection under a static point load vs the continuously supported (Winkler) beam
+/// hand calculation w = Pβ/(2s), β = (s/4EI)^¼, s = k_pad/spacing.
+pub fn static_deflection() -> Vec<Check> {
+    let rail = RailParams::rail_60kg();
+    let p = VehicleParams::metro_b(crate::scenario::Payload::Aw2).static_wheel_load_n();
+    let healthy = |_: i64| Fastener::HEALTHY;
+    let s = Fastener::HEALTHY.stiffness_n_per_m / 0.6;
+    let beta = (s / (4.0 * rail.ei())).powf(0.25);
+    let hand = p * beta / (2.0 * s);
+    let mut out = Vec::new();
+    for (label, x) in [("midspan", 20.3), ("above a fastener", 20.4)] {
+        let mut seg = RailSegment::new(&rail, &healthy, 0.6, 0.0, 40.8, DT_S);
+        seg.relax_static(&[(x, p)], 20_000);
+        let w = seg.deflection_at(x);
+        out.push(rel_check(
+            &format!("static_deflection_{}", label.replace(' ', "_")),
+            &format!("rail deflection under the static wheel load ({label})"),
+            w * 1e3,
+            hand * 1e3,
+            "mm",
+            0.10,
+            "hand calculation, beam on continuous elastic foundation (Zimmermann/Winkler)",
+        ));
+    }
+    out
+}
+
+/// Mean wheel–rail force on smooth track vs the static wheel load from the masses.
+pub fn static_wheel_load() -> Check {
+    let sc = check_scenario(30.0, 5.0, "none", "");
+    let mut sim = Simulation::new(&sc, &SimOptions::default());
+    let (mut sum, mut n) = (0.0, 0);
+    while !sim.finished() {
+        sim.step();
+        if sim.chainage_m() > 10.0 {
+            sum += sim.contact_force_n(0, 0);
+            n += 1;
+        }
+    }
+    let veh = sim.vehicle();
+    let hand = (veh.car_body_mass_kg / 8.0 + veh.bogie_mass_kg / 4.0 + veh.wheelset_mass_kg / 2.0)
+        * 9.80665;
+    rel_check(
+        "static_wheel_load",
+        "mean contact force, axle 1 left, smooth track at 5 m/s",
+        sum / n as f64 / 1e3,
+        hand / 1e3,
+        "kN",
+        0.01,
+        "hand calculation (car body/8 + bogie/4 + wheelset/2)·g",
+    )
+}
+
+// ---------------------------------------------------------------- receptance
+
+/// Point receptance of a stationary 40.8 m rail at chainage `x_m`, from an impulse, at the
+/// given frequencies. `damping_scale` scales the pad damping.
+pub fn receptance(x_m: f64, damping_scale: f64, freqs_hz: &[f64]) -> Vec<(f64, f64)> {
+    let rail = RailParams::rail_60kg();
+    let fast = move |_: i64| Fastener {
+        stiffness_n_per_m: Fastener::HEALTHY.stiffness_n_per_m,
+        damping_ns_per_m: Fastener::HEALTHY.damping_ns_per_m * damping_scale,
+    };
+    let mut seg = RailSegment::new(&rail, &fast, 0.6, 0.0, 40.8, DT_S);
+    let pulse_steps = 8; // 0.13 ms Hann pulse: flat spectrum to well beyond 2.5 kHz
+    let n = (0.4 / DT_S) as usize;
+    let mut force = vec![0.0; n];
+    let mut defl = vec![0.0; n];
+    for i in 0..n {
+        let f = if i < pulse_steps {
+            1e3 * (0.5 - 0.5 * (2.0 * PI * (i as f64 + 0.5) / pulse_steps as f64).cos())
+        } else {
+            0.0
+        };
+        force[i] = f;
+        seg.add_force(x_m, f);
+        seg.step();
+        defl[i] = seg.deflection_at(x_m);
+    }
+    let fs = 1.0 / DT_S;
+    freqs_hz
+        .iter()
+        .map(|&f| {
+            let (wr, wi) = dft_at(&defl, fs, f);
+            let (fr, fi) = dft_at(&force, fs, f);
+            // The displacement after step i belongs to time i+1: undo that half-step phase.
+            let ph = 2.0 * PI * f * DT_S;
+            let (wr, wi) = (wr * ph.cos() - wi * ph.sin(), wr * ph.sin() + wi * ph.cos());
+            let d = fr * fr + fi * fi;
+            ((wr * fr + wi * fi) / d, (wi * fr - wr * fi) / d)
+        })
+        .collect()
+}
+
+fn peak_of(x_m: f64, damping_scale: f64, lo: f64, hi: f64, step: f64) -> f64 {
+    let freqs: Vec<f64> = (0..=((hi - lo) / step) as usize)
+        .map(|i| lo + i as f64 * step)
+        .collect();
+    let r = receptance(x_m, damping_scale, &freqs);
+    let (mut best, mut fbest) = (0.0, lo);
+    for (f, (re, im)) in freqs.iter().zip(r) {
+        let m = re.hypot(im);
+        if m > best {
+            best = m;
+            fbest = *f;
+        }
+    }
+    fbest
+}
+
+/// Pinned-pinned and rail-on-pad resonances of the track model.
+pub fn track_resonances() -> Vec<Check> {
+    let rail = RailParams::rail_60kg();
+    // Light pad damping (10%) so the resonance peaks are sharp enough to locate.
+    let pp = peak_of(20.1, 0.1, 700.0, 1500.0, 2.0);
+    let pp_analytic = rail.pinned_pinned_hz(0.6);
+    let rp = peak_of(20.4, 0.1, 100.0, 500.0, 1.0);
+    let rp_analytic =
+        (Fastener::HEALTHY.stiffness_n_per_m / (rail.mass_per_m_kg * 0.6)).sqrt() / (2.0 * PI);
+    vec![
+        rel_check(
+            "pinned_pinned_analytic",
+            "midspan receptance peak (pinned-pinned resonance)",
+            pp,
+            pp_analytic,
+            "Hz",
+            0.05,
+            "analytic first mode of a simply supported Timoshenko span of 0.6 m",
+        ),
+        rel_check(
+            "pinned_pinned_published",
+            "midspan receptance peak (pinned-pinned resonance)",
+            pp,
+            1050.0,
+            "Hz",
+            0.10,
+            "1050 Hz vertical pinned-pinned in a metro track FE model (extrica 21354)",
+        ),
+        rel_check(
+            "rail_on_pad",
+            "receptance peak above a fastener (rail bouncing on the pads)",
+            rp,
+            rp_analytic,
+            "Hz",
+            0.10,
+            "analytic sqrt(k_pad/(m·spacing))/2π of the rail on a continuous foundation",
+        ),
+    ]
+}
+
+/// Effective track stiffness, mass and damping at a wheel (Kt, Mt, Ct), identified from the
+/// model's own receptance between 10 and 150 Hz as 1/α = Kt − Mt·ω² + iω·Ct.
+pub fn effective_track() -> (f64, f64, f64) {
+    let freqs: Vec<f64> = (1..=15).map(|i| 10.0 * i as f64).collect();
+    let r = receptance(20.1, 1.0, &freqs);
+    let mut pts = Vec::new();
+    let mut ct = 0.0;
+    for (f, (re, im)) in freqs.iter().zip(&r) {
+        let d = re * re + im * im;
+        let (dr, di) = (re / d, -im / d);
+        let w = 2.0 * PI * f;
+        pts.push((w * w, dr));
+        ct += di / w;
+    }
+    let n = pts.len() as f64;
+    let mx = pts.iter().map(|p| p.0).sum::<f64>() / n;
+    let my = pts.iter().map(|p| p.1).sum::<f64>() / n;
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    let slope = sxy / sxx;
+    (my - slope * mx, -slope, ct / n)
+}
+
+// ---------------------------------------------------------------- Jenkins
+
+/// Jenkins' P2 force of a dipped joint with total angle `two_alpha` at `speed_mps`.
+pub fn jenkins_p2(
+    p0: f64,
+    two_alpha: f64,
+    speed_mps: f64,
+    mu: f64,
+    kt: f64,
+    mt: f64,
+    ct: f64,
+) -> f64 {
+    p0 + two_alpha
+        * speed_mps
+        * (mu / (mu + mt)).sqrt()
+        * (1.0 - PI * ct / (4.0 * (kt * (mu + mt)).sqrt()))
+        * (kt * mu).sqrt()
+}
+
+/// Simulated P2 (low-passed peak contact force) at a V-shaped dipped joint vs Jenkins.
+pub fn jenkins_checks() -> Vec<Check> {
+    let (kt, mt, ct) = effective_track();
+    let veh = VehicleParams::metro_b(crate::scenario::Payload::Aw2);
+    let mu = veh.wheelset_mass_kg / 2.0;
+    let f2 = (kt / (mu + mt)).sqrt() / (2.0 * PI);
+    // V dip 1.0 m long, 2.5 mm deep: flank slope 0.005, total angle 2α = 0.01 rad.
+    let (len_mm, depth_mm) = (1000.0, 2.5);
+    let two_alpha = 2.0 * depth_mm / (len_mm / 2.0);
+    let mut out = Vec::new();
+    for v in [10.0, 15.0, 20.0, 25.0] {
+        let sc = check_scenario(
+            60.0,
+            v,
+            "none",
+            &format!(
+                "[[defect]]\nkind = \"joint\"\nat_m = 30.0\nrail = \"both\"\nlength_mm = {len_mm}\n\
+                 depth_mm = {depth_mm}\ngap_mm = 0.0\nshape = \"vee\"\n"
+            ),
+        );
+        let mut sim = Simulation::new(&sc, &SimOptions::default());
+        let mut force = Vec::new();
+        while !sim.finished() && sim.chainage_m() < 33.0 {
+            sim.step();
+            if sim.chainage_m() > 27.0 {
+                force.push(sim.contact_force_n(0, 0));
+            }
+        }
+        let fs = 1.0 / sim.dt_s();
+        // P2 is the force at the wheel-on-track resonance f2; remove P1 (≥ 300 Hz) with a
+        // zero-phase low-pass at 2·f2.
+        let lp = filtfilt(Biquad::lowpass(2.0 * f2, fs), &force);
+        let p2 = lp.iter().cloned().fold(f64::MIN, f64::max);
+        let formula = jenkins_p2(sim.static_wheel_load_n(), two_alpha, v, mu, kt, mt, ct);
+        out.push(rel_check(
+            &format!("jenkins_p2_{v:.0}mps"),
+            &format!("peak P2 force at a 2α = {two_alpha} rad dipped joint, {v} m/s"),
+            p2 / 1e3,
+            formula / 1e3,
+            "kN",
+            0.25,
+            &format!(
+                "Jenkins et al. 1974 formula with Kt = {:.3e} N/m, Mt = {:.0} kg, Ct = {:.3e} N·s/m identified from this track model",
+                kt, mt, ct
+            ),
+        ));
+    }
+    out
+}
+
+// ---------------------------------------------------------------- signatures
+
+/// Axle-1 left acceleration between chainages `from_m` and `to_m`.
+fn axle1_window(sc: &Scenario, from_m: f64, to_m: f64) -> Vec<f64> {
+    let mut sim = Simulation::new(sc, &SimOptions::default());
+    let mut out = Vec::new();
+    while let Some(s) = sim.next_sample() {
+        if s.chainage_m >= to_m {
+            break;
+        }
+        if s.chainage_m >= from_m {
+            out.push(s.accel_mps2[0] as f64);
+        }
+    }
+    out
+}
+
+/// Wavelet power (Morlet, as the study) of a defect run against the healthy run.
+///
+/// Returns (a) the Fourier frequency where the defect adds the most *rectified* power
+/// |W|²/s — Torrence & Compo power of a sine grows with its period, so its raw maximum
+/// favours low frequencies for the same amplitude (Liu, Liang & Weisberg 2007, J. Atmos.
+/// Oceanic Technol. 24:2093); dividing by the scale makes equal amplitudes equal — and (b)
+/// the ratio of the largest raw T&C power of the defect run to that of the healthy run, over
+/// the whole image, as the study compares the colour-scale maxima of its WPS figures.
+fn wps_signature(def: &[f64], healthy: &[f64], fs: f64) -> (f64, f64) {
+    let n = def.len().min(healthy.len());
+    let freqs = crate::spectral::morlet_frequencies(20.0, 2500.0, 96);
+    let pd = crate::spectral::morlet_power(&def[..n], fs, &freqs);
+    let ph = crate::spectral::morlet_power(&healthy[..n], fs, &freqs);
+    // Skip the cone of influence at both ends of the record.
+    let (a, b) = (n / 6, n - n / 6);
+    let (mut best, mut f_best) = (f64::MIN, 0.0);
+    let (mut max_d, mut max_h) = (0.0_f64, 0.0_f64);
+    for (k, f) in freqs.iter().enumerate() {
+        // 1/s ∝ f: rectification by the scale.
+        for t in a..b {
+            let e = (pd[k][t] - ph[k][t]) * f;
+            if e > best {
+                best = e;
+                f_best = *f;
+            }
+            max_d = max_d.max(pd[k][t]);
+            max_h = max_h.max(ph[k][t]);
+        }
+    }
+    (f_best, max_d / max_h)
+}
+
+fn band_sum(x: &[f64], fs: f64, lo: f64, hi: f64) -> f64 {
+    crate::spectral::band_energy(x, fs, lo, hi)
+}
+
+/// The study's section-5 signatures, at 20 m/s on good track, axle 1 left.
+pub fn signature_checks() -> Vec<Check> {
+    let speed = 20.0;
+    let at = 50.0;
+    let (from, to) = (at - 2.0, at + 4.0);
+    let fs = 10240.0;
+    let healthy = axle1_window(&check_scenario(80.0, speed, "good", ""), from, to);
+    let run = |defect: &str| axle1_window(&check_scenario(80.0, speed, "good", defect), from, to);
+    let squat70 = run(&format!(
+        "[[defect]]\nkind = \"squat\"\nat_m = {at}\nrail = \"left\"\nlength_mm = 70.0\ndepth_mm = 0.3\n"
+    ));
+    let joint = run(&format!(
+        "[[defect]]\nkind = \"joint\"\nat_m = {at}\nrail = \"left\"\nlength_mm = 400.0\ndepth_mm = 2.0\ngap_mm = 8.0\n"
+    ));
+    let high_weld = run(&format!(
+        "[[defect]]\nkind = \"weld\"\nat_m = {at}\nrail = \"left\"\nlength_mm = 500.0\nheight_mm = 1.5\n"
+    ));
+    let low_weld = run(&format!(
+        "[[defect]]\nkind = \"weld\"\nat_m = {at}\nrail = \"left\"\nlength_mm = 600.0\nheight_mm = -1.5\n"
+    ));
+    let fastener = run(&format!(
+        "[[defect]]\nkind = \"fastener\"\nat_m = {at}\nrail = \"left\"\ncount = 2\nstiffness_factor = 0.0\ndamping_factor = 0.0\n"
+    ));
+    let src = "Yin et al. 2024, section 5";
+    let (squat_peak, squat_ratio) = wps_signature(&squat70, &healthy, fs);
+    let peak = |x: &[f64]| wps_signature(x, &healthy, fs).0;
+    let excess_total =
+        |x: &[f64]| band_sum(x, fs, 20.0, 2500.0) - band_sum(&healthy, fs, 20.0, 2500.0);
+    vec![
+        range_check(
+            "squat70_band_ratio",
+            "70 mm squat: largest wavelet power / healthy, whole image (study: ≈ 10×)",
+            squat_ratio,
+            10.0 / 3.0,
+            30.0,
+            "×",
+            src,
+        ),
+        range_check(
+            "squat70_peak",
+            "70 mm squat: frequency of the largest excess rectified wavelet power",
+            squat_peak,
+            300.0,
+            1200.0,
+            "Hz",
+            src,
+        ),
+        range_check(
+            "joint_peak",
+            "dipped joint (cosine, 0.4 m, 2 mm, 8 mm gap): frequency of the largest excess rectified wavelet power",
+            peak(&joint),
+            500.0,
+            1200.0,
+            "Hz",
+            src,
+        ),
+        range_check(
+            "high_weld_peak",
+            "high weld (+1.5 mm, 0.5 m): frequency of the largest excess rectified wavelet power",
+            peak(&high_weld),
+            40.0,
+            60.0,
+            "Hz",
+            src,
+        ),
+        range_check(
+            "low_weld_peak",
+            "low weld (−1.5 mm, 0.6 m): frequency of the largest excess rectified wavelet power",
+            peak(&low_weld),
+            30.0,
+            50.0,
+            "Hz",
+            src,
+        ),
+        range_check(
+            "fastener_peak",
+            "two missing fasteners: frequency of the largest excess rectified wavelet power",
+            peak(&fastener),
+            40.0,
+            60.0,
+            "Hz",
+            src,
+        ),
+        range_check(
+            "fastener_vs_joint",
+            "excess energy 20–2500 Hz, fastener defect / dipped joint (study: much weaker)",
+            excess_total(&fastener) / excess_total(&joint),
+            0.0,
+            0.1,
+            "×",
+            src,
+        ),
+    ]
+}
+
+// ---------------------------------------------------------------- continuity
+
+/// A quiet stretch simulated with the moving rail windows vs the same stretch with windows
+/// so long that they never move: the recycling must leave no step, spike or transient.
+pub fn continuity_check() -> Vec<Check> {
+    let sc = check_scenario(30.0, 20.0, "none", "");
+    let collect = |opts: SimOptions, follow: bool| {
+        let mut sim = Simulation::new(&sc, &opts);
+        sim.set_windows_follow(follow);
+        let mut out = Vec::new();
+        let mut shifts_in_stretch = 0;
+        while let Some(s) = sim.next_sample() {
+            if s.chainage_m > 2.0 {
+                out.push(s.accel_mps2[0] as f64);
+            } else {
+                shifts_in_stretch = sim.window_shifts();
+            }
+        }
+        (out, sim.window_shifts() - shifts_in_stretch)
+    };
+    let (moving, shifts) = collect(
+        SimOptions {
+            run_in_m: 10.0,
+            ..SimOptions::default()
+        },
+        true,
+    );
+    let (fixed, fixed_shifts) = collect(
+        SimOptions {
+            run_in_m: 10.0,
+            rail_margin_m: 50.0,
+        },
+        false,
+    );
+    assert_eq!(fixed_shifts, 0);
+    assert!(
+        shifts > 100,
+        "the stretch must cross many window boundaries"
+    );
+    let n = moving.len().min(fixed.len());
+    let rms = |x: &[f64]| (x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).sqrt();
+    let diff: Vec<f64> = (0..n).map(|i| moving[i] - fixed[i]).collect();
+    let peak_fixed = fixed[..n].iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    let peak_diff = diff.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    vec![
+        range_check(
+            "continuity_rms",
+            &format!("RMS difference / RMS signal over 28 m crossing {shifts} window moves"),
+            rms(&diff) / rms(&fixed[..n]),
+            0.0,
+            0.05,
+            "×",
+            "same stretch simulated without window moves",
+        ),
+        range_check(
+            "continuity_peak",
+            "largest difference / largest signal (a spike at a boundary would show here)",
+            peak_diff / peak_fixed,
+            0.0,
+            0.10,
+            "×",
+            "same stretch simulated without window moves",
+        ),
+    ]
+}
+
+/// All checks, in the order `validate` prints them.
+pub fn all_checks() -> Vec<Check> {
+    let mut v = vec![static_wheel_load()];
+    v.extend(static_deflection());
+    v.extend(track_resonances());
+    v.extend(jenkins_checks());
+    v.extend(signature_checks());
+    v.extend(continuity_check());
+    v
+}

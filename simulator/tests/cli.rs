@@ -1,0 +1,159 @@
+//! The `axlewatch-sim` command line: outputs, errors, exit codes.
+
+use std::path::Path;
+use std::process::Command;
+
+fn sim() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_axlewatch-sim"))
+}
+
+/// Shape and Fortran flag from an .npy header.
+fn npy_shape(path: &Path) -> (String, bool, usize) {
+    let b = std::fs::read(path).unwrap();
+    assert_eq!(&b[..6], b"\x93NUMPY", "{}", path.display());
+    let hlen = u16::from_le_bytes([b[8], b[9]]) as usize;
+    let h = String::from_utf8_lossy(&b[10..10 + hlen]).to_string();
+    let shape = h
+        .split("'shape': ")
+        .nth(1)
+        .unwrap()
+        .split(')')
+        .next()
+        .unwrap()
+        .trim_start_matches('(')
+        .to_string();
+    (
+        shape,
+        h.contains("'fortran_order': True"),
+        b.len() - 10 - hlen,
+    )
+}
+
+fn read_f64(path: &Path) -> Vec<f64> {
+    let b = std::fs::read(path).unwrap();
+    let hlen = u16::from_le_bytes([b[8], b[9]]) as usize;
+    b[10 + hlen..]
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+        .collect()
+}
+
+#[test]
+fn signals_writes_every_file_with_consistent_shapes() {
+    let dir = tempfile::tempdir().unwrap();
+    let scen = dir.path().join("s.toml");
+    std::fs::write(
+        &scen,
+        "seed = 4\n[vehicle]\npreset = \"metro-b\"\n[track]\nlength_m = 60.0\n[[speed]]\nat_m = 0.0\nmps = 15.0\n\
+         [[defect]]\nkind = \"squat\"\nat_m = 30.0\nrail = \"right\"\n\
+         [[defect]]\nkind = \"fastener\"\nat_m = 30.0\nrail = \"right\"\ncount = 1\nstiffness_factor = 0.2\ndamping_factor = 0.2\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let st = sim()
+        .args([
+            "signals",
+            scen.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let (shape, fortran, bytes) = npy_shape(&out.join("accel.npy"));
+    let n: usize = shape.split(", ").nth(1).unwrap().parse().unwrap();
+    assert!(
+        shape.starts_with("8, ") && fortran && bytes == 8 * 4 * n,
+        "{shape}"
+    );
+    // 60 m at 15 m/s: 4 s at 10240 Hz.
+    assert!((n as f64 - 4.0 * 10240.0).abs() < 200.0, "{n}");
+    for (f, size) in [
+        ("time_s.npy", 8),
+        ("chainage_m.npy", 8),
+        ("speed_mps.npy", 4),
+    ] {
+        let (s, fo, b) = npy_shape(&out.join(f));
+        assert_eq!((s, fo, b), (format!("{n},"), false, size * n), "{f}");
+    }
+    let t = read_f64(&out.join("time_s.npy"));
+    assert!((t[1] - t[0] - 1.0 / 10240.0).abs() < 1e-9 && t[0] == 0.0);
+    let x = read_f64(&out.join("chainage_m.npy"));
+    assert!(x.windows(2).all(|w| w[1] > w[0]) && x[0] >= 0.0 && *x.last().unwrap() < 60.0);
+    let ch: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("channels.json")).unwrap()).unwrap();
+    assert_eq!(ch["channels"][0], "axle1-left");
+    assert_eq!(ch["channels"].as_array().unwrap().len(), 8);
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("truth.json")).unwrap()).unwrap();
+    let d = truth["defects"].as_array().unwrap();
+    assert_eq!(d.len(), 2);
+    assert!(
+        d.iter().all(|d| d["tss"] == 9),
+        "squat on a loose fastener is TSS9: {d:?}"
+    );
+    assert!(d
+        .iter()
+        .all(|d| d["lat"].is_number() && d["lon"].is_number() && d["start_m"].is_number()));
+    assert!(!out.join("accel.npy.partial").exists());
+}
+
+#[test]
+fn invalid_scenario_fails_naming_field_and_value_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let scen = dir.path().join("bad.toml");
+    std::fs::write(
+        &scen,
+        "seed = 4\n[vehicle]\npreset = \"metro-b\"\n[track]\nlength_m = 60.0\n[[speed]]\nat_m = 0.0\nmps = -2.0\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let st = sim()
+        .args([
+            "signals",
+            scen.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert_eq!(st.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("speed[0].mps") && err.contains("-2") && err.contains("bad.toml"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    let st = sim()
+        .args([
+            "signals",
+            "/nonexistent.toml",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(st.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&st.stderr).contains("/nonexistent.toml"));
+}
+
+#[test]
+fn validate_json_lists_every_check_and_exit_code_follows_them() {
+    let st = sim().args(["validate", "--json"]).output().unwrap();
+    let checks: serde_json::Value = serde_json::from_slice(&st.stdout).unwrap();
+    let checks = checks.as_array().unwrap();
+    assert!(checks.len() >= 19);
+    for c in checks {
+        assert!(
+            c["value"].is_number() && c["reference"].is_number() && c["tolerance"].is_string(),
+            "{c}"
+        );
+    }
+    let all_pass = checks.iter().all(|c| c["pass"] == true);
+    assert_eq!(st.status.code(), Some(if all_pass { 0 } else { 1 }));
+}
