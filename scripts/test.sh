@@ -1,8 +1,20 @@
 #!/usr/bin/env bash
-# The full test suite, as CI runs it.
+# The full test suite, as CI runs it. Installs what it needs: a Python venv with the small
+# test-only packages (target/pyenv), and — for the vcan tests — QEMU, busybox and can-utils
+# through apt (tests/vcan/vm.sh), since this kernel has no CAN.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/setup.sh
+py=target/pyenv
+if [ ! -x "$py/bin/python" ] || ! "$py/bin/python" -c "import cantools" 2>/dev/null; then
+  python3 -m venv "$py" 2>/dev/null || {
+    echo "installing python3-venv ..." >&2
+    if [ "$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq python3-venv >/dev/null; else sudo apt-get install -y -qq python3-venv >/dev/null; fi
+    python3 -m venv "$py"
+  }
+  "$py/bin/pip" install -q --disable-pip-version-check -r tests/requirements.txt
+fi
+export AXLEWATCH_PYTHON="$PWD/$py/bin/python"
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
-cargo test --workspace --release
+cargo test --workspace --release --no-fail-fast

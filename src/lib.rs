@@ -2,11 +2,14 @@
 //!
 //! Onboard, real-time railway track-defect detection from axle-box vibration acceleration.
 //!
-//! This crate will hold the daemon's library: CAN protocol, odometry, windowing, the
-//! streaming wavelet power spectrum, the model, alarms, journal and configuration. So far the
-//! workspace contains the signal simulator (`axlewatch-sim`); the modules arrive with their
-//! issues.
+//! The daemon's library, one module per concept: [`protocol`] (the CAN FD wire format),
+//! [`candump`] (recorded runs), [`can_bus`] (SocketCAN source). Odometry, windowing, the streaming wavelet power spectrum, the
+//! model, alarms, journal and configuration arrive with their issues.
 #![deny(missing_docs)]
+
+pub mod can_bus;
+pub mod candump;
+pub mod protocol;
 
 /// The ten track service states (TSS1..TSS10) the classifier distinguishes.
 pub const TRACK_SERVICE_STATES: [&str; 10] = [

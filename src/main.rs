@@ -1,12 +1,208 @@
-//! The axlewatch daemon. Its pipeline (CAN → windows → WPS → model → alarms) is not built
-//! yet; the binary says so instead of pretending.
+//! `axlewatch`: the track-defect detection service's command line.
+//!
+//! The detection pipeline itself (`run`, `replay`, `demo`) arrives with its issue; today the
+//! binary offers `listen`, which receives and checks the protocol's frames on CAN interfaces.
 
+use anyhow::{bail, Context, Result};
+use axlewatch::can_bus::{run_source, Received, SourceStats};
+use axlewatch::candump::{write_record, LogRecord};
+use axlewatch::protocol::{DecodeStats, Frame, MAX_CHANNELS};
+use clap::{Parser, Subcommand};
+use std::io::Write;
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::{Duration, Instant, UNIX_EPOCH};
+use tokio::sync::{mpsc, watch};
+
+#[derive(Parser)]
+#[command(
+    name = "axlewatch",
+    version,
+    about = "Onboard track-defect detection from axle-box vibration"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Receive axlewatch frames on CAN interfaces and account for every one of them.
+    Listen {
+        /// Interfaces (e.g. can0 can1).
+        #[arg(required = true)]
+        ifaces: Vec<String>,
+        /// Stop after this many accelerometer blocks.
+        #[arg(long)]
+        blocks: Option<u64>,
+        /// Stop after this long without any frame once frames have arrived.
+        #[arg(long, default_value_t = 2.0)]
+        idle_s: f64,
+        /// Stop after this long in any case.
+        #[arg(long, default_value_t = 3600.0)]
+        max_s: f64,
+        /// Write the received frames as a candump log.
+        #[arg(long)]
+        log: Option<PathBuf>,
+    },
+}
 
 fn main() -> ExitCode {
-    eprintln!(
-        "axlewatch {}: the detection daemon is not implemented yet; the simulator is `axlewatch-sim` (see README.md)",
-        env!("CARGO_PKG_VERSION")
-    );
-    ExitCode::from(2)
+    let cli = Cli::parse();
+    let rt = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("axlewatch: error: cannot start the runtime: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let r = match cli.command {
+        Command::Listen {
+            ifaces,
+            blocks,
+            idle_s,
+            max_s,
+            log,
+        } => rt.block_on(listen(ifaces, blocks, idle_s, max_s, log)),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("axlewatch: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Per-channel accounting of accelerometer sequence counters.
+#[derive(Default, Clone, serde::Serialize)]
+struct ChannelCount {
+    blocks: u64,
+    gaps: u64,
+    lost_blocks: u64,
+    duplicates: u64,
+    #[serde(skip)]
+    last: Option<u16>,
+}
+
+async fn listen(
+    ifaces: Vec<String>,
+    blocks: Option<u64>,
+    idle_s: f64,
+    max_s: f64,
+    log: Option<PathBuf>,
+) -> Result<()> {
+    if !(idle_s > 0.0 && max_s > 0.0) {
+        bail!("--idle-s and --max-s must be > 0");
+    }
+    let (tx, mut rx) = mpsc::channel::<Received>(8192);
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let stats: Vec<Arc<SourceStats>> = ifaces
+        .iter()
+        .map(|_| Arc::new(SourceStats::default()))
+        .collect();
+    let mut tasks = Vec::new();
+    for (i, name) in ifaces.iter().enumerate() {
+        tasks.push(tokio::spawn(run_source(
+            name.clone(),
+            i,
+            tx.clone(),
+            stats[i].clone(),
+            stop_rx.clone(),
+        )));
+    }
+    drop(tx);
+    let mut out = match &log {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("cannot write {}", p.display()))?,
+        )),
+        None => None,
+    };
+    let mut decode = DecodeStats::default();
+    let mut chans = vec![ChannelCount::default(); MAX_CHANNELS as usize];
+    let (mut odometry, mut gnss, mut status) = (0u64, 0u64, 0u64);
+    let start = Instant::now();
+    let mut last_frame: Option<Instant> = None;
+    let mut total_blocks = 0u64;
+    loop {
+        let wait = match last_frame {
+            Some(t) => Duration::from_secs_f64(idle_s).saturating_sub(t.elapsed()),
+            None => Duration::from_secs_f64(max_s).saturating_sub(start.elapsed()),
+        };
+        let msg = tokio::select! {
+            m = rx.recv() => m,
+            _ = tokio::time::sleep(wait) => None,
+            _ = tokio::signal::ctrl_c() => None,
+        };
+        let Some(m) = msg else { break };
+        last_frame = Some(Instant::now());
+        if let Some(w) = out.as_mut() {
+            let d = m.rx_time.duration_since(UNIX_EPOCH).unwrap_or_default();
+            let rec = LogRecord {
+                sec: d.as_secs(),
+                usec: d.subsec_micros(),
+                iface: ifaces[m.iface].clone(),
+                frame: m.frame.clone(),
+            };
+            write_record(w, &rec).context("cannot write the log")?;
+        }
+        match decode.decode(&m.frame) {
+            Ok(Frame::Accel(a)) => {
+                let c = &mut chans[a.channel as usize];
+                c.blocks += 1;
+                total_blocks += 1;
+                if let Some(prev) = c.last {
+                    let step = a.sequence.wrapping_sub(prev);
+                    if step == 0 {
+                        c.duplicates += 1;
+                    } else if step != 1 {
+                        c.gaps += 1;
+                        c.lost_blocks += (step - 1) as u64;
+                    }
+                }
+                c.last = Some(a.sequence);
+            }
+            Ok(Frame::Odometry(_)) => odometry += 1,
+            Ok(Frame::Gnss(_)) => gnss += 1,
+            Ok(Frame::Status(_)) => status += 1,
+            Err(_) => {}
+        }
+        if blocks.is_some_and(|b| total_blocks >= b) || start.elapsed().as_secs_f64() > max_s {
+            break;
+        }
+    }
+    let _ = stop_tx.send(true);
+    for t in tasks {
+        let _ = t.await;
+    }
+    if let Some(mut w) = out {
+        w.flush().context("cannot write the log")?;
+    }
+    let sources: Vec<serde_json::Value> = ifaces
+        .iter()
+        .zip(&stats)
+        .map(|(n, s)| {
+            let (frames, error_frames, dropped, read_errors, opens) = s.snapshot();
+            serde_json::json!({"iface": n, "frames": frames, "error_frames": error_frames, "dropped": dropped,
+                               "read_errors": read_errors, "opens": opens})
+        })
+        .collect();
+    let report = serde_json::json!({
+        "sources": sources,
+        "decoded": decode.ok,
+        "decode_errors": {"unknown_id": decode.unknown_id, "not_fd": decode.not_fd, "wrong_length": decode.wrong_length,
+                          "channel_mismatch": decode.channel_mismatch, "out_of_range": decode.out_of_range},
+        "accel": chans.iter().enumerate().filter(|(_, c)| c.blocks > 0)
+            .map(|(i, c)| serde_json::json!({"channel": i, "blocks": c.blocks, "gaps": c.gaps, "lost_blocks": c.lost_blocks, "duplicates": c.duplicates}))
+            .collect::<Vec<_>>(),
+        "odometry": odometry, "gnss": gnss, "status": status,
+        "elapsed_s": start.elapsed().as_secs_f64(),
+    });
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    Ok(())
 }

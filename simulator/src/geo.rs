@@ -39,8 +39,8 @@ pub enum RouteError {
     },
 }
 
-/// Metres per degree of latitude and longitude at a latitude (ellipsoidal radii).
-fn metres_per_degree(lat_deg: f64) -> (f64, f64) {
+/// Metres per degree of latitude and longitude at a latitude (WGS-84 ellipsoidal radii).
+pub fn metres_per_degree(lat_deg: f64) -> (f64, f64) {
     let phi = lat_deg.to_radians();
     let s2 = phi.sin().powi(2);
     let n = A_M / (1.0 - E2 * s2).sqrt();

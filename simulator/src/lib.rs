@@ -22,6 +22,7 @@ pub mod geo;
 pub mod npy;
 pub mod profile;
 pub mod rail;
+pub mod render;
 pub mod scenario;
 pub mod sensor;
 pub mod sim;

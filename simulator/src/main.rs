@@ -13,6 +13,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
+mod play;
+
 #[derive(Parser)]
 #[command(
     name = "axlewatch-sim",
@@ -36,6 +38,39 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+    },
+    /// Simulate a scenario and write the whole run as a candump log (plus RUN.truth.json).
+    Render {
+        /// Scenario TOML file.
+        scenario: PathBuf,
+        /// Output log file.
+        #[arg(long)]
+        out: PathBuf,
+        /// Interface name for channels 0..=3 and all other frames; 4..=7 go on the next one.
+        #[arg(long, default_value = "can0")]
+        iface: String,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Send a candump log on a CAN interface, paced like canplayer.
+    Play {
+        /// The log.
+        log: PathBuf,
+        /// Interface to send on; `LOG=IFACE` maps one log interface (repeatable).
+        #[arg(long, required = true)]
+        iface: Vec<String>,
+        /// Speed-up (2.0 = twice as fast; 0 = as fast as possible).
+        #[arg(long, default_value_t = 1.0)]
+        rate: f64,
+    },
+    /// Simulate a scenario and send its frames in real time.
+    Live {
+        /// Scenario TOML file.
+        scenario: PathBuf,
+        /// Interface for channels 0..=3 (4..=7 on the next).
+        #[arg(long)]
+        iface: String,
     },
     /// Run the physics checks; exit 1 when one fails.
     Validate {
@@ -65,6 +100,14 @@ fn main() -> ExitCode {
             out,
             quiet,
         } => signals(&scenario, &out, quiet).map(|_| true),
+        Command::Render {
+            scenario,
+            out,
+            iface,
+            quiet,
+        } => render(&scenario, &out, &iface, quiet).map(|_| true),
+        Command::Play { log, iface, rate } => play::play(&log, &iface, rate).map(|_| true),
+        Command::Live { scenario, iface } => play::live(&scenario, &iface).map(|_| true),
         Command::Validate { json } => validate(json),
         Command::Bench { length_m, memory } => bench(length_m, memory).map(|_| true),
         Command::MemoryProbe { length_m } => memory_probe(length_m).map(|_| true),
@@ -173,6 +216,63 @@ fn signals(path: &Path, out: &Path, quiet: bool) -> Result<()> {
         }
     }
     Ok(())
+}
+
+fn render(path: &Path, out: &Path, iface: &str, quiet: bool) -> Result<()> {
+    use axlewatch_sim::render::{Renderer, SensorErrors};
+    use std::io::Write;
+    let scenario = Scenario::from_file(path)?;
+    let route = Route::from_track(&scenario.track)?;
+    let truth = Truth::of(&scenario, &route);
+    let mut r = Renderer::new(&scenario, route, SensorErrors::default(), iface);
+    let tmp = out.with_extension("log.partial");
+    let file =
+        std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
+    let mut w = std::io::BufWriter::new(file);
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(scenario.track.length_m.ceil() as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} m ({eta} left)")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    bar.set_message("rendering");
+    let mut n = 0u64;
+    let t0 = axlewatch_sim::render::RUN_EPOCH_S as f64;
+    let speed0 = scenario.speed_at(0.0);
+    while let Some(rec) = r.next_record() {
+        axlewatch::candump::write_record(&mut w, &rec)
+            .with_context(|| format!("cannot write {}", tmp.display()))?;
+        n += 1;
+        if n % 8192 == 0 {
+            bar.set_position(((rec.time_s() - t0) * speed0).min(scenario.track.length_m) as u64);
+        }
+    }
+    bar.finish_and_clear();
+    w.flush()
+        .and_then(|_| w.get_ref().sync_all())
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, out).with_context(|| format!("cannot write {}", out.display()))?;
+    let truth_path = truth_path_of(out);
+    write_json_atomic(&truth_path, &truth)?;
+    eprintln!(
+        "wrote {n} frames to {} and truth to {}",
+        out.display(),
+        truth_path.display()
+    );
+    Ok(())
+}
+
+/// `RUN.log` → `RUN.truth.json`.
+fn truth_path_of(log: &Path) -> PathBuf {
+    let stem = log
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    log.with_file_name(format!("{stem}.truth.json"))
 }
 
 fn write_json_atomic(path: &Path, value: &impl serde::Serialize) -> Result<()> {

@@ -157,3 +157,77 @@ fn validate_json_lists_every_check_and_exit_code_follows_them() {
     let all_pass = checks.iter().all(|c| c["pass"] == true);
     assert_eq!(st.status.code(), Some(if all_pass { 0 } else { 1 }));
 }
+
+#[test]
+fn play_rejects_a_garbage_log_naming_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("bad.log");
+    std::fs::write(
+        &log,
+        "(1767225600.000300) can0 200##5000000000000000000000000\nnot a frame\n",
+    )
+    .unwrap();
+    let st = sim()
+        .args([
+            "play",
+            log.to_str().unwrap(),
+            "--iface",
+            "vcan9",
+            "--rate",
+            "0",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert_eq!(st.status.code(), Some(2), "{err}");
+    // Either the missing interface is reported when the first frame is sent, or the bad line.
+    assert!(err.contains("vcan9") || err.contains("bad.log:2"), "{err}");
+    std::fs::write(&log, "garbage\n").unwrap();
+    let st = sim()
+        .args(["play", log.to_str().unwrap(), "--iface", "vcan9"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert_eq!(st.status.code(), Some(2));
+    assert!(
+        err.contains("bad.log:1") && err.contains("expected '(' timestamp"),
+        "{err}"
+    );
+}
+
+#[test]
+fn render_writes_a_candump_log_and_its_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("RUN.log");
+    let st = sim()
+        .args([
+            "render",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/vcan.toml"),
+            "--quiet",
+            "--iface",
+            "can3",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let text = std::fs::read_to_string(&out).unwrap();
+    let first = text.lines().next().unwrap();
+    assert!(
+        first.starts_with("(1767225600.") && first.contains(" can3 "),
+        "{first}"
+    );
+    assert!(
+        text.lines().any(|l| l.contains(" can4 10")),
+        "channels 4..7 on the next interface"
+    );
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("RUN.truth.json")).unwrap()).unwrap();
+    assert_eq!(truth["defects"][0]["kind"], "squat");
+    assert!(!dir.path().join("RUN.log.partial").exists());
+}

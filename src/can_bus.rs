@@ -1,0 +1,242 @@
+//! SocketCAN: conversion to and from kernel frames, and the daemon's CAN source — one tokio
+//! task per interface, kernel receive timestamps, a bounded channel to the pipeline, error
+//! frames and drops counted, and reopening with back-off when the interface goes away.
+
+use crate::protocol::RawFrame;
+use socketcan::id::FdFlags;
+use socketcan::{
+    CanAnyFrame, CanDataFrame, CanFdFrame, CanRemoteFrame, EmbeddedFrame, ExtendedId, Frame as _,
+    Id, SocketOptions, StandardId,
+};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, SystemTime};
+use tokio::sync::{mpsc, watch};
+
+/// Converts a frame for the kernel; `None` if it cannot exist on a bus (bad id or length).
+pub fn to_socketcan(f: &RawFrame) -> Option<CanAnyFrame> {
+    let id: Id = if f.extended {
+        ExtendedId::new(f.id)?.into()
+    } else {
+        StandardId::new(u16::try_from(f.id).ok()?)?.into()
+    };
+    if f.fd {
+        // The kernel would pad other lengths silently; such a frame is not ours to send.
+        if !crate::protocol::FD_PAYLOAD_LENGTHS.contains(&f.data.len()) {
+            return None;
+        }
+        let mut flags = FdFlags::empty();
+        if f.brs {
+            flags |= FdFlags::BRS;
+        }
+        if f.esi {
+            flags |= FdFlags::ESI;
+        }
+        CanFdFrame::with_flags(id, &f.data, flags).map(CanAnyFrame::Fd)
+    } else if f.rtr {
+        CanRemoteFrame::new_remote(id, 0).map(CanAnyFrame::Remote)
+    } else if f.data.len() <= 8 {
+        CanDataFrame::new(id, &f.data).map(CanAnyFrame::Normal)
+    } else {
+        None
+    }
+}
+
+/// Converts a received kernel frame; error frames give `Err` with the kernel's error id word.
+pub fn from_socketcan(f: &CanAnyFrame) -> Result<RawFrame, u32> {
+    let (id, extended, fd, brs, esi, rtr, data) = match f {
+        CanAnyFrame::Normal(d) => (
+            d.raw_id(),
+            d.is_extended(),
+            false,
+            false,
+            false,
+            false,
+            d.data().to_vec(),
+        ),
+        CanAnyFrame::Remote(r) => (
+            r.raw_id(),
+            r.is_extended(),
+            false,
+            false,
+            false,
+            true,
+            Vec::new(),
+        ),
+        CanAnyFrame::Fd(d) => (
+            d.raw_id(),
+            d.is_extended(),
+            true,
+            d.is_brs(),
+            d.is_esi(),
+            false,
+            d.data().to_vec(),
+        ),
+        CanAnyFrame::Error(e) => return Err(e.id_word()),
+    };
+    Ok(RawFrame {
+        id,
+        extended,
+        fd,
+        brs,
+        esi,
+        rtr,
+        data,
+    })
+}
+
+/// A frame as it arrived.
+#[derive(Debug, Clone)]
+pub struct Received {
+    /// Index of the interface in the source list.
+    pub iface: usize,
+    /// Kernel receive time (socket-layer timestamp), or the read time where unavailable.
+    pub rx_time: SystemTime,
+    /// The frame.
+    pub frame: RawFrame,
+}
+
+/// Counters of one CAN source, readable while it runs.
+#[derive(Debug, Default)]
+pub struct SourceStats {
+    /// Data frames passed on.
+    pub frames: AtomicU64,
+    /// Error frames from the controller.
+    pub error_frames: AtomicU64,
+    /// Frames dropped because the pipeline channel was full.
+    pub dropped: AtomicU64,
+    /// Read errors (interface down, buffer overrun, ...).
+    pub read_errors: AtomicU64,
+    /// Successful (re)opens of the socket.
+    pub opens: AtomicU64,
+}
+
+impl SourceStats {
+    /// A snapshot `(frames, error_frames, dropped, read_errors, opens)`.
+    pub fn snapshot(&self) -> (u64, u64, u64, u64, u64) {
+        let g = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        (
+            g(&self.frames),
+            g(&self.error_frames),
+            g(&self.dropped),
+            g(&self.read_errors),
+            g(&self.opens),
+        )
+    }
+}
+
+/// First and largest wait between reopen attempts.
+const BACKOFF: (Duration, Duration) = (Duration::from_millis(50), Duration::from_secs(2));
+
+/// Receives from `iface` until `shutdown` turns true, passing frames to `tx` (bounded; when
+/// it is full the frame is dropped and counted rather than stalling the socket).
+pub async fn run_source(
+    iface: String,
+    index: usize,
+    tx: mpsc::Sender<Received>,
+    stats: Arc<SourceStats>,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    let mut backoff = BACKOFF.0;
+    let span = tracing::info_span!("can_source", iface = %iface);
+    let _g = span.enter();
+    while !*shutdown.borrow() {
+        let sock = match socketcan::tokio::CanFdSocket::open(&iface) {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::warn!(error = %e, wait_ms = backoff.as_millis() as u64, "cannot open CAN interface; retrying");
+                tokio::select! {
+                    _ = tokio::time::sleep(backoff) => {}
+                    _ = shutdown.changed() => {}
+                }
+                backoff = (backoff * 2).min(BACKOFF.1);
+                continue;
+            }
+        };
+        if let Err(e) = sock.set_recv_timestamp(true) {
+            tracing::debug!(error = %e, "no kernel receive timestamps");
+        }
+        if let Err(e) = sock.set_error_filter_accept_all() {
+            tracing::debug!(error = %e, "cannot subscribe to error frames");
+        }
+        stats.opens.fetch_add(1, Ordering::Relaxed);
+        tracing::info!("CAN interface open");
+        loop {
+            let r = tokio::select! {
+                r = sock.read_frame_with_timestamp() => r,
+                _ = shutdown.changed() => {
+                    if *shutdown.borrow() { return; }
+                    continue;
+                }
+            };
+            match r {
+                Ok((f, ts)) => {
+                    backoff = BACKOFF.0;
+                    match from_socketcan(&f) {
+                        Ok(frame) => {
+                            let msg = Received {
+                                iface: index,
+                                rx_time: ts,
+                                frame,
+                            };
+                            match tx.try_send(msg) {
+                                Ok(()) => {
+                                    stats.frames.fetch_add(1, Ordering::Relaxed);
+                                }
+                                Err(mpsc::error::TrySendError::Full(_)) => {
+                                    stats.dropped.fetch_add(1, Ordering::Relaxed);
+                                }
+                                Err(mpsc::error::TrySendError::Closed(_)) => return,
+                            }
+                        }
+                        Err(word) => {
+                            stats.error_frames.fetch_add(1, Ordering::Relaxed);
+                            tracing::debug!(id_word = word, "CAN error frame");
+                        }
+                    }
+                }
+                Err(e) => {
+                    stats.read_errors.fetch_add(1, Ordering::Relaxed);
+                    tracing::warn!(error = %e, "CAN read failed; reopening");
+                    break;
+                }
+            }
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(backoff) => {}
+            _ = shutdown.changed() => {}
+        }
+        backoff = (backoff * 2).min(BACKOFF.1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_survive_the_trip_through_socketcan_types() {
+        for f in [
+            RawFrame::fd(0x100, (0..64).collect()),
+            RawFrame {
+                esi: true,
+                brs: false,
+                ..RawFrame::fd(0x200, vec![1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12])
+            },
+            RawFrame {
+                id: 0x1234_5678,
+                extended: true,
+                fd: false,
+                brs: false,
+                esi: false,
+                rtr: false,
+                data: vec![0xAB; 8],
+            },
+        ] {
+            let k = to_socketcan(&f).expect("valid frame");
+            assert_eq!(from_socketcan(&k).unwrap(), f);
+        }
+        assert!(to_socketcan(&RawFrame::fd(0x800, vec![])).is_none());
+        assert!(to_socketcan(&RawFrame::fd(0x100, vec![0; 13])).is_none());
+    }
+}

@@ -1,0 +1,355 @@
+//! Recorded runs: candump log files as `candump -l` writes them and `canplayer` reads them.
+//!
+//! One frame per line: `(SSSSSSSSSS.UUUUUU) IFACE FRAME`, where FRAME is
+//! `<id>#<hex>` for classic CAN (3 hex digits for an 11-bit id, 8 for 29-bit), `<id>#R` for a
+//! remote frame, and `<id>##<flags><hex>` for CAN FD (flags: one hex nibble, BRS = 1,
+//! ESI = 2). Reading never panics; a bad line is a [`LogError`] naming its line number.
+
+use crate::protocol::{RawFrame, FD_PAYLOAD_LENGTHS as FD_LENGTHS};
+use std::fmt::Write as _;
+use std::io::{BufRead, Write};
+
+/// A timestamped frame on an interface.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LogRecord {
+    /// Seconds part of the timestamp.
+    pub sec: u64,
+    /// Microseconds part (0..1_000_000).
+    pub usec: u32,
+    /// Interface name, e.g. `can0`.
+    pub iface: String,
+    /// The frame.
+    pub frame: RawFrame,
+}
+
+impl LogRecord {
+    /// Timestamp in seconds.
+    pub fn time_s(&self) -> f64 {
+        self.sec as f64 + self.usec as f64 * 1e-6
+    }
+}
+
+/// Why a log line could not be read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LogError {
+    /// Reading failed.
+    #[error("{origin}: {source}")]
+    Io {
+        /// File or stream name.
+        origin: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A line is not a candump log record.
+    #[error("{origin}:{line}: {reason}: {text:?}")]
+    Syntax {
+        /// File or stream name.
+        origin: String,
+        /// 1-based line number.
+        line: u64,
+        /// What is wrong.
+        reason: &'static str,
+        /// The line (cut to 120 characters).
+        text: String,
+    },
+}
+
+/// Maximum line length accepted (a 64-byte FD frame with a long interface name is ~170).
+const MAX_LINE: usize = 512;
+
+/// Parses one log line (without its newline).
+pub fn parse_line(line: &str) -> Result<LogRecord, &'static str> {
+    let line = line.trim_end_matches('\r');
+    if line.len() > MAX_LINE {
+        return Err("line too long");
+    }
+    let rest = line.strip_prefix('(').ok_or("expected '(' timestamp")?;
+    let (ts, rest) = rest.split_once(')').ok_or("expected ')' after timestamp")?;
+    let (sec, usec) = ts.split_once('.').ok_or("timestamp must be SEC.USEC")?;
+    if sec.is_empty()
+        || usec.len() != 6
+        || !sec.bytes().all(|b| b.is_ascii_digit())
+        || !usec.bytes().all(|b| b.is_ascii_digit())
+    {
+        return Err("timestamp must be SEC.USEC with 6 digits of microseconds");
+    }
+    let sec: u64 = sec.parse().map_err(|_| "timestamp seconds out of range")?;
+    let usec: u32 = usec.parse().map_err(|_| "bad microseconds")?;
+    let rest = rest
+        .strip_prefix(' ')
+        .ok_or("expected ' ' after timestamp")?;
+    let (iface, frame) = rest.split_once(' ').ok_or("expected 'IFACE FRAME'")?;
+    if iface.is_empty() || iface.len() > 15 || !iface.bytes().all(|b| b.is_ascii_graphic()) {
+        return Err("bad interface name");
+    }
+    let frame = frame.split_whitespace().next().ok_or("missing frame")?;
+    Ok(LogRecord {
+        sec,
+        usec,
+        iface: iface.to_string(),
+        frame: parse_frame(frame)?,
+    })
+}
+
+fn parse_hex_bytes(s: &str) -> Result<Vec<u8>, &'static str> {
+    if s.len() % 2 != 0 {
+        return Err("odd number of hex digits in data");
+    }
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).map_err(|_| "bad hex digit in data"))
+        .collect()
+}
+
+/// Parses the `id#data` / `id##Fdata` part.
+pub fn parse_frame(s: &str) -> Result<RawFrame, &'static str> {
+    let (id_s, body) = s.split_once('#').ok_or("frame must be ID#DATA")?;
+    let extended = match id_s.len() {
+        3 => false,
+        8 => true,
+        _ => return Err("id must have 3 (standard) or 8 (extended) hex digits"),
+    };
+    let id = u32::from_str_radix(id_s, 16).map_err(|_| "bad hex digit in id")?;
+    if (!extended && id > 0x7FF) || id > 0x1FFF_FFFF {
+        return Err("id out of range");
+    }
+    let mut f = RawFrame {
+        id,
+        extended,
+        fd: false,
+        brs: false,
+        esi: false,
+        rtr: false,
+        data: Vec::new(),
+    };
+    if let Some(fd) = body.strip_prefix('#') {
+        let mut chars = fd.chars();
+        let flags = chars
+            .next()
+            .and_then(|c| c.to_digit(16))
+            .ok_or("CAN FD frame needs a flags nibble")?;
+        if flags > 7 {
+            return Err("unknown CAN FD flag");
+        }
+        f.fd = true;
+        f.brs = flags & 1 != 0;
+        f.esi = flags & 2 != 0;
+        f.data = parse_hex_bytes(chars.as_str())?;
+        if !FD_LENGTHS.contains(&f.data.len()) {
+            return Err("not a valid CAN FD payload length");
+        }
+    } else if body.starts_with('R') {
+        f.rtr = true;
+    } else {
+        f.data = parse_hex_bytes(body)?;
+        if f.data.len() > 8 {
+            return Err("classic CAN payload longer than 8 bytes");
+        }
+    }
+    Ok(f)
+}
+
+/// The FD-format flag in candump's flags nibble.
+const FDF: u8 = 4;
+
+/// Formats a record exactly as `candump -l` does.
+pub fn format_line(r: &LogRecord) -> String {
+    let mut s = String::with_capacity(40 + 2 * r.frame.data.len());
+    let _ = write!(s, "({:010}.{:06}) {} ", r.sec, r.usec, r.iface);
+    let f = &r.frame;
+    if f.extended {
+        let _ = write!(s, "{:08X}", f.id);
+    } else {
+        let _ = write!(s, "{:03X}", f.id);
+    }
+    if f.fd {
+        let flags = (f.brs as u8) | ((f.esi as u8) << 1) | FDF;
+        let _ = write!(s, "##{flags:X}");
+    } else {
+        s.push('#');
+        if f.rtr {
+            s.push('R');
+        }
+    }
+    for b in &f.data {
+        let _ = write!(s, "{b:02X}");
+    }
+    s
+}
+
+/// Reads every record of a log, stopping at the first bad line.
+pub struct LogReader<R> {
+    input: R,
+    origin: String,
+    line: u64,
+    buf: String,
+}
+
+impl<R: BufRead> LogReader<R> {
+    /// A reader of `input`, called `origin` in errors.
+    pub fn new(input: R, origin: impl Into<String>) -> Self {
+        LogReader {
+            input,
+            origin: origin.into(),
+            line: 0,
+            buf: String::new(),
+        }
+    }
+}
+
+impl<R: BufRead> Iterator for LogReader<R> {
+    type Item = Result<LogRecord, LogError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            self.buf.clear();
+            self.line += 1;
+            // Bound the read so a binary file without newlines cannot exhaust memory.
+            let mut limited = std::io::Read::take(&mut self.input, MAX_LINE as u64 + 2);
+            let mut bytes = Vec::new();
+            match limited.read_until(b'\n', &mut bytes) {
+                Ok(0) => return None,
+                Ok(_) => {}
+                Err(source) => {
+                    return Some(Err(LogError::Io {
+                        origin: self.origin.clone(),
+                        source,
+                    }))
+                }
+            }
+            let syntax = |reason, text: &[u8]| LogError::Syntax {
+                origin: self.origin.clone(),
+                line: self.line,
+                reason,
+                text: String::from_utf8_lossy(&text[..text.len().min(120)]).into_owned(),
+            };
+            if bytes.last() != Some(&b'\n') && bytes.len() > MAX_LINE {
+                return Some(Err(syntax("line too long", &bytes)));
+            }
+            let Ok(text) = std::str::from_utf8(&bytes) else {
+                return Some(Err(syntax("not text", &bytes)));
+            };
+            let text = text.trim_end_matches('\n');
+            if text.trim().is_empty() {
+                continue;
+            }
+            return Some(parse_line(text).map_err(|reason| syntax(reason, text.as_bytes())));
+        }
+    }
+}
+
+/// Writes records in candump format.
+pub fn write_record(out: &mut impl Write, r: &LogRecord) -> std::io::Result<()> {
+    out.write_all(format_line(r).as_bytes())?;
+    out.write_all(b"\n")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn parses_and_formats_candump_lines_byte_for_byte() {
+        for line in [
+            "(1700000000.123456) can0 123#DEADBEEF",
+            "(0000000001.000001) vcan0 12345678#00",
+            "(1700000000.000000) can1 7FF#R",
+            "(1700000000.000000) can0 100##5000102030405060708090A0B0C0D0E0F",
+            "(1700000000.000000) can0 100##7",
+            "(1700000000.999999) can0 000#",
+        ] {
+            let r = parse_line(line).unwrap_or_else(|e| panic!("{line}: {e}"));
+            assert_eq!(format_line(&r), line);
+        }
+        let r = parse_line("(1700000000.123456) can0 100##1AABB").unwrap();
+        assert!(r.frame.fd && r.frame.brs && !r.frame.esi);
+        assert_eq!(r.frame.data, vec![0xAA, 0xBB]);
+        // Older kernels' logs (no FDF) read the same and are written the modern way.
+        assert_eq!(format_line(&r), "(1700000000.123456) can0 100##5AABB");
+        assert_eq!(
+            parse_line("(1.000000) can0 100##8").unwrap_err(),
+            "unknown CAN FD flag"
+        );
+        assert!((r.time_s() - 1_700_000_000.123456).abs() < 1e-6);
+    }
+
+    #[test]
+    fn malformed_lines_are_errors_with_line_numbers() {
+        let bad = [
+            ("", None),
+            ("garbage", Some("expected '(' timestamp")),
+            (
+                "(17.12) can0 123#00",
+                Some("timestamp must be SEC.USEC with 6 digits of microseconds"),
+            ),
+            (
+                "(1.000000) can0 1234#00",
+                Some("id must have 3 (standard) or 8 (extended) hex digits"),
+            ),
+            (
+                "(1.000000) can0 123#0",
+                Some("odd number of hex digits in data"),
+            ),
+            (
+                "(1.000000) can0 123#001122334455667788",
+                Some("classic CAN payload longer than 8 bytes"),
+            ),
+            (
+                "(1.000000) can0 123##1001122334455667788",
+                Some("not a valid CAN FD payload length"),
+            ),
+            (
+                "(1.000000) can0 123##",
+                Some("CAN FD frame needs a flags nibble"),
+            ),
+            ("(1.000000) can0 800#00", Some("id out of range")),
+            ("(1.000000) can0 12G#00", Some("bad hex digit in id")),
+            ("(1.000000) can0", Some("expected 'IFACE FRAME'")),
+        ];
+        for (line, want) in bad {
+            match want {
+                None => assert!(parse_line(line).is_err()),
+                Some(w) => assert_eq!(parse_line(line).unwrap_err(), w, "{line}"),
+            }
+        }
+        let text = b"(1.000000) can0 123#00\n\n(2.000000) can0 12x#00\n";
+        let recs: Vec<_> = LogReader::new(&text[..], "run.log").collect();
+        assert!(recs[0].is_ok());
+        let e = recs[1].as_ref().unwrap_err().to_string();
+        assert!(e.starts_with("run.log:3: bad hex digit in id"), "{e}");
+    }
+
+    #[test]
+    fn binary_and_huge_input_is_rejected_without_panic() {
+        let bin: Vec<u8> = (0..5000u32).map(|i| (i * 7 % 256) as u8).collect();
+        let r: Vec<_> = LogReader::new(&bin[..], "bin").take(20).collect();
+        assert!(r.iter().all(|x| x.is_err()));
+        let huge = vec![b'('; 1 << 20];
+        let r: Vec<_> = LogReader::new(&huge[..], "huge").take(3).collect();
+        assert!(r[0]
+            .as_ref()
+            .unwrap_err()
+            .to_string()
+            .contains("line too long"));
+    }
+
+    proptest! {
+        #[test]
+        fn records_round_trip(sec in 0u64..10_000_000_000, usec in 0u32..1_000_000, ext: bool, fd: bool, brs: bool, esi: bool,
+                              id in 0u32..0x1FFF_FFFF, len_i in 0usize..16, seed: u8) {
+            let id = if ext { id } else { id & 0x7FF };
+            let len = if fd { FD_LENGTHS[len_i] } else { len_i.min(8) };
+            let data: Vec<u8> = (0..len).map(|i| (i as u8).wrapping_mul(31).wrapping_add(seed)).collect();
+            let frame = RawFrame { id, extended: ext, fd, brs: fd && brs, esi: fd && esi, rtr: false, data };
+            let r = LogRecord { sec, usec, iface: "can0".into(), frame };
+            prop_assert_eq!(parse_line(&format_line(&r)).unwrap(), r);
+        }
+
+        #[test]
+        fn arbitrary_text_never_panics(s in "\\PC{0,200}") {
+            let _ = parse_line(&s);
+        }
+    }
+}
