@@ -9,7 +9,12 @@
 
 pub mod can_bus;
 pub mod candump;
+pub mod features;
+pub mod npy;
+pub mod position;
 pub mod protocol;
+pub mod window;
+pub mod wps;
 
 /// The ten track service states (TSS1..TSS10) the classifier distinguishes.
 pub const TRACK_SERVICE_STATES: [&str; 10] = [

@@ -1,7 +1,8 @@
 //! `axlewatch`: the track-defect detection service's command line.
 //!
 //! The detection pipeline itself (`run`, `replay`, `demo`) arrives with its issue; today the
-//! binary offers `listen`, which receives and checks the protocol's frames on CAN interfaces.
+//! binary offers `listen` (receive and account for the protocol's frames on CAN interfaces)
+//! and `features` (a recorded run's distance windows of wavelet power, as `.npy`).
 
 use anyhow::{bail, Context, Result};
 use axlewatch::can_bus::{run_source, Received, SourceStats};
@@ -14,6 +15,8 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::{Duration, Instant, UNIX_EPOCH};
 use tokio::sync::{mpsc, watch};
+
+mod features_cmd;
 
 #[derive(Parser)]
 #[command(
@@ -46,6 +49,17 @@ enum Command {
         #[arg(long)]
         log: Option<PathBuf>,
     },
+    /// Compute the windows of a recorded run: `windows.npy` [n, scales, columns] and `index.json`.
+    Features {
+        /// The recorded run (candump log); `RUN.truth.json` beside it adds labels and accuracy.
+        log: PathBuf,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
 }
 
 fn main() -> ExitCode {
@@ -69,6 +83,7 @@ fn main() -> ExitCode {
             max_s,
             log,
         } => rt.block_on(listen(ifaces, blocks, idle_s, max_s, log)),
+        Command::Features { log, out, quiet } => features_cmd::run(&log, &out, quiet),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -19,7 +19,6 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod geo;
-pub mod npy;
 pub mod profile;
 pub mod rail;
 pub mod render;

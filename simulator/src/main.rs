@@ -1,8 +1,8 @@
 //! `axlewatch-sim`: simulate runs, validate the physics, measure speed.
 
 use anyhow::{bail, Context, Result};
+use axlewatch::npy::{Dtype, Layout, NpyWriter};
 use axlewatch_sim::geo::Route;
-use axlewatch_sim::npy::{Dtype, NpyWriter};
 use axlewatch_sim::scenario::Scenario;
 use axlewatch_sim::sim::{SimOptions, Simulation, CHANNELS, CHANNEL_NAMES};
 use axlewatch_sim::truth::Truth;
@@ -139,14 +139,16 @@ fn signals(path: &Path, out: &Path, quiet: bool) -> Result<()> {
             .progress_chars("=> "),
     );
     bar.set_message("simulating");
-    let create = |name: &str, dtype, cols| {
+    let create = |name: &str, dtype, layout| {
         let p = out.join(name);
-        NpyWriter::create(&p, dtype, cols).with_context(|| format!("cannot write {}", p.display()))
+        NpyWriter::create(&p, dtype, layout)
+            .with_context(|| format!("cannot write {}", p.display()))
     };
-    let mut accel = create("accel.npy", Dtype::F32, CHANNELS)?;
-    let mut time = create("time_s.npy", Dtype::F64, 0)?;
-    let mut chain = create("chainage_m.npy", Dtype::F64, 0)?;
-    let mut speed = create("speed_mps.npy", Dtype::F32, 0)?;
+    let scalar = || Layout::Records(vec![]);
+    let mut accel = create("accel.npy", Dtype::F32, Layout::Columns(CHANNELS))?;
+    let mut time = create("time_s.npy", Dtype::F64, scalar())?;
+    let mut chain = create("chainage_m.npy", Dtype::F64, scalar())?;
+    let mut speed = create("speed_mps.npy", Dtype::F32, scalar())?;
     let truth = Truth::of(&scenario, &route);
     // Per defect: the largest |acceleration| of axle 1 on its rail within ±1 m of it.
     let mut peaks = vec![0f32; truth.defects.len()];
@@ -223,7 +225,7 @@ fn render(path: &Path, out: &Path, iface: &str, quiet: bool) -> Result<()> {
     use std::io::Write;
     let scenario = Scenario::from_file(path)?;
     let route = Route::from_track(&scenario.track)?;
-    let truth = Truth::of(&scenario, &route);
+    let mut truth = Truth::of(&scenario, &route);
     let mut r = Renderer::new(&scenario, route, SensorErrors::default(), iface);
     let tmp = out.with_extension("log.partial");
     let file =
@@ -256,6 +258,7 @@ fn render(path: &Path, out: &Path, iface: &str, quiet: bool) -> Result<()> {
         .and_then(|_| w.get_ref().sync_all())
         .with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, out).with_context(|| format!("cannot write {}", out.display()))?;
+    truth.trajectory = Some(r.trajectory().to_vec());
     let truth_path = truth_path_of(out);
     write_json_atomic(&truth_path, &truth)?;
     eprintln!(

@@ -104,6 +104,8 @@ pub struct Renderer {
     next_outage_m: f64,
     next_slip_m: f64,
     done: bool,
+    trajectory: Vec<[f64; 4]>,
+    next_traj_s: f64,
 }
 
 /// Transmission latency after the last sample of a block.
@@ -176,6 +178,8 @@ impl Renderer {
             next_outage_m,
             next_slip_m,
             done: false,
+            trajectory: Vec::new(),
+            next_traj_s: 0.0,
         }
     }
 
@@ -331,7 +335,18 @@ impl Renderer {
             }
             self.status_seq = self.status_seq.wrapping_add(1);
         }
+        if time_s >= self.next_traj_s {
+            self.next_traj_s += 0.1;
+            let p = self.route.position(chainage_m);
+            self.trajectory
+                .push([RUN_EPOCH_S as f64 + time_s, chainage_m, p.lat, p.lon]);
+        }
         self.t_s = time_s;
+    }
+
+    /// True motion of axle 1 so far, every 0.1 s: `[unix time s, chainage m, lat, lon]`.
+    pub fn trajectory(&self) -> &[[f64; 4]] {
+        &self.trajectory
     }
 
     fn pop_ready(&mut self, horizon_us: u64) -> Option<LogRecord> {

@@ -34,6 +34,10 @@ pub struct Truth {
     pub fastener_spacing_m: f64,
     /// Defects in chainage order.
     pub defects: Vec<TruthDefect>,
+    /// Rendered runs only: the true motion of axle 1 every 0.1 s as
+    /// `[unix time s, chainage m, lat, lon]`, in the log's clock.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trajectory: Option<Vec<[f64; 4]>>,
 }
 
 /// Track service state of a lone defect kind.
@@ -119,6 +123,7 @@ impl Truth {
             length_m: s.track.length_m,
             fastener_spacing_m: sp,
             defects,
+            trajectory: None,
         }
     }
 }

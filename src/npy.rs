@@ -26,49 +26,60 @@ impl Dtype {
 /// Fixed header size: room for any shape we write, a multiple of 64 as the format asks.
 const HEADER_LEN: usize = 128;
 
-/// An `.npy` file being written row by row; the header is finalised by [`NpyWriter::finish`].
-///
-/// `columns > 0` writes a 2-D array of shape `[columns, rows]` in Fortran order, so that
-/// interleaved rows (one value per column per time step) stream straight to disk and NumPy
-/// still loads `[channels, samples]`.
+/// How pushed records form the array.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Layout {
+    /// Each push appends one record of this shape: the array is `[records, ..shape]`
+    /// (C order). An empty shape gives a 1-D array of scalars.
+    Records(Vec<usize>),
+    /// Each push appends one value per column: the array is `[columns, records]` in Fortran
+    /// order, so interleaved time steps stream to disk and NumPy loads `[channels, samples]`.
+    Columns(usize),
+}
+
+/// An `.npy` file being written record by record; the header is finalised by
+/// [`NpyWriter::finish`].
 pub struct NpyWriter {
-    out: BufWriter<File>,
+    /// `None` once finished.
+    out: Option<BufWriter<File>>,
     tmp: PathBuf,
     path: PathBuf,
     dtype: Dtype,
-    columns: usize,
+    layout: Layout,
     rows: u64,
 }
 
 impl NpyWriter {
     /// Starts writing `path` (via a temporary file renamed on finish).
-    pub fn create(path: &Path, dtype: Dtype, columns: usize) -> std::io::Result<NpyWriter> {
+    pub fn create(path: &Path, dtype: Dtype, layout: Layout) -> std::io::Result<NpyWriter> {
         let tmp = path.with_extension("npy.partial");
         let mut out = BufWriter::new(File::create(&tmp)?);
         out.write_all(&[0u8; HEADER_LEN])?;
         Ok(NpyWriter {
-            out,
+            out: Some(out),
             tmp,
             path: path.to_path_buf(),
             dtype,
-            columns,
+            layout,
             rows: 0,
         })
     }
 
-    /// Appends f32 values (one row of `columns` values, or one value for 1-D).
+    /// Appends one record of f32 values.
     pub fn push_f32(&mut self, v: &[f32]) -> std::io::Result<()> {
+        let out = self.out.as_mut().expect("not finished");
         for x in v {
-            self.out.write_all(&x.to_le_bytes())?;
+            out.write_all(&x.to_le_bytes())?;
         }
         self.rows += 1;
         Ok(())
     }
 
-    /// Appends f64 values.
+    /// Appends one record of f64 values.
     pub fn push_f64(&mut self, v: &[f64]) -> std::io::Result<()> {
+        let out = self.out.as_mut().expect("not finished");
         for x in v {
-            self.out.write_all(&x.to_le_bytes())?;
+            out.write_all(&x.to_le_bytes())?;
         }
         self.rows += 1;
         Ok(())
@@ -76,15 +87,18 @@ impl NpyWriter {
 
     /// Writes the header and moves the file into place.
     pub fn finish(mut self) -> std::io::Result<()> {
-        let shape = if self.columns > 0 {
-            format!("({}, {})", self.columns, self.rows)
-        } else {
-            format!("({},)", self.rows)
+        let (shape, fortran) = match &self.layout {
+            Layout::Columns(c) => (format!("({}, {})", c, self.rows), true),
+            Layout::Records(r) if r.is_empty() => (format!("({},)", self.rows), false),
+            Layout::Records(r) => {
+                let dims: Vec<String> = r.iter().map(|d| d.to_string()).collect();
+                (format!("({}, {})", self.rows, dims.join(", ")), false)
+            }
         };
         let dict = format!(
             "{{'descr': '{}', 'fortran_order': {}, 'shape': {}, }}",
             self.dtype.descr(),
-            if self.columns > 0 { "True" } else { "False" },
+            if fortran { "True" } else { "False" },
             shape
         );
         let mut header = Vec::with_capacity(HEADER_LEN);
@@ -97,12 +111,22 @@ impl NpyWriter {
         }
         header.resize(HEADER_LEN - 1, b' ');
         header.push(b'\n');
-        self.out.flush()?;
-        let mut f = self.out.into_inner().map_err(|e| e.into_error())?;
+        let mut out = self.out.take().expect("finished once");
+        out.flush()?;
+        let mut f = out.into_inner().map_err(|e| e.into_error())?;
         f.seek(SeekFrom::Start(0))?;
         f.write_all(&header)?;
         f.sync_all()?;
         std::fs::rename(&self.tmp, &self.path)
+    }
+}
+
+impl Drop for NpyWriter {
+    /// An unfinished file (an error or panic on the way) leaves nothing behind.
+    fn drop(&mut self) {
+        if self.out.take().is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
     }
 }
 
@@ -114,7 +138,7 @@ mod tests {
     fn header_is_valid_npy() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("a.npy");
-        let mut w = NpyWriter::create(&p, Dtype::F32, 2).unwrap();
+        let mut w = NpyWriter::create(&p, Dtype::F32, Layout::Columns(2)).unwrap();
         w.push_f32(&[1.0, 2.0]).unwrap();
         w.push_f32(&[3.0, 4.0]).unwrap();
         w.finish().unwrap();
@@ -132,5 +156,15 @@ mod tests {
             2.0
         );
         assert!(!p.with_extension("npy.partial").exists());
+        let q = dir.path().join("b.npy");
+        let mut w = NpyWriter::create(&q, Dtype::F32, Layout::Records(vec![2, 3])).unwrap();
+        w.push_f32(&[0.0; 6]).unwrap();
+        w.finish().unwrap();
+        let b = std::fs::read(&q).unwrap();
+        let h = String::from_utf8_lossy(&b[10..128]);
+        assert!(
+            h.contains("'shape': (1, 2, 3)") && h.contains("'fortran_order': False"),
+            "{h}"
+        );
     }
 }

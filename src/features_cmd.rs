@@ -1,0 +1,200 @@
+//! `axlewatch features RUN.log --out DIR`.
+
+use anyhow::{Context, Result};
+use axlewatch::candump::LogReader;
+use axlewatch::features::{FeatureExtractor, LocatedWindow, VehicleGeometry};
+use axlewatch::npy::{Dtype, Layout, NpyWriter};
+use axlewatch::window::WindowRules;
+use axlewatch::wps::FeatureConfig;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Deserialize;
+use serde_json::json;
+use std::io::BufReader;
+use std::path::Path;
+
+#[derive(Deserialize)]
+struct TruthDefect {
+    tss: u8,
+    rail: String,
+    start_m: f64,
+    end_m: f64,
+}
+
+#[derive(Deserialize)]
+struct Truth {
+    defects: Vec<TruthDefect>,
+    #[serde(default)]
+    trajectory: Option<Vec<[f64; 4]>>,
+}
+
+/// Label of a window on `rail` (0 left, 1 right) over [a, b): the TSS of the defect whose
+/// centre lies inside, 1 where no defect touches it, `None` where one only overlaps its edge.
+fn label(truth: &Truth, rail: usize, a: f64, b: f64) -> Option<u8> {
+    let on_rail = |d: &&TruthDefect| d.rail == "both" || (d.rail == "left") == (rail == 0);
+    let touching: Vec<&TruthDefect> = truth
+        .defects
+        .iter()
+        .filter(on_rail)
+        .filter(|d| d.end_m > a && d.start_m < b)
+        .collect();
+    if touching.is_empty() {
+        return Some(1);
+    }
+    let inside: Vec<&&TruthDefect> = touching
+        .iter()
+        .filter(|d| {
+            let c = 0.5 * (d.start_m + d.end_m);
+            c >= a && c < b
+        })
+        .collect();
+    match inside.as_slice() {
+        [] => None,
+        [one] => Some(one.tss),
+        many => many.iter().map(|d| d.tss).max(),
+    }
+}
+
+fn p95(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[((v.len() as f64 * 0.95) as usize).min(v.len() - 1)])
+}
+
+pub fn run(log: &Path, out: &Path, quiet: bool) -> Result<()> {
+    let cfg = FeatureConfig::default();
+    cfg.validate()?;
+    let file =
+        std::fs::File::open(log).with_context(|| format!("cannot open {}", log.display()))?;
+    let size = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let stem = log
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let truth_path = log.with_file_name(format!("{stem}.truth.json"));
+    let truth: Option<Truth> = if truth_path.exists() {
+        let text = std::fs::read_to_string(&truth_path)
+            .with_context(|| format!("cannot read {}", truth_path.display()))?;
+        Some(
+            serde_json::from_str(&text)
+                .with_context(|| format!("{} is not a truth file", truth_path.display()))?,
+        )
+    } else {
+        None
+    };
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let npy_path = out.join("windows.npy");
+    let mut npy = NpyWriter::create(
+        &npy_path,
+        Dtype::F32,
+        Layout::Records(vec![cfg.scales, cfg.columns]),
+    )
+    .with_context(|| format!("cannot write {}", npy_path.display()))?;
+    let mut ex = FeatureExtractor::new(&cfg, WindowRules::default(), VehicleGeometry::default());
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(size)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("features [{bar:40}] {bytes}/{total_bytes} ({eta} left)")
+            .expect("static")
+            .progress_chars("=> "),
+    );
+    let mut index = Vec::new();
+    let (mut err_chain, mut err_pos) = (Vec::new(), Vec::new());
+    let mut traj = truth
+        .as_ref()
+        .and_then(|t| t.trajectory.clone())
+        .unwrap_or_default()
+        .into_iter()
+        .peekable();
+    let mut bytes = 0u64;
+    let write = |w: LocatedWindow,
+                 npy: &mut NpyWriter,
+                 index: &mut Vec<serde_json::Value>|
+     -> Result<()> {
+        npy.push_f32(&w.window.features)
+            .context("cannot write windows.npy")?;
+        let ch = w.window.channel as usize;
+        let tss = truth
+            .as_ref()
+            .map(|t| label(t, ch % 2, w.window.start_m, w.window.end_m));
+        index.push(json!({
+            "i": index.len(), "channel": ch, "axle": ch / 2 + 1, "rail": if ch % 2 == 0 { "left" } else { "right" },
+            "window": w.window.index, "start_m": w.window.start_m, "end_m": w.window.end_m,
+            "lat": w.lat, "lon": w.lon, "position_sigma_m": w.sigma_m, "speed_mps": w.window.speed_mps,
+            "time_s": [w.window.time_s.0, w.window.time_s.1], "samples": w.window.samples,
+            "flags": w.window.flags, "usable": w.window.flags.usable(), "tss": tss,
+        }));
+        Ok(())
+    };
+    for rec in LogReader::new(BufReader::new(file), log.display().to_string()) {
+        let rec = rec?;
+        bytes += 40 + 2 * rec.frame.data.len() as u64;
+        if bytes % 65536 < 200 {
+            bar.set_position(bytes.min(size));
+        }
+        let now = rec.time_s();
+        for w in ex.push(&rec) {
+            write(w, &mut npy, &mut index)?;
+        }
+        // Causal accuracy: where the fusion put axle 1 at each truth instant, 0.5 s later.
+        while let Some(&[t, x, lat, lon]) = traj.peek() {
+            if t + 0.5 > now {
+                break;
+            }
+            traj.next();
+            let p = ex.position_at(t);
+            err_chain.push((p.chainage_m - x).abs());
+            if p.valid {
+                let c = lat.to_radians().cos();
+                err_pos.push(((p.lat - lat) * 111_320.0).hypot((p.lon - lon) * 111_320.0 * c));
+            }
+        }
+    }
+    for w in ex.finish() {
+        write(w, &mut npy, &mut index)?;
+    }
+    bar.finish_and_clear();
+    npy.finish().context("cannot finish windows.npy")?;
+    let stats = ex.stats().clone();
+    let accuracy = json!({
+        "chainage_error_p95_m": p95(err_chain.clone()),
+        "latlon_error_p95_m": p95(err_pos.clone()),
+        "points": err_chain.len(),
+    });
+    let doc = json!({
+        "log": log.display().to_string(),
+        "feature_config": cfg, "feature_hash": cfg.hash(),
+        "layout": "windows.npy float32 [window, scale, column]; scale rows from f_min_hz to f_max_hz (log-spaced), columns along increasing chainage",
+        "stats": stats, "decode": ex.decode_stats().to_string(),
+        "position_accuracy": if truth.is_some() { accuracy.clone() } else { serde_json::Value::Null },
+        "windows": index,
+    });
+    let idx = out.join("index.json");
+    let tmp = out.join("index.json.partial");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&doc)? + "\n")
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, &idx).with_context(|| format!("cannot write {}", idx.display()))?;
+    eprintln!(
+        "{} windows ({} flagged) from {} blocks ({} lost, {} dropped, {} undecodable frames) → {}",
+        stats.windows,
+        stats.flagged_windows,
+        stats.blocks,
+        stats.lost_blocks,
+        stats.dropped_blocks,
+        stats.decode_errors,
+        out.display()
+    );
+    if truth.is_some() {
+        eprintln!(
+            "position vs truth: chainage error p95 {:.2} m, lat/lon error p95 {:.2} m over {} points",
+            p95(err_chain).unwrap_or(f64::NAN),
+            p95(err_pos).unwrap_or(f64::NAN),
+            accuracy["points"]
+        );
+    }
+    Ok(())
+}

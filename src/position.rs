@@ -1,0 +1,362 @@
+//! Position: sensor clocks onto the host clock, and odometry fused with GNSS into a chainage
+//! (distance along the run) and a latitude/longitude with an uncertainty.
+//!
+//! - Clocks: every sensor stamps its frames with its own free-running microsecond clock. The
+//!   host receive time is that stamp plus an offset, a drift (≤ ±100 ppm) and a positive
+//!   transmission latency; the smallest (receive − stamp) of each second is the latency-free
+//!   offset, and a line through the last 60 of them gives offset and drift.
+//! - Chainage: the tachometer's distance, held at the last good speed while it reports slip or
+//!   slide, and divided by its scale factor. The scale factor is estimated by least squares of
+//!   the GNSS path length (a polyline of fixes at least 50 m apart) against odometer distance,
+//!   anchored at the start of the run, once 200 m have been run.
+//! - Latitude/longitude: the GNSS fixes interpolated by chainage; through an outage they are
+//!   extrapolated along the last heading.
+
+use std::collections::VecDeque;
+
+/// Offset and drift of one sensor clock relative to the host clock.
+#[derive(Debug, Clone)]
+pub struct ClockSync {
+    modulus_us: u64,
+    last_raw: Option<u64>,
+    unwrapped_us: u64,
+    bucket: Option<(i64, f64, f64)>,
+    minima: VecDeque<(f64, f64)>,
+    fit: Option<(f64, f64, f64)>,
+}
+
+impl ClockSync {
+    /// A clock whose stamps wrap at `modulus_us`.
+    pub fn new(modulus_us: u64) -> ClockSync {
+        ClockSync {
+            modulus_us,
+            last_raw: None,
+            unwrapped_us: 0,
+            bucket: None,
+            minima: VecDeque::new(),
+            fit: None,
+        }
+    }
+
+    /// Unwraps a stamp to seconds of sensor time (monotonic while frames are < half a wrap apart).
+    pub fn unwrap_s(&mut self, raw_us: u32) -> f64 {
+        let raw = raw_us as u64 % self.modulus_us;
+        match self.last_raw {
+            None => self.unwrapped_us = raw,
+            Some(prev) => {
+                let step = (raw + self.modulus_us - prev) % self.modulus_us;
+                if step < self.modulus_us / 2 {
+                    self.unwrapped_us += step;
+                } else {
+                    self.unwrapped_us -= self.modulus_us - step;
+                }
+            }
+        }
+        self.last_raw = Some(raw);
+        self.unwrapped_us as f64 * 1e-6
+    }
+
+    /// Adds an observation: sensor time and host receive time of the same frame.
+    pub fn observe(&mut self, sensor_s: f64, host_s: f64) {
+        let d = host_s - sensor_s;
+        let sec = sensor_s.floor() as i64;
+        match &mut self.bucket {
+            Some((b, t, m)) if *b == sec => {
+                if d < *m {
+                    *m = d;
+                    *t = sensor_s;
+                }
+            }
+            _ => {
+                if let Some((_, t, m)) = self.bucket.take() {
+                    self.minima.push_back((t, m));
+                    if self.minima.len() > 60 {
+                        self.minima.pop_front();
+                    }
+                    self.refit();
+                }
+                self.bucket = Some((sec, sensor_s, d));
+            }
+        }
+        if self.minima.is_empty() {
+            // Until the first second is complete: the best offset so far, no drift.
+            let (_, _, m) = self.bucket.expect("just set");
+            self.fit = Some((sensor_s, m, 0.0));
+        }
+    }
+
+    fn refit(&mut self) {
+        let n = self.minima.len() as f64;
+        let mt = self.minima.iter().map(|p| p.0).sum::<f64>() / n;
+        let md = self.minima.iter().map(|p| p.1).sum::<f64>() / n;
+        let sxx: f64 = self.minima.iter().map(|p| (p.0 - mt).powi(2)).sum();
+        let sxy: f64 = self.minima.iter().map(|p| (p.0 - mt) * (p.1 - md)).sum();
+        let slope = if self.minima.len() >= 5 && sxx > 0.0 {
+            (sxy / sxx).clamp(-2e-4, 2e-4)
+        } else {
+            0.0
+        };
+        self.fit = Some((mt, md, slope));
+    }
+
+    /// Host time of a sensor time.
+    pub fn host_s(&self, sensor_s: f64) -> f64 {
+        match self.fit {
+            Some((t0, d0, slope)) => sensor_s + d0 + slope * (sensor_s - t0),
+            None => sensor_s,
+        }
+    }
+}
+
+/// A fused position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Position {
+    /// Distance along the run from its start.
+    pub chainage_m: f64,
+    /// Latitude (NaN when no fix has been seen yet).
+    pub lat: f64,
+    /// Longitude.
+    pub lon: f64,
+    /// 1σ uncertainty of the chainage.
+    pub sigma_m: f64,
+    /// Speed.
+    pub speed_mps: f64,
+    /// Whether the position rests on a GNSS fix seen so far.
+    pub valid: bool,
+}
+
+const EARTH_M_PER_DEG: f64 = 111_320.0;
+
+/// Odometry and GNSS fusion.
+#[derive(Debug, Clone)]
+pub struct PositionFusion {
+    /// (host time, raw odometer distance, corrected distance before scaling, speed)
+    odo: VecDeque<(f64, f64, f64, f64)>,
+    last_raw_m: Option<f64>,
+    corrected_m: f64,
+    good_speed: f64,
+    /// GNSS: (host time, lat, lon) of valid fixes, and the decimated polyline with its path length.
+    fixes: VecDeque<(f64, f64, f64)>,
+    poly: Vec<(f64, f64, f64, f64)>,
+    sum_dg: f64,
+    sum_dd: f64,
+    scale: f64,
+    /// (odometer-corrected distance, lat, lon) of recent fixes, to interpolate positions by distance.
+    track: VecDeque<(f64, f64, f64)>,
+}
+
+impl Default for PositionFusion {
+    fn default() -> Self {
+        PositionFusion {
+            odo: VecDeque::new(),
+            last_raw_m: None,
+            corrected_m: 0.0,
+            good_speed: 0.0,
+            fixes: VecDeque::new(),
+            poly: Vec::new(),
+            sum_dg: 0.0,
+            sum_dd: 0.0,
+            scale: 1.0,
+            track: VecDeque::new(),
+        }
+    }
+}
+
+fn dist_m(lat0: f64, lon0: f64, lat1: f64, lon1: f64) -> f64 {
+    let c = (0.5 * (lat0 + lat1)).to_radians().cos();
+    ((lat1 - lat0) * EARTH_M_PER_DEG).hypot((lon1 - lon0) * EARTH_M_PER_DEG * c)
+}
+
+impl PositionFusion {
+    /// An odometry reading at host time `t_s`: distance counter (wrapping at 2^32 mm), speed,
+    /// and whether the tachometer reports slip or slide.
+    pub fn odometry(&mut self, t_s: f64, distance_mm: u32, speed_mps: f64, slipping: bool) {
+        let raw = distance_mm as f64 * 1e-3;
+        let step = match self.last_raw_m {
+            None => 0.0,
+            Some(prev) => {
+                let mut d = raw - prev;
+                if d < -2_147_483.648 {
+                    d += 4_294_967.296; // counter wrapped
+                }
+                d
+            }
+        };
+        self.last_raw_m = Some(raw);
+        let dt = self.odo.back().map_or(0.0, |b| t_s - b.0);
+        if slipping {
+            // The wheel speed is wrong now: dead-reckon with the last good speed.
+            self.corrected_m += self.good_speed * self.scale * dt.max(0.0);
+        } else {
+            self.corrected_m += step;
+            self.good_speed = speed_mps / self.scale;
+        }
+        self.odo
+            .push_back((t_s, raw, self.corrected_m, speed_mps / self.scale));
+        while self.odo.len() > 2 && t_s - self.odo[1].0 > 5.0 {
+            self.odo.pop_front();
+        }
+    }
+
+    /// A GNSS fix at host time `t_s` (`valid` false during an outage).
+    pub fn gnss(&mut self, t_s: f64, lat: f64, lon: f64, valid: bool) {
+        if !valid || !lat.is_finite() || !lon.is_finite() {
+            return;
+        }
+        let d = self.distance_at(t_s).0;
+        self.fixes.push_back((t_s, lat, lon));
+        if self.fixes.len() > 600 {
+            self.fixes.pop_front();
+        }
+        // Path length along fixes at least 50 m apart (less noise than summing every fix).
+        let add = match self.poly.last() {
+            None => true,
+            Some(&(_, la, lo, _)) => dist_m(la, lo, lat, lon) >= 50.0,
+        };
+        if add {
+            let g = match self.poly.last() {
+                None => 0.0,
+                Some(&(_, la, lo, g)) => g + dist_m(la, lo, lat, lon),
+            };
+            let d0 = self.poly.first().map_or(d, |p| p.0);
+            self.poly.push((d, lat, lon, g));
+            let dd = d - d0;
+            if dd > 200.0 {
+                self.sum_dg += dd * g;
+                self.sum_dd += dd * dd;
+                self.scale = (self.sum_dg / self.sum_dd).recip().clamp(0.95, 1.05);
+                // Keep the polyline short: only its last point is needed for the next length.
+                if self.poly.len() > 2 {
+                    let last = *self.poly.last().expect("non-empty");
+                    self.poly.truncate(1);
+                    self.poly.push(last);
+                }
+            }
+        }
+        self.track.push_back((d, lat, lon));
+        if self.track.len() > 100 {
+            self.track.pop_front();
+        }
+    }
+
+    /// Corrected odometer distance and speed at a host time (interpolated; extrapolated past the
+    /// last reading by its speed).
+    fn distance_at(&self, t_s: f64) -> (f64, f64) {
+        let n = self.odo.len();
+        if n == 0 {
+            return (0.0, 0.0);
+        }
+        let k = self.odo.partition_point(|o| o.0 <= t_s);
+        if k == 0 {
+            return (self.odo[0].2, self.odo[0].3);
+        }
+        if k == n {
+            let (t, _, d, v) = self.odo[n - 1];
+            return (d + v * self.scale * (t_s - t).clamp(0.0, 1.0), v);
+        }
+        let (a, b) = (self.odo[k - 1], self.odo[k]);
+        let w = (t_s - a.0) / (b.0 - a.0).max(1e-9);
+        (a.2 + w * (b.2 - a.2), a.3 + w * (b.3 - a.3))
+    }
+
+    /// Position at a host time.
+    pub fn at(&self, t_s: f64) -> Position {
+        let (d, v) = self.distance_at(t_s);
+        let chainage_m = d / self.scale;
+        let (lat, lon, valid) = self.latlon_at(d);
+        // Uncertainty: residual scale error over the distance run, plus the slip dead-reckoning.
+        let scale_sigma = if self.sum_dd > 0.0 {
+            3.0 / self.sum_dd.sqrt()
+        } else {
+            0.01
+        };
+        Position {
+            chainage_m,
+            lat,
+            lon,
+            sigma_m: (chainage_m * scale_sigma).hypot(0.1),
+            speed_mps: v,
+            valid,
+        }
+    }
+
+    fn latlon_at(&self, d: f64) -> (f64, f64, bool) {
+        let n = self.track.len();
+        if n == 0 {
+            return (f64::NAN, f64::NAN, false);
+        }
+        if n == 1 {
+            let (_, la, lo) = self.track[0];
+            return (la, lo, true);
+        }
+        let k = self.track.partition_point(|p| p.0 <= d).clamp(1, n - 1);
+        // Interpolate (or extrapolate past the ends) along the segment of fixes ≥ 20 m apart.
+        let mut j = k - 1;
+        while j > 0 && self.track[k].0 - self.track[j].0 < 20.0 {
+            j -= 1;
+        }
+        let (a, b) = (self.track[j], self.track[k]);
+        let w = (d - a.0) / (b.0 - a.0).max(1e-6);
+        (a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2), true)
+    }
+
+    /// Current odometer scale estimate (odometer distance per true distance).
+    pub fn scale(&self) -> f64 {
+        self.scale
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clock_sync_finds_offset_and_drift_under_latency_jitter() {
+        let mut c = ClockSync::new(1 << 24);
+        let drift = 40e-6;
+        let mut worst = 0.0f64;
+        let mut lcg = 12345u64;
+        for i in 0..20_000 {
+            let sensor = i as f64 * 0.0028;
+            lcg = lcg
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let latency = 0.0002 + 0.001 * ((lcg >> 33) as f64 / (1u64 << 31) as f64);
+            let host = 1000.0 + sensor * (1.0 - drift) + latency;
+            let raw = ((sensor * 1e6).round() as u64 % (1 << 24)) as u32;
+            let s = c.unwrap_s(raw);
+            assert!((s - sensor).abs() < 1e-6);
+            c.observe(s, host);
+            if i > 5000 {
+                worst = worst.max((c.host_s(s) - (1000.0 + sensor * (1.0 - drift) + 0.0002)).abs());
+            }
+        }
+        assert!(worst < 1e-4, "worst host-time error {worst}");
+    }
+
+    #[test]
+    fn fusion_removes_odometer_scale_error_on_a_straight_run() {
+        let mut f = PositionFusion::default();
+        let scale = 1.008;
+        let v = 20.0;
+        let mut worst = 0.0f64;
+        for i in 0..25_000 {
+            let t = i as f64 * 0.01;
+            let x = v * t;
+            f.odometry(t, (x * scale * 1000.0).round() as u32, v * scale, false);
+            if i % 10 == 0 {
+                f.gnss(
+                    t,
+                    31.2,
+                    121.4 + x / (EARTH_M_PER_DEG * 31.2f64.to_radians().cos()),
+                    true,
+                );
+            }
+            if x > 1000.0 {
+                worst = worst.max((f.at(t).chainage_m - x).abs());
+            }
+        }
+        assert!((f.scale() - scale).abs() < 1e-4, "{}", f.scale());
+        assert!(worst < 0.5, "{worst}");
+    }
+}

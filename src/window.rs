@@ -1,0 +1,387 @@
+//! Distance windows: per channel, fixed lengths of track cut into distance columns, each
+//! column the mean wavelet power of the samples whose chainage falls in it.
+//!
+//! Columns lie on a grid from chainage 0 (`window_m / columns` wide); window k starts at
+//! column k·(hop/column). A window is emitted once a sample beyond its end has arrived, so its
+//! time span varies with speed. Windows below a minimum speed, with too many samples lost, or
+//! without a valid position are flagged — the daemon does not classify flagged windows.
+
+use crate::wps::FeatureConfig;
+use std::collections::VecDeque;
+
+/// Why a window is not fit to classify.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct WindowFlags {
+    /// Mean speed below the minimum.
+    pub low_speed: bool,
+    /// More than the allowed fraction of its samples were lost (sequence gaps).
+    pub degraded: bool,
+    /// Some of its samples had no valid position.
+    pub no_position: bool,
+    /// Some columns held no sample and copy a neighbour.
+    pub empty_columns: u16,
+}
+
+impl WindowFlags {
+    /// Whether the window may be classified.
+    pub fn usable(&self) -> bool {
+        !(self.low_speed || self.degraded || self.no_position)
+    }
+}
+
+/// One window of one channel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Window {
+    /// Channel.
+    pub channel: u8,
+    /// Window number k (start = k·hop).
+    pub index: u64,
+    /// Chainage of the start.
+    pub start_m: f64,
+    /// Chainage of the end.
+    pub end_m: f64,
+    /// Time of the first and last sample in it.
+    pub time_s: (f64, f64),
+    /// Mean speed over its samples.
+    pub speed_mps: f64,
+    /// Samples in it.
+    pub samples: u64,
+    /// Flags.
+    pub flags: WindowFlags,
+    /// Features `[scale][column]`, row-major (`scales × columns`).
+    pub features: Vec<f32>,
+}
+
+/// Rules for flagging, beyond the feature configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WindowRules {
+    /// Below this mean speed a window is flagged `low_speed`.
+    pub min_speed_mps: f64,
+    /// Above this fraction of lost samples a window is flagged `degraded`.
+    pub max_lost_fraction: f64,
+}
+
+impl Default for WindowRules {
+    fn default() -> Self {
+        WindowRules {
+            min_speed_mps: 3.0,
+            max_lost_fraction: 0.01,
+        }
+    }
+}
+
+#[derive(Clone)]
+struct Column {
+    sum: Vec<f64>,
+    count: u32,
+    lost: u32,
+    no_position: u32,
+    speed_sum: f64,
+    t_first: f64,
+    t_last: f64,
+}
+
+impl Column {
+    fn new(scales: usize) -> Column {
+        Column {
+            sum: vec![0.0; scales],
+            count: 0,
+            lost: 0,
+            no_position: 0,
+            speed_sum: 0.0,
+            t_first: f64::INFINITY,
+            t_last: f64::NEG_INFINITY,
+        }
+    }
+}
+
+/// A sample of wavelet power placed on the track.
+#[derive(Debug, Clone, Copy)]
+pub struct PlacedSample<'a> {
+    /// Chainage (fused position) of the sample.
+    pub chainage_m: f64,
+    /// Time of the sample.
+    pub time_s: f64,
+    /// Speed then.
+    pub speed_mps: f64,
+    /// Power per scale.
+    pub power: &'a [f32],
+    /// The sample was lost on the bus and stands in for it (zeros).
+    pub lost: bool,
+    /// No valid position was available.
+    pub no_position: bool,
+}
+
+/// Cuts one channel's stream into windows.
+pub struct Windower {
+    channel: u8,
+    cfg: FeatureConfig,
+    rules: WindowRules,
+    column_m: f64,
+    per_hop: i64,
+    /// Columns from `first_col` on.
+    columns: VecDeque<Column>,
+    first_col: i64,
+    next_window: i64,
+}
+
+impl Windower {
+    /// A windower for a validated configuration.
+    pub fn new(channel: u8, cfg: &FeatureConfig, rules: WindowRules) -> Windower {
+        let column_m = cfg.column_m();
+        Windower {
+            channel,
+            cfg: cfg.clone(),
+            rules,
+            column_m,
+            per_hop: (cfg.hop_m / column_m).round() as i64,
+            columns: VecDeque::new(),
+            first_col: 0,
+            next_window: 0,
+        }
+    }
+
+    /// Adds a sample; returns the windows it completed.
+    pub fn push(&mut self, s: PlacedSample<'_>, out: &mut Vec<Window>) {
+        let c = (s.chainage_m / self.column_m).floor() as i64;
+        if c < 0 {
+            return;
+        }
+        if self.columns.is_empty() {
+            // First sample: start at the first window that begins at or after it.
+            self.next_window = (c + self.per_hop - 1).div_euclid(self.per_hop);
+            self.first_col = self.next_window * self.per_hop;
+        }
+        // Emit every window whose end lies before this sample's column.
+        while c >= self.next_window * self.per_hop + self.cfg.columns as i64 {
+            self.emit(out);
+        }
+        if c < self.first_col {
+            return; // behind the oldest open window (reverse running or position jitter)
+        }
+        let idx = (c - self.first_col) as usize;
+        while self.columns.len() <= idx {
+            self.columns.push_back(Column::new(self.cfg.scales));
+        }
+        let col = &mut self.columns[idx];
+        if s.lost {
+            col.lost += 1;
+        } else {
+            for (a, p) in col.sum.iter_mut().zip(s.power) {
+                *a += *p as f64;
+            }
+            col.count += 1;
+        }
+        if s.no_position {
+            col.no_position += 1;
+        }
+        col.speed_sum += s.speed_mps;
+        col.t_first = col.t_first.min(s.time_s);
+        col.t_last = col.t_last.max(s.time_s);
+    }
+
+    fn emit(&mut self, out: &mut Vec<Window>) {
+        let start = self.next_window * self.per_hop;
+        let n = self.cfg.columns;
+        let scales = self.cfg.scales;
+        let off = (start - self.first_col).max(0) as usize;
+        while self.columns.len() < off + n {
+            self.columns.push_back(Column::new(scales));
+        }
+        let cols: Vec<&Column> = self.columns.iter().skip(off).take(n).collect();
+        let samples: u64 = cols.iter().map(|c| (c.count + c.lost) as u64).sum();
+        let lost: u64 = cols.iter().map(|c| c.lost as u64).sum();
+        let no_pos: u64 = cols.iter().map(|c| c.no_position as u64).sum();
+        let speed_sum: f64 = cols.iter().map(|c| c.speed_sum).sum();
+        let mut features = vec![0.0f32; scales * n];
+        let mut empty = 0u16;
+        // Mean power per column; empty columns copy the nearest filled one before them (or after).
+        let means: Vec<Option<Vec<f64>>> = cols
+            .iter()
+            .map(|c| (c.count > 0).then(|| c.sum.iter().map(|s| s / c.count as f64).collect()))
+            .collect();
+        let first_filled = means.iter().position(|m| m.is_some());
+        let mut last: Option<&Vec<f64>> = first_filled.and_then(|i| means[i].as_ref());
+        for (j, m) in means.iter().enumerate() {
+            let use_ = match m {
+                Some(v) => {
+                    last = Some(v);
+                    v
+                }
+                None => {
+                    empty += 1;
+                    match last {
+                        Some(v) => v,
+                        None => continue,
+                    }
+                }
+            };
+            for (k, p) in use_.iter().enumerate() {
+                features[k * n + j] = self.cfg.feature(*p);
+            }
+        }
+        if first_filled.is_none() {
+            let f0 = self.cfg.feature(0.0);
+            features.iter_mut().for_each(|v| *v = f0);
+        }
+        let speed = if samples > 0 {
+            speed_sum / samples as f64
+        } else {
+            0.0
+        };
+        let t0 = cols.iter().map(|c| c.t_first).fold(f64::INFINITY, f64::min);
+        let t1 = cols
+            .iter()
+            .map(|c| c.t_last)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let flags = WindowFlags {
+            low_speed: speed < self.rules.min_speed_mps,
+            degraded: samples == 0 || lost as f64 > self.rules.max_lost_fraction * samples as f64,
+            no_position: no_pos > 0,
+            empty_columns: empty,
+        };
+        out.push(Window {
+            channel: self.channel,
+            index: self.next_window as u64,
+            start_m: start as f64 * self.column_m,
+            end_m: (start + n as i64) as f64 * self.column_m,
+            time_s: (t0, t1),
+            speed_mps: speed,
+            samples,
+            flags,
+            features,
+        });
+        self.next_window += 1;
+        // Drop columns no later window needs.
+        let keep_from = self.next_window * self.per_hop;
+        while self.first_col < keep_from && !self.columns.is_empty() {
+            self.columns.pop_front();
+            self.first_col += 1;
+        }
+        if self.columns.is_empty() {
+            self.first_col = keep_from;
+        }
+    }
+
+    /// Emits the windows that are complete at the end of a run (none that is still open).
+    pub fn finish(&mut self, _out: &mut Vec<Window>) {
+        self.columns.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(samples: &[(f64, f64, bool)], power_at: impl Fn(f64) -> f32) -> Vec<Window> {
+        let cfg = FeatureConfig::default();
+        let mut w = Windower::new(0, &cfg, WindowRules::default());
+        let mut out = Vec::new();
+        let mut p = vec![0f32; cfg.scales];
+        for (i, &(x, v, lost)) in samples.iter().enumerate() {
+            p.iter_mut().for_each(|q| *q = power_at(x));
+            w.push(
+                PlacedSample {
+                    chainage_m: x,
+                    time_s: i as f64 / 10240.0,
+                    speed_mps: v,
+                    power: &p,
+                    lost,
+                    no_position: false,
+                },
+                &mut out,
+            );
+        }
+        out
+    }
+
+    fn constant_speed(from_m: f64, to_m: f64, v: f64) -> Vec<(f64, f64, bool)> {
+        let dx = v / 10240.0;
+        (0..((to_m - from_m) / dx) as usize)
+            .map(|i| (from_m + i as f64 * dx, v, false))
+            .collect()
+    }
+
+    #[test]
+    fn windows_are_fixed_in_distance_and_overlap_by_the_hop() {
+        let out = run(&constant_speed(0.0, 30.0, 20.0), |_| 1.0);
+        // Windows of 6.4 m every 3.2 m, complete before 30 m: starts 0, 3.2, ..., 22.4.
+        assert_eq!(out.len(), 8);
+        for (k, w) in out.iter().enumerate() {
+            assert!(
+                (w.start_m - 3.2 * k as f64).abs() < 1e-9
+                    && (w.end_m - w.start_m - 6.4).abs() < 1e-9
+            );
+            assert!(
+                w.flags.usable() && w.flags.empty_columns == 0,
+                "{:?}",
+                w.flags
+            );
+            // 6.4 m at 20 m/s = 0.32 s = 3277 samples.
+            assert!((w.samples as i64 - 3277).abs() <= 2, "{}", w.samples);
+        }
+        // At half the speed a window spans twice the time.
+        let slow = run(&constant_speed(0.0, 14.0, 10.0), |_| 1.0);
+        assert!((slow[0].time_s.1 - slow[0].time_s.0 - 0.64).abs() < 0.01);
+    }
+
+    #[test]
+    fn power_lands_in_the_column_of_its_chainage() {
+        // Power 100 only between 4.00 and 4.025 m: column 160 of window 0, 32 of window 1.
+        let out = run(&constant_speed(0.0, 20.0, 15.0), |x| {
+            if (4.0..4.025).contains(&x) {
+                100.0
+            } else {
+                0.0
+            }
+        });
+        let cfg = FeatureConfig::default();
+        let hot = cfg.feature(100.0);
+        let cold = cfg.feature(0.0);
+        let n = cfg.columns;
+        assert_eq!(out[0].features[160], hot);
+        assert_eq!(out[0].features[159], cold);
+        assert_eq!(out[0].features[5 * n + 160], hot, "every scale row");
+        assert_eq!(out[1].features[32], hot);
+        assert_eq!(out[2].features.iter().filter(|&&v| v == hot).count(), 0);
+    }
+
+    #[test]
+    fn slow_windows_and_lost_samples_are_flagged() {
+        let mut s = constant_speed(0.0, 7.0, 2.0);
+        let out = run(&s, |_| 1.0);
+        assert!(out[0].flags.low_speed && !out[0].flags.usable());
+        s = constant_speed(0.0, 14.0, 20.0);
+        // Lose 5% of the samples of the first window (a burst of lost frames).
+        for v in s.iter_mut().skip(1000).take(170) {
+            v.2 = true;
+        }
+        let out = run(&s, |_| 1.0);
+        assert!(out[0].flags.degraded, "{:?}", out[0].flags);
+        assert!(!out[2].flags.degraded);
+    }
+
+    #[test]
+    fn memory_stays_bounded_over_a_long_run() {
+        let cfg = FeatureConfig::default();
+        let mut w = Windower::new(0, &cfg, WindowRules::default());
+        let mut out = Vec::new();
+        let p = vec![1f32; cfg.scales];
+        for i in 0..2_000_000u64 {
+            let x = i as f64 * 20.0 / 10240.0;
+            w.push(
+                PlacedSample {
+                    chainage_m: x,
+                    time_s: 0.0,
+                    speed_mps: 20.0,
+                    power: &p,
+                    lost: false,
+                    no_position: false,
+                },
+                &mut out,
+            );
+            assert!(w.columns.len() <= cfg.columns + 2);
+            out.clear();
+        }
+    }
+}

@@ -1,0 +1,626 @@
+//! The wavelet power spectrum (WPS): Torrence & Compo (1998) continuous wavelet transform
+//! with the Morlet wavelet, computed as a stream.
+//!
+//! Batch form (the reference, [`batch_power`]): W_n(s) = Σ_k x̂_k ψ̂*(s·ω_k) e^{iω_k n δt},
+//! x̂ the DFT of the record divided by N, ψ̂(sω) = √(2πs/δt)·π^-¼·H(ω)·e^{−(sω−ω0)²/2};
+//! power |W|². Scale s and Fourier frequency f: s = 1/(f·λ), λ = 4π/(ω0 + √(2 + ω0²)).
+//!
+//! Streaming form ([`StreamingWps`]): overlap-save. Each block of B new samples is
+//! transformed together with the N − B before it (N = [`FFT_LEN`]); the wavelet's support
+//! (±5 s, beyond which its envelope is below 4e-6) keeps the middle B outputs free of
+//! wrap-around, so they equal the whole-signal transform. Per scale only the DFT bins where
+//! ψ̂ is non-negligible (|sω − ω0| ≤ 5) are inverse-transformed, in a short IFFT that yields
+//! the scale's output at a reduced rate (still ≥ 8 samples per cycle of its envelope); power at
+//! the other samples is interpolated linearly. Cost per sample and memory are constant.
+
+use rustfft::{num_complex::Complex, Fft, FftPlanner};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+use std::sync::Arc;
+
+/// Length of the streaming transform's FFT.
+pub const FFT_LEN: usize = 8192;
+/// Wavelet envelope support kept, in scales (e^{−12.5} ≈ 4e-6 beyond).
+const SUPPORT_SCALES: f64 = 5.0;
+/// Spectral support kept, in units of |sω − ω0|.
+const SPECTRAL_HALF_WIDTH: f64 = 5.0;
+/// Oversampling of each scale's reduced-rate output relative to its bin span.
+const OVERSAMPLE: usize = 8;
+
+/// Everything that determines the model's input features. Its [`FeatureConfig::hash`] goes
+/// into the model's metadata: a model trained on other features is refused.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FeatureConfig {
+    /// Morlet non-dimensional frequency ω0.
+    pub omega0: f64,
+    /// Lowest Fourier frequency (row 0).
+    pub f_min_hz: f64,
+    /// Highest Fourier frequency (last row).
+    pub f_max_hz: f64,
+    /// Number of scales (rows), log-spaced.
+    pub scales: usize,
+    /// Accelerometer sample rate.
+    pub sample_rate_hz: f64,
+    /// Window length along the track.
+    pub window_m: f64,
+    /// Distance between window starts.
+    pub hop_m: f64,
+    /// Distance columns per window.
+    pub columns: usize,
+    /// Power floor added before the logarithm, m²/s⁴.
+    pub log_floor_m2ps4: f64,
+    /// Feature = (log10(power + floor) − offset) / scale.
+    pub log_offset: f64,
+    /// See `log_offset`.
+    pub log_scale: f64,
+}
+
+impl Default for FeatureConfig {
+    fn default() -> Self {
+        FeatureConfig {
+            omega0: 6.0,
+            f_min_hz: 20.0,
+            f_max_hz: 2000.0,
+            scales: 128,
+            sample_rate_hz: 10240.0,
+            window_m: 6.4,
+            hop_m: 3.2,
+            columns: 256,
+            log_floor_m2ps4: 1e-3,
+            log_offset: 1.0,
+            log_scale: 2.0,
+        }
+    }
+}
+
+/// Why a feature configuration is unusable.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("feature configuration: {field} = {value}: {reason}")]
+pub struct ConfigError {
+    /// The field.
+    pub field: &'static str,
+    /// Its value.
+    pub value: String,
+    /// What is wrong.
+    pub reason: &'static str,
+}
+
+impl FeatureConfig {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |field, value: f64, reason| {
+            Err(ConfigError {
+                field,
+                value: value.to_string(),
+                reason,
+            })
+        };
+        if !(self.omega0 >= 5.0 && self.omega0 <= 20.0) {
+            return bad(
+                "omega0",
+                self.omega0,
+                "must be within 5..=20 (admissibility)",
+            );
+        }
+        if !(self.sample_rate_hz > 0.0 && self.sample_rate_hz.is_finite()) {
+            return bad("sample_rate_hz", self.sample_rate_hz, "must be > 0");
+        }
+        if !(self.f_min_hz > 0.0 && self.f_min_hz < self.f_max_hz) {
+            return bad("f_min_hz", self.f_min_hz, "must be > 0 and below f_max_hz");
+        }
+        if self.f_max_hz > 0.45 * self.sample_rate_hz {
+            return bad(
+                "f_max_hz",
+                self.f_max_hz,
+                "must be below 0.45 × sample_rate_hz",
+            );
+        }
+        let s_max = 1.0 / (self.f_min_hz * fourier_factor(self.omega0));
+        if 2.0 * (SUPPORT_SCALES * s_max * self.sample_rate_hz).ceil() >= FFT_LEN as f64 * 0.75 {
+            return bad(
+                "f_min_hz",
+                self.f_min_hz,
+                "too low for the streaming transform's block length",
+            );
+        }
+        if self.scales < 2 || self.scales > 1024 {
+            return bad("scales", self.scales as f64, "must be within 2..=1024");
+        }
+        if self.columns < 2 || self.columns > 4096 {
+            return bad("columns", self.columns as f64, "must be within 2..=4096");
+        }
+        if !(self.window_m > 0.0 && self.hop_m > 0.0 && self.hop_m <= self.window_m) {
+            return bad(
+                "hop_m",
+                self.hop_m,
+                "window_m and hop_m must be > 0 with hop_m <= window_m",
+            );
+        }
+        let per_hop = self.hop_m / self.column_m();
+        if (per_hop - per_hop.round()).abs() > 1e-9 {
+            return bad(
+                "hop_m",
+                self.hop_m,
+                "must be a whole number of columns (window_m / columns)",
+            );
+        }
+        if !(self.log_floor_m2ps4 > 0.0 && self.log_scale > 0.0) {
+            return bad(
+                "log_scale",
+                self.log_scale,
+                "log_floor_m2ps4 and log_scale must be > 0",
+            );
+        }
+        Ok(())
+    }
+
+    /// Width of one distance column.
+    pub fn column_m(&self) -> f64 {
+        self.window_m / self.columns as f64
+    }
+
+    /// Fourier frequency of each row.
+    pub fn frequencies_hz(&self) -> Vec<f64> {
+        let n = self.scales;
+        (0..n)
+            .map(|i| {
+                self.f_min_hz * (self.f_max_hz / self.f_min_hz).powf(i as f64 / (n - 1) as f64)
+            })
+            .collect()
+    }
+
+    /// The canonical text the hash is taken of (fixed field order and number format).
+    pub fn canonical(&self) -> String {
+        format!(
+            "axlewatch-features/1 morlet omega0={:e} f_min_hz={:e} f_max_hz={:e} scales={} sample_rate_hz={:e} \
+             window_m={:e} hop_m={:e} columns={} log_floor={:e} log_offset={:e} log_scale={:e} column=mean-power",
+            self.omega0,
+            self.f_min_hz,
+            self.f_max_hz,
+            self.scales,
+            self.sample_rate_hz,
+            self.window_m,
+            self.hop_m,
+            self.columns,
+            self.log_floor_m2ps4,
+            self.log_offset,
+            self.log_scale
+        )
+    }
+
+    /// Stable hash of the configuration: first 16 hex digits of SHA-256 of [`Self::canonical`].
+    pub fn hash(&self) -> String {
+        use sha2::{Digest, Sha256};
+        let d = Sha256::digest(self.canonical().as_bytes());
+        d.iter().take(8).map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// The feature value of a mean power.
+    pub fn feature(&self, mean_power_m2ps4: f64) -> f32 {
+        (((mean_power_m2ps4 + self.log_floor_m2ps4).log10() - self.log_offset) / self.log_scale)
+            as f32
+    }
+}
+
+/// λ: Fourier period per scale of the Morlet wavelet.
+pub fn fourier_factor(omega0: f64) -> f64 {
+    4.0 * PI / (omega0 + (2.0 + omega0 * omega0).sqrt())
+}
+
+fn psi_hat(s: f64, w: f64, omega0: f64, dt: f64) -> f64 {
+    if w <= 0.0 {
+        return 0.0;
+    }
+    (2.0 * PI * s / dt).sqrt() * PI.powf(-0.25) * (-0.5 * (s * w - omega0).powi(2)).exp()
+}
+
+/// Whole-record wavelet power `[scale][sample]` (the reference the stream must equal).
+pub fn batch_power(x: &[f64], cfg: &FeatureConfig) -> Vec<Vec<f64>> {
+    let n = x.len();
+    let nfft = n.next_power_of_two() * 2;
+    let dt = 1.0 / cfg.sample_rate_hz;
+    let mut planner = FftPlanner::<f64>::new();
+    let fwd = planner.plan_fft_forward(nfft);
+    let inv = planner.plan_fft_inverse(nfft);
+    let mut xf: Vec<Complex<f64>> = (0..nfft)
+        .map(|i| Complex::new(if i < n { x[i] } else { 0.0 }, 0.0))
+        .collect();
+    fwd.process(&mut xf);
+    let lambda = fourier_factor(cfg.omega0);
+    cfg.frequencies_hz()
+        .iter()
+        .map(|&f| {
+            let s = 1.0 / (f * lambda);
+            let mut buf: Vec<Complex<f64>> = (0..nfft)
+                .map(|k| {
+                    let w = if k <= nfft / 2 {
+                        2.0 * PI * k as f64 / (nfft as f64 * dt)
+                    } else {
+                        0.0
+                    };
+                    xf[k] * psi_hat(s, w, cfg.omega0, dt)
+                })
+                .collect();
+            inv.process(&mut buf);
+            let norm = 1.0 / (nfft as f64).powi(2);
+            buf[..n].iter().map(|c| c.norm_sqr() * norm).collect()
+        })
+        .collect()
+}
+
+struct Scale {
+    lo: usize,
+    weights: Vec<f64>,
+    m: usize,
+    step: usize,
+    ifft: Arc<dyn Fft<f64>>,
+    buf: Vec<Complex<f64>>,
+    /// Power at the reduced-rate points of the current block.
+    power: Vec<f64>,
+}
+
+/// Streaming wavelet power of one channel.
+pub struct StreamingWps {
+    scales: Vec<Scale>,
+    fwd: Arc<dyn Fft<f64>>,
+    half: usize,
+    block: usize,
+    history: Vec<f64>,
+    filled: usize,
+    spectrum: Vec<Complex<f64>>,
+    scratch: Vec<Complex<f64>>,
+    /// Global index of the next output sample to emit.
+    next_out: i64,
+    /// Global index of the next input sample.
+    next_in: u64,
+    row: Vec<f32>,
+}
+
+impl StreamingWps {
+    /// A transform for a validated configuration.
+    pub fn new(cfg: &FeatureConfig) -> StreamingWps {
+        let n = FFT_LEN;
+        let dt = 1.0 / cfg.sample_rate_hz;
+        let lambda = fourier_factor(cfg.omega0);
+        let freqs = cfg.frequencies_hz();
+        let s_max = 1.0 / (freqs[0] * lambda);
+        let half = (SUPPORT_SCALES * s_max / dt).ceil() as usize;
+        let block = n - 2 * half;
+        let mut planner = FftPlanner::<f64>::new();
+        let dw = 2.0 * PI / (n as f64 * dt);
+        let scales = freqs
+            .iter()
+            .map(|&f| {
+                let s = 1.0 / (f * lambda);
+                let lo = (((cfg.omega0 - SPECTRAL_HALF_WIDTH) / s / dw)
+                    .floor()
+                    .max(1.0)) as usize;
+                let hi = (((cfg.omega0 + SPECTRAL_HALF_WIDTH) / s / dw).ceil() as usize).min(n / 2);
+                let weights: Vec<f64> = (lo..=hi)
+                    .map(|k| psi_hat(s, k as f64 * dw, cfg.omega0, dt))
+                    .collect();
+                let span = hi - lo + 1;
+                let m = (OVERSAMPLE * span).next_power_of_two().min(n);
+                Scale {
+                    lo,
+                    weights,
+                    m,
+                    step: n / m,
+                    ifft: planner.plan_fft_inverse(m),
+                    buf: vec![Complex::new(0.0, 0.0); m],
+                    power: vec![0.0; m + 1],
+                }
+            })
+            .collect();
+        StreamingWps {
+            scales,
+            fwd: planner.plan_fft_forward(n),
+            half,
+            block,
+            history: vec![0.0; n],
+            filled: 0,
+            spectrum: vec![Complex::new(0.0, 0.0); n],
+            scratch: Vec::new(),
+            next_out: 0,
+            next_in: 0,
+            row: vec![0.0; cfg.scales],
+        }
+    }
+
+    /// Samples between an input sample and its output (the wavelet's half support).
+    pub fn delay_samples(&self) -> usize {
+        self.half
+    }
+
+    /// New samples per block (outputs arrive in bursts of this many).
+    pub fn block_samples(&self) -> usize {
+        self.block
+    }
+
+    /// Feeds samples; calls `out(sample_index, power_per_scale)` for every sample whose
+    /// power is complete, in order.
+    pub fn push(&mut self, x: &[f64], out: &mut impl FnMut(u64, &[f32])) {
+        for &v in x {
+            let n = FFT_LEN;
+            self.history[n - self.block + self.filled] = v;
+            self.filled += 1;
+            self.next_in += 1;
+            if self.filled == self.block {
+                self.process(out);
+                self.history.copy_within(self.block.., 0);
+                self.filled = 0;
+            }
+        }
+    }
+
+    /// Ends the stream: feeds zero padding until every pushed sample has had its output.
+    pub fn flush(&mut self, out: &mut impl FnMut(u64, &[f32])) {
+        let end = self.next_in;
+        let zeros = vec![0.0; self.block];
+        let mut sink = |i: u64, p: &[f32]| {
+            if i < end {
+                out(i, p)
+            }
+        };
+        while self.next_out < end as i64 {
+            let need = self.block - self.filled;
+            self.push(&zeros[..need], &mut sink);
+        }
+    }
+
+    fn process(&mut self, out: &mut impl FnMut(u64, &[f32])) {
+        let n = FFT_LEN;
+        for (c, &v) in self.spectrum.iter_mut().zip(&self.history) {
+            *c = Complex::new(v, 0.0);
+        }
+        self.fwd.process(&mut self.spectrum);
+        let norm = 1.0 / (n as f64).powi(2);
+        for sc in &mut self.scales {
+            sc.buf.iter_mut().for_each(|c| *c = Complex::new(0.0, 0.0));
+            for (j, w) in sc.weights.iter().enumerate() {
+                sc.buf[j % sc.m] += self.spectrum[sc.lo + j] * *w;
+            }
+            if self.scratch.len() < sc.ifft.get_inplace_scratch_len() {
+                self.scratch
+                    .resize(sc.ifft.get_inplace_scratch_len(), Complex::new(0.0, 0.0));
+            }
+            sc.ifft.process_with_scratch(&mut sc.buf, &mut self.scratch);
+            for (p, c) in sc.power.iter_mut().zip(&sc.buf) {
+                *p = c.norm_sqr() * norm;
+            }
+            sc.power[sc.m] = sc.power[0];
+        }
+        // history[0] holds global sample next_in − N; positions half..half+block are valid.
+        let g0 = self.next_in as i64 - n as i64;
+        for pos in self.half..self.half + self.block {
+            let g = g0 + pos as i64;
+            if g < 0 {
+                continue;
+            }
+            for (r, sc) in self.row.iter_mut().zip(&self.scales) {
+                let j = pos / sc.step;
+                let t = (pos % sc.step) as f64 / sc.step as f64;
+                *r = (sc.power[j] + t * (sc.power[j + 1] - sc.power[j])) as f32;
+            }
+            out(g as u64, &self.row);
+        }
+        self.next_out = g0 + (self.half + self.block) as i64;
+    }
+
+    /// Whether the output of `sample` at `scale` is computed directly (not interpolated).
+    #[cfg(test)]
+    fn exact_at(&self, scale: usize, sample: u64) -> bool {
+        let b = (sample as i64 + self.half as i64) / self.block as i64 + 1;
+        let pos = sample as i64 - (b * self.block as i64 - FFT_LEN as i64);
+        pos % self.scales[scale].step as i64 == 0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stream(x: &[f64], cfg: &FeatureConfig) -> Vec<Vec<f32>> {
+        let mut w = StreamingWps::new(cfg);
+        let mut rows = Vec::new();
+        let mut expect = 0u64;
+        let mut sink = |i: u64, p: &[f32]| {
+            assert_eq!(i, expect, "outputs in order without gaps");
+            expect += 1;
+            rows.push(p.to_vec());
+        };
+        // Odd-sized chunks: block boundaries must not matter.
+        for chunk in x.chunks(997) {
+            w.push(chunk, &mut sink);
+        }
+        w.flush(&mut sink);
+        assert_eq!(rows.len(), x.len());
+        rows
+    }
+
+    fn test_signal(n: usize, fs: f64) -> Vec<f64> {
+        // A chirp, two tones and a burst: energy across the whole band.
+        (0..n)
+            .map(|i| {
+                let t = i as f64 / fs;
+                (2.0 * PI * (30.0 * t + 150.0 * t * t)).sin()
+                    + 0.5 * (2.0 * PI * 777.0 * t).sin()
+                    + 0.3 * (2.0 * PI * 1900.0 * t).cos()
+                    + if (1.2..1.21).contains(&t) { 5.0 } else { 0.0 }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn streaming_equals_batch_within_1e_4_away_from_edges() {
+        let cfg = FeatureConfig::default();
+        let fs = cfg.sample_rate_hz;
+        let x = test_signal(40_000, fs);
+        let s = stream(&x, &cfg);
+        let b = batch_power(&x, &cfg);
+        let w = StreamingWps::new(&cfg);
+        let edge = w.delay_samples();
+        for (k, row) in b.iter().enumerate() {
+            let peak = row[edge..x.len() - edge]
+                .iter()
+                .cloned()
+                .fold(0.0, f64::max);
+            // Compare where the stream computes the transform exactly (its reduced-rate points).
+            let mut worst = 0.0f64;
+            for i in (edge..x.len() - edge).filter(|&i| w.exact_at(k, i as u64)) {
+                worst = worst.max((s[i][k] as f64 - row[i]).abs() / peak);
+            }
+            assert!(worst < 1e-4, "scale {k}: {worst:e}");
+        }
+    }
+
+    #[test]
+    fn interpolated_power_tracks_batch_closely_everywhere() {
+        let cfg = FeatureConfig::default();
+        let x = test_signal(30_000, cfg.sample_rate_hz);
+        let s = stream(&x, &cfg);
+        let b = batch_power(&x, &cfg);
+        let edge = StreamingWps::new(&cfg).delay_samples();
+        for (k, row) in b.iter().enumerate() {
+            let sum_b: f64 = row[edge..x.len() - edge].iter().sum();
+            let sum_d: f64 = (edge..x.len() - edge)
+                .map(|i| (s[i][k] as f64 - row[i]).abs())
+                .sum();
+            assert!(
+                sum_d / sum_b < 0.01,
+                "scale {k}: mean relative deviation {}",
+                sum_d / sum_b
+            );
+        }
+    }
+
+    #[test]
+    fn a_tone_peaks_at_its_scale_and_a_chirp_ridge_follows_it() {
+        let cfg = FeatureConfig::default();
+        let fs = cfg.sample_rate_hz;
+        let freqs = cfg.frequencies_hz();
+        let tone: Vec<f64> = (0..20_000)
+            .map(|i| (2.0 * PI * 440.0 * i as f64 / fs).sin())
+            .collect();
+        let s = stream(&tone, &cfg);
+        let best = |row: &[f32]| {
+            row.iter()
+                .enumerate()
+                .fold((0, f32::MIN), |a, (i, &v)| if v > a.1 { (i, v) } else { a })
+                .0
+        };
+        let k = best(&s[10_000]);
+        assert!(
+            (freqs[k] / 440.0 - 1.0).abs() < 0.04,
+            "tone at {} Hz",
+            freqs[k]
+        );
+        // Chirp f(t) = 50 + 400·t Hz over 3 s: ridge within one scale step of the true frequency.
+        let chirp: Vec<f64> = (0..30_720)
+            .map(|i| {
+                let t = i as f64 / fs;
+                (2.0 * PI * (50.0 * t + 200.0 * t * t)).sin()
+            })
+            .collect();
+        let s = stream(&chirp, &cfg);
+        let step = (cfg.f_max_hz / cfg.f_min_hz).powf(1.0 / (cfg.scales - 1) as f64);
+        for t in [0.5, 1.0, 1.5, 2.0, 2.5] {
+            let i = (t * fs) as usize;
+            let f_true = 50.0 + 400.0 * t;
+            let f_ridge = freqs[best(&s[i])];
+            assert!(
+                (f_ridge / f_true).ln().abs() < 2.0 * step.ln(),
+                "t={t}: ridge {f_ridge} vs {f_true}"
+            );
+        }
+    }
+
+    /// Against pycwt (an independent Torrence & Compo implementation): reference power
+    /// committed in tests/reference/pycwt_power.json with the script that made it.
+    #[test]
+    fn agrees_with_pycwt_within_1e_3_of_each_scales_peak() {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/reference/pycwt_power.json"
+        ))
+        .unwrap();
+        let r: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let fs = r["fs_hz"].as_f64().unwrap();
+        let n = r["n"].as_u64().unwrap() as usize;
+        let stride = r["stride"].as_u64().unwrap() as usize;
+        let cfg = FeatureConfig {
+            scales: 16,
+            ..FeatureConfig::default()
+        };
+        let freqs = cfg.frequencies_hz();
+        for (a, b) in freqs.iter().zip(r["freqs_hz"].as_array().unwrap()) {
+            assert!((a - b.as_f64().unwrap()).abs() < 1e-9 * a);
+        }
+        let x: Vec<f64> = (0..n)
+            .map(|i| {
+                let t = i as f64 / fs;
+                let mut v = (2.0 * PI * (40.0 * t + 120.0 * t * t)).sin()
+                    + 0.4 * (2.0 * PI * 900.0 * t).sin()
+                    + 0.2 * (2.0 * PI * 1700.0 * t).cos();
+                if (8000..8010).contains(&i) {
+                    v += 3.0;
+                }
+                v
+            })
+            .collect();
+        let s = stream(&x, &cfg);
+        let edge = StreamingWps::new(&cfg).delay_samples();
+        for (k, row) in r["power"].as_array().unwrap().iter().enumerate() {
+            let row: Vec<f64> = row
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect();
+            let idx: Vec<usize> = (0..row.len())
+                .map(|j| j * stride)
+                .filter(|&i| i >= edge && i < n - edge)
+                .collect();
+            let peak = idx.iter().map(|&i| row[i / stride]).fold(0.0, f64::max);
+            let worst = idx
+                .iter()
+                .map(|&i| (s[i][k] as f64 - row[i / stride]).abs() / peak)
+                .fold(0.0, f64::max);
+            assert!(worst < 1e-3, "scale {k} ({:.0} Hz): {worst:e}", freqs[k]);
+        }
+    }
+
+    #[test]
+    fn hash_is_stable_and_changes_with_any_field() {
+        let c = FeatureConfig::default();
+        c.validate().unwrap();
+        assert_eq!(c.hash(), FeatureConfig::default().hash());
+        assert_eq!(c.hash().len(), 16);
+        let mut d = c.clone();
+        d.scales = 64;
+        assert_ne!(c.hash(), d.hash());
+        let mut e = c.clone();
+        e.log_offset += 1e-9;
+        assert_ne!(c.hash(), e.hash());
+    }
+
+    #[test]
+    fn bad_configs_name_the_field() {
+        let c = FeatureConfig {
+            f_max_hz: 9000.0,
+            ..FeatureConfig::default()
+        };
+        assert_eq!(c.validate().unwrap_err().field, "f_max_hz");
+        let c = FeatureConfig {
+            hop_m: 1.01,
+            ..FeatureConfig::default()
+        };
+        assert_eq!(c.validate().unwrap_err().field, "hop_m");
+        let c = FeatureConfig {
+            f_min_hz: 2.0,
+            ..FeatureConfig::default()
+        };
+        assert_eq!(c.validate().unwrap_err().field, "f_min_hz");
+    }
+}

@@ -1,0 +1,162 @@
+//! End to end, recorded run → windows: `axlewatch-sim render` then `axlewatch features`.
+//! Every impact-type defect must show up in the window that holds it, at its chainage.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin(name: &str) -> PathBuf {
+    let p = std::env::current_exe()
+        .unwrap()
+        .parent()
+        .unwrap()
+        .parent()
+        .unwrap()
+        .join(name);
+    assert!(
+        p.exists(),
+        "{} not built: run `cargo test --workspace --release`",
+        p.display()
+    );
+    p
+}
+
+fn npy_f32(path: &std::path::Path) -> (Vec<usize>, Vec<f32>) {
+    let b = std::fs::read(path).unwrap();
+    let hlen = u16::from_le_bytes([b[8], b[9]]) as usize;
+    let h = String::from_utf8_lossy(&b[10..10 + hlen]).to_string();
+    let shape: Vec<usize> = h
+        .split("'shape': (")
+        .nth(1)
+        .unwrap()
+        .split(')')
+        .next()
+        .unwrap()
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
+    let data = b[10 + hlen..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    (shape, data)
+}
+
+#[test]
+fn defects_appear_in_their_windows_at_their_chainage() {
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("short.log");
+    let st = Command::new(bin("axlewatch-sim"))
+        .args([
+            "render",
+            "simulator/scenarios/short.toml",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&log)
+        .current_dir(&repo)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let out = dir.path().join("feat");
+    let r = Command::new(bin("axlewatch"))
+        .args([
+            "features",
+            log.to_str().unwrap(),
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let index: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("index.json")).unwrap()).unwrap();
+    let (shape, data) = npy_f32(&out.join("windows.npy"));
+    let windows = index["windows"].as_array().unwrap();
+    assert_eq!(shape, vec![windows.len(), 128, 256]);
+    assert_eq!(index["feature_hash"].as_str().unwrap().len(), 16);
+    // 300 m, windows of 6.4 m every 3.2 m, 8 channels (rear axles start 14.8 m later).
+    for ch in 0..8 {
+        let n = windows.iter().filter(|w| w["channel"] == ch).count();
+        assert!((85..=93).contains(&n), "channel {ch}: {n} windows");
+    }
+    assert!(windows.iter().all(|w| w["usable"] == true));
+    let cfg = &index["feature_config"];
+    let (fmin, fmax, scales, columns) = (
+        cfg["f_min_hz"].as_f64().unwrap(),
+        cfg["f_max_hz"].as_f64().unwrap(),
+        128,
+        256,
+    );
+    let col_m = cfg["window_m"].as_f64().unwrap() / columns as f64;
+    let rows: Vec<usize> = (0..scales)
+        .filter(|&k| {
+            let f = fmin * (fmax / fmin).powf(k as f64 / (scales - 1) as f64);
+            (300.0..1200.0).contains(&f)
+        })
+        .collect();
+    // Squat at 40 m (left), joint with gap at 120 m (right), squat at 270 m (right): axle 1.
+    for (at, ch, tss) in [(40.0, 0, 2), (120.0, 1, 4), (270.0, 1, 9)] {
+        let w = windows
+            .iter()
+            .find(|w| {
+                w["channel"] == ch
+                    && w["start_m"].as_f64().unwrap() <= at
+                    && w["end_m"].as_f64().unwrap() > at
+                    && w["tss"] == tss
+            })
+            .unwrap_or_else(|| panic!("no window with TSS{tss} over {at} m on channel {ch}"));
+        let i = w["i"].as_u64().unwrap() as usize;
+        let img = &data[i * scales * columns..(i + 1) * scales * columns];
+        let profile: Vec<f32> = (0..columns)
+            .map(|c| rows.iter().map(|&k| img[k * columns + c]).sum::<f32>() / rows.len() as f32)
+            .collect();
+        let (c, peak) = profile
+            .iter()
+            .enumerate()
+            .fold((0, f32::MIN), |a, (j, &v)| if v > a.1 { (j, v) } else { a });
+        let x = w["start_m"].as_f64().unwrap() + (c as f64 + 0.5) * col_m;
+        let mut sorted = profile.clone();
+        sorted.sort_by(f32::total_cmp);
+        let median = sorted[columns / 2];
+        assert!(
+            peak - median > 0.5,
+            "{at} m: peak {peak} vs median {median}"
+        );
+        // Within the fused position's error on a short run (the odometer scale is only
+        // estimated after 200 m): 1.5 m.
+        assert!((x - at).abs() < 1.5, "defect at {at} m shows at {x:.2} m");
+    }
+    // Healthy windows are labelled TSS1.
+    assert!(windows.iter().filter(|w| w["tss"] == 1).count() > 500);
+}
+
+#[test]
+fn garbage_log_is_an_error_naming_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("bad.log");
+    std::fs::write(
+        &log,
+        "(1767225600.000300) can0 200##5000000000000000000000000\n\u{0}\u{1}binary\n",
+    )
+    .unwrap();
+    let out = dir.path().join("o");
+    let r = Command::new(bin("axlewatch"))
+        .args([
+            "features",
+            log.to_str().unwrap(),
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert!(err.contains("bad.log:2"), "{err}");
+    let left: Vec<_> = std::fs::read_dir(&out)
+        .map(|d| d.flatten().map(|e| e.file_name()).collect())
+        .unwrap_or_default();
+    assert!(left.is_empty(), "nothing half-written: {left:?}");
+}
