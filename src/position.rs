@@ -234,7 +234,7 @@ impl PositionFusion {
             }
         }
         self.track.push_back((d, lat, lon));
-        if self.track.len() > 100 {
+        if self.track.len() > 600 {
             self.track.pop_front();
         }
     }
@@ -290,9 +290,12 @@ impl PositionFusion {
             return (la, lo, true);
         }
         let k = self.track.partition_point(|p| p.0 <= d).clamp(1, n - 1);
-        // Interpolate (or extrapolate past the ends) along the segment of fixes ≥ 20 m apart.
+        // Between fixes: the two around d. Past the last fix (an outage): along a heading taken
+        // over ≥ 200 m of fixes, as a heading from fixes a few metres apart is mostly noise.
+        let past_end = d > self.track[n - 1].0;
+        let baseline = if past_end { 200.0 } else { 0.0 };
         let mut j = k - 1;
-        while j > 0 && self.track[k].0 - self.track[j].0 < 20.0 {
+        while j > 0 && self.track[k].0 - self.track[j].0 < baseline {
             j -= 1;
         }
         let (a, b) = (self.track[j], self.track[k]);

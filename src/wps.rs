@@ -19,7 +19,7 @@ use std::f64::consts::PI;
 use std::sync::Arc;
 
 /// Length of the streaming transform's FFT.
-pub const FFT_LEN: usize = 8192;
+pub const FFT_LEN: usize = 16384;
 /// Wavelet envelope support kept, in scales (e^{−12.5} ≈ 4e-6 beyond).
 const SUPPORT_SCALES: f64 = 5.0;
 /// Spectral support kept, in units of |sω − ω0|.
@@ -251,30 +251,32 @@ pub fn batch_power(x: &[f64], cfg: &FeatureConfig) -> Vec<Vec<f64>> {
 
 struct Scale {
     lo: usize,
-    weights: Vec<f64>,
+    weights: Vec<f32>,
     m: usize,
     step: usize,
-    ifft: Arc<dyn Fft<f64>>,
-    buf: Vec<Complex<f64>>,
+    ifft: Arc<dyn Fft<f32>>,
+    buf: Vec<Complex<f32>>,
     /// Power at the reduced-rate points of the current block.
-    power: Vec<f64>,
+    power: Vec<f32>,
 }
 
 /// Streaming wavelet power of one channel.
 pub struct StreamingWps {
     scales: Vec<Scale>,
-    fwd: Arc<dyn Fft<f64>>,
+    fwd: Arc<dyn Fft<f32>>,
     half: usize,
     block: usize,
     history: Vec<f64>,
     filled: usize,
-    spectrum: Vec<Complex<f64>>,
-    scratch: Vec<Complex<f64>>,
+    spectrum: Vec<Complex<f32>>,
+    scratch: Vec<Complex<f32>>,
     /// Global index of the next output sample to emit.
     next_out: i64,
     /// Global index of the next input sample.
     next_in: u64,
-    row: Vec<f32>,
+    /// Power of the current block, `[sample][scale]`, and its scale-major twin.
+    rows: Vec<f32>,
+    cols: Vec<f32>,
 }
 
 impl StreamingWps {
@@ -287,7 +289,7 @@ impl StreamingWps {
         let s_max = 1.0 / (freqs[0] * lambda);
         let half = (SUPPORT_SCALES * s_max / dt).ceil() as usize;
         let block = n - 2 * half;
-        let mut planner = FftPlanner::<f64>::new();
+        let mut planner = FftPlanner::<f32>::new();
         let dw = 2.0 * PI / (n as f64 * dt);
         let scales = freqs
             .iter()
@@ -297,8 +299,8 @@ impl StreamingWps {
                     .floor()
                     .max(1.0)) as usize;
                 let hi = (((cfg.omega0 + SPECTRAL_HALF_WIDTH) / s / dw).ceil() as usize).min(n / 2);
-                let weights: Vec<f64> = (lo..=hi)
-                    .map(|k| psi_hat(s, k as f64 * dw, cfg.omega0, dt))
+                let weights: Vec<f32> = (lo..=hi)
+                    .map(|k| psi_hat(s, k as f64 * dw, cfg.omega0, dt) as f32)
                     .collect();
                 let span = hi - lo + 1;
                 let m = (OVERSAMPLE * span).next_power_of_two().min(n);
@@ -320,11 +322,12 @@ impl StreamingWps {
             block,
             history: vec![0.0; n],
             filled: 0,
-            spectrum: vec![Complex::new(0.0, 0.0); n],
+            spectrum: vec![Complex::new(0.0f32, 0.0); n],
             scratch: Vec::new(),
             next_out: 0,
             next_in: 0,
-            row: vec![0.0; cfg.scales],
+            rows: Vec::new(),
+            cols: Vec::new(),
         }
     }
 
@@ -372,10 +375,10 @@ impl StreamingWps {
     fn process(&mut self, out: &mut impl FnMut(u64, &[f32])) {
         let n = FFT_LEN;
         for (c, &v) in self.spectrum.iter_mut().zip(&self.history) {
-            *c = Complex::new(v, 0.0);
+            *c = Complex::new(v as f32, 0.0);
         }
         self.fwd.process(&mut self.spectrum);
-        let norm = 1.0 / (n as f64).powi(2);
+        let norm = 1.0 / (n as f32).powi(2);
         for sc in &mut self.scales {
             sc.buf.iter_mut().for_each(|c| *c = Complex::new(0.0, 0.0));
             for (j, w) in sc.weights.iter().enumerate() {
@@ -392,18 +395,47 @@ impl StreamingWps {
             sc.power[sc.m] = sc.power[0];
         }
         // history[0] holds global sample next_in − N; positions half..half+block are valid.
+        // Interpolate each scale over the block into a row-major [sample][scale] buffer
+        // (incremental, no division per value), then hand out the rows.
         let g0 = self.next_in as i64 - n as i64;
-        for pos in self.half..self.half + self.block {
-            let g = g0 + pos as i64;
-            if g < 0 {
+        let ns = self.scales.len();
+        let nb = self.block;
+        self.cols.resize(nb * ns, 0.0);
+        for (k, sc) in self.scales.iter().enumerate() {
+            let col = &mut self.cols[k * nb..(k + 1) * nb];
+            if sc.step == 1 {
+                col.copy_from_slice(&sc.power[self.half..self.half + nb]);
                 continue;
             }
-            for (r, sc) in self.row.iter_mut().zip(&self.scales) {
-                let j = pos / sc.step;
-                let t = (pos % sc.step) as f64 / sc.step as f64;
-                *r = (sc.power[j] + t * (sc.power[j + 1] - sc.power[j])) as f32;
+            let inv = 1.0 / sc.step as f32;
+            let (mut j, mut q) = (self.half / sc.step, self.half % sc.step);
+            for v in col.iter_mut() {
+                let (a, b) = (sc.power[j], sc.power[j + 1]);
+                *v = a + (b - a) * (q as f32 * inv);
+                q += 1;
+                if q == sc.step {
+                    q = 0;
+                    j += 1;
+                }
             }
-            out(g as u64, &self.row);
+        }
+        // Transpose [scale][sample] → [sample][scale] in cache-sized tiles.
+        self.rows.resize(nb * ns, 0.0);
+        const TILE: usize = 32;
+        for k0 in (0..ns).step_by(TILE) {
+            for p0 in (0..nb).step_by(TILE) {
+                for k in k0..(k0 + TILE).min(ns) {
+                    for p in p0..(p0 + TILE).min(nb) {
+                        self.rows[p * ns + k] = self.cols[k * nb + p];
+                    }
+                }
+            }
+        }
+        for (i, row) in self.rows.chunks_exact(ns).enumerate() {
+            let g = g0 + (self.half + i) as i64;
+            if g >= 0 {
+                out(g as u64, row);
+            }
         }
         self.next_out = g0 + (self.half + self.block) as i64;
     }

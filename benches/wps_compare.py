@@ -1,0 +1,91 @@
+#!/usr/bin/env python3
+"""WPS throughput, side by side on one core, same signal and scales (128 log-spaced Morlet
+scales, 20–2000 Hz, 10240 Hz input): axlewatch's streaming transform (cargo bench --bench wps)
+vs fCWT (PyPI `fcwt`, built from source against libfftw3-dev; one thread) vs pycwt.
+
+    pip install numpy pycwt fcwt   # fcwt needs: apt-get install libfftw3-dev
+    python3 benches/wps_compare.py [seconds]
+
+Run with nothing else on the machine.
+"""
+import os
+import re
+import subprocess
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+import numpy as np  # noqa: E402
+
+FS = 10240.0
+SECS = float(sys.argv[1]) if len(sys.argv) > 1 else 60.0
+FREQS = np.geomspace(20.0, 2000.0, 128)
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def signal(n):
+    t = np.arange(n) / FS
+    return np.sin(2 * np.pi * (40 * t + 20 * t * t)) + 0.3 * np.sin(2 * np.pi * 900 * t)
+
+
+def ours():
+    out = subprocess.run(
+        ["cargo", "bench", "-q", "--bench", "wps", "--", str(SECS)], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout
+    best = float(re.search(r"^samples_per_s ([0-9.]+)", out, re.M).group(1))
+    median = float(re.search(r"median_samples_per_s ([0-9.]+)", out).group(1))
+    return best, median
+
+
+def fcwt_rate():
+    try:
+        import fcwt
+    except ImportError as e:
+        return None, f"fcwt not installed ({e})"
+    n = int(SECS * FS)
+    x = signal(n).astype(np.float32)
+    morl = fcwt.Morlet(1.0)  # ω0 = 2π·1.0 ≈ 6.3, the closest to Morlet(6)
+    scales = fcwt.Scales(morl, fcwt.FCWT_LOGSCALES, int(FS), 20.0, 2000.0, 128)
+    obj = fcwt.FCWT(morl, 1, False, True)  # one thread, no FFTW planning search
+    out = np.zeros((128, n), dtype=np.complex64)
+    best = None
+    for _ in range(5):
+        t0 = time.perf_counter()
+        obj.cwt(x, scales, out)
+        el = time.perf_counter() - t0
+        best = el if best is None else min(best, el)
+    return n / best, f"fcwt {getattr(fcwt, '__version__', '?')}, complex64, {n} samples, best of 5"
+
+
+def pycwt_rate():
+    import pycwt
+
+    n = int(min(SECS, 10.0) * FS)
+    x = signal(n)
+    best = None
+    for _ in range(3):
+        t0 = time.perf_counter()
+        w, *_ = pycwt.cwt(x, 1 / FS, wavelet=pycwt.Morlet(6), freqs=FREQS)
+        _ = np.abs(w) ** 2
+        el = time.perf_counter() - t0
+        best = el if best is None else min(best, el)
+    return n / best, f"pycwt {pycwt.__version__}, {n} samples, best of 3"
+
+
+def main():
+    r_ours, r_ours_median = ours()
+    r_fcwt, note_fcwt = fcwt_rate()
+    r_py, note_py = pycwt_rate()
+    print(f"axlewatch streaming WPS : {r_ours:12.0f} samples/s   (best of 5; median {r_ours_median:.0f})")
+    if r_fcwt:
+        print(f"fCWT (1 thread)         : {r_fcwt:12.0f} samples/s   ({note_fcwt})")
+    else:
+        print(f"fCWT                    : not measured: {note_fcwt}")
+    print(f"pycwt                   : {r_py:12.0f} samples/s   ({note_py})")
+    if r_fcwt:
+        print(f"ratio axlewatch / fCWT  : {r_ours / r_fcwt:8.2f}  (target >= 1)")
+    print(f"ratio axlewatch / pycwt : {r_ours / r_py:8.1f}  (target >= 50)")
+
+
+if __name__ == "__main__":
+    main()
