@@ -62,7 +62,7 @@ fn p95(mut v: Vec<f64>) -> Option<f64> {
     Some(v[((v.len() as f64 * 0.95) as usize).min(v.len() - 1)])
 }
 
-pub fn run(log: &Path, out: &Path, quiet: bool) -> Result<()> {
+pub fn run(log: &Path, out: &Path, png: bool, quiet: bool) -> Result<()> {
     let cfg = FeatureConfig::default();
     cfg.validate()?;
     let file =
@@ -84,6 +84,11 @@ pub fn run(log: &Path, out: &Path, quiet: bool) -> Result<()> {
         None
     };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let png_dir = out.join("png");
+    if png {
+        std::fs::create_dir_all(&png_dir)
+            .with_context(|| format!("cannot create {}", png_dir.display()))?;
+    }
     let npy_path = out.join("windows.npy");
     let mut npy = NpyWriter::create(
         &npy_path,
@@ -121,8 +126,25 @@ pub fn run(log: &Path, out: &Path, quiet: bool) -> Result<()> {
         let tss = truth
             .as_ref()
             .map(|t| label(t, ch % 2, w.window.start_m, w.window.end_m));
+        let rail = if ch % 2 == 0 { "left" } else { "right" };
+        if png {
+            let title = format!(
+                "axle{} {rail} {:.1}-{:.1} m {:.1} m/s{}",
+                ch / 2 + 1,
+                w.window.start_m,
+                w.window.end_m,
+                w.window.speed_mps,
+                match tss {
+                    Some(Some(t)) => format!(" TSS{t}"),
+                    _ => String::new(),
+                }
+            );
+            let p = png_dir.join(format!("{:05}_axle{}{}.png", index.len(), ch / 2 + 1, rail));
+            axlewatch::image::write_window_png(&p, &w.window, &cfg, &title)
+                .with_context(|| format!("cannot write {}", p.display()))?;
+        }
         index.push(json!({
-            "i": index.len(), "channel": ch, "axle": ch / 2 + 1, "rail": if ch % 2 == 0 { "left" } else { "right" },
+            "i": index.len(), "channel": ch, "axle": ch / 2 + 1, "rail": rail,
             "window": w.window.index, "start_m": w.window.start_m, "end_m": w.window.end_m,
             "lat": w.lat, "lon": w.lon, "position_sigma_m": w.sigma_m, "speed_mps": w.window.speed_mps,
             "time_s": [w.window.time_s.0, w.window.time_s.1], "samples": w.window.samples,

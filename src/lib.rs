@@ -10,6 +10,7 @@
 pub mod can_bus;
 pub mod candump;
 pub mod features;
+pub mod image;
 pub mod npy;
 pub mod position;
 pub mod protocol;

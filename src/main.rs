@@ -56,6 +56,9 @@ enum Command {
         /// Output directory.
         #[arg(long)]
         out: PathBuf,
+        /// Also draw every window as a PNG in DIR/png (frequency in Hz against chainage in m).
+        #[arg(long)]
+        png: bool,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -83,7 +86,12 @@ fn main() -> ExitCode {
             max_s,
             log,
         } => rt.block_on(listen(ifaces, blocks, idle_s, max_s, log)),
-        Command::Features { log, out, quiet } => features_cmd::run(&log, &out, quiet),
+        Command::Features {
+            log,
+            out,
+            png,
+            quiet,
+        } => features_cmd::run(&log, &out, png, quiet),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

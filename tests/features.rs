@@ -64,6 +64,7 @@ fn defects_appear_in_their_windows_at_their_chainage() {
             "features",
             log.to_str().unwrap(),
             "--quiet",
+            "--png",
             "--out",
             out.to_str().unwrap(),
         ])
@@ -128,6 +129,14 @@ fn defects_appear_in_their_windows_at_their_chainage() {
         // estimated after 200 m): 1.5 m.
         assert!((x - at).abs() < 1.5, "defect at {at} m shows at {x:.2} m");
     }
+    // --png drew every window.
+    let pngs: Vec<_> = std::fs::read_dir(out.join("png"))
+        .unwrap()
+        .flatten()
+        .collect();
+    assert_eq!(pngs.len(), windows.len());
+    let first = std::fs::read(pngs[0].path()).unwrap();
+    assert_eq!(&first[..8], b"\x89PNG\r\n\x1a\n");
     // Healthy windows are labelled TSS1.
     assert!(windows.iter().filter(|w| w["tss"] == 1).count() > 500);
 }

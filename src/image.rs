@@ -1,0 +1,179 @@
+//! PNG pictures of feature windows for people: perceptual colour map (viridis), frequency axis
+//! in Hz (log), chainage axis in metres, a title line. Text uses a built-in 5×7 pixel font,
+//! so no font files are needed.
+
+use crate::window::Window;
+use crate::wps::FeatureConfig;
+use std::path::Path;
+
+/// Viridis, as a degree-6 polynomial fit (within ~5/255 of the published map per channel).
+fn viridis(t: f32) -> [u8; 3] {
+    const C: [[f32; 3]; 7] = [
+        [0.277_727_33, 0.005_407_344_5, 0.334_099_8],
+        [0.105_093_04, 1.404_613_5, 1.384_590_2],
+        [-0.330_861_83, 0.214_847_56, 0.095_095_16],
+        [-4.634_230_5, -5.799_101, -19.332_441],
+        [6.228_27, 14.179_933, 56.690_55],
+        [4.776_385, -13.745_145, -65.353_03],
+        [-5.435_456, 4.645_852_6, 26.312_435],
+    ];
+    let t = t.clamp(0.0, 1.0);
+    let mut out = [0u8; 3];
+    for (ch, o) in out.iter_mut().enumerate() {
+        let mut v = C[6][ch];
+        for k in (0..6).rev() {
+            v = C[k][ch] + t * v;
+        }
+        *o = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+    }
+    out
+}
+
+/// 5×7 glyphs, one row per byte (bit 4 = leftmost pixel).
+fn glyph(c: char) -> [u8; 7] {
+    match c {
+        '0' => [0x0E, 0x11, 0x13, 0x15, 0x19, 0x11, 0x0E],
+        '1' => [0x04, 0x0C, 0x04, 0x04, 0x04, 0x04, 0x0E],
+        '2' => [0x0E, 0x11, 0x01, 0x02, 0x04, 0x08, 0x1F],
+        '3' => [0x1F, 0x02, 0x04, 0x02, 0x01, 0x11, 0x0E],
+        '4' => [0x02, 0x06, 0x0A, 0x12, 0x1F, 0x02, 0x02],
+        '5' => [0x1F, 0x10, 0x1E, 0x01, 0x01, 0x11, 0x0E],
+        '6' => [0x06, 0x08, 0x10, 0x1E, 0x11, 0x11, 0x0E],
+        '7' => [0x1F, 0x01, 0x02, 0x04, 0x08, 0x08, 0x08],
+        '8' => [0x0E, 0x11, 0x11, 0x0E, 0x11, 0x11, 0x0E],
+        '9' => [0x0E, 0x11, 0x11, 0x0F, 0x01, 0x02, 0x0C],
+        '.' => [0, 0, 0, 0, 0, 0x0C, 0x0C],
+        '-' => [0, 0, 0, 0x1F, 0, 0, 0],
+        '/' => [0x01, 0x01, 0x02, 0x04, 0x08, 0x10, 0x10],
+        ':' => [0, 0x0C, 0x0C, 0, 0x0C, 0x0C, 0],
+        'H' => [0x11, 0x11, 0x11, 0x1F, 0x11, 0x11, 0x11],
+        'S' => [0x0F, 0x10, 0x10, 0x0E, 0x01, 0x01, 0x1E],
+        'T' => [0x1F, 0x04, 0x04, 0x04, 0x04, 0x04, 0x04],
+        'a' => [0, 0, 0x0E, 0x01, 0x0F, 0x11, 0x0F],
+        'c' => [0, 0, 0x0E, 0x10, 0x10, 0x11, 0x0E],
+        'e' => [0, 0, 0x0E, 0x11, 0x1F, 0x10, 0x0E],
+        'f' => [0x06, 0x09, 0x08, 0x1C, 0x08, 0x08, 0x08],
+        'g' => [0, 0x0F, 0x11, 0x11, 0x0F, 0x01, 0x0E],
+        'h' => [0x10, 0x10, 0x16, 0x19, 0x11, 0x11, 0x11],
+        'i' => [0x04, 0, 0x0C, 0x04, 0x04, 0x04, 0x0E],
+        'k' => [0x10, 0x10, 0x12, 0x14, 0x18, 0x14, 0x12],
+        'l' => [0x0C, 0x04, 0x04, 0x04, 0x04, 0x04, 0x0E],
+        'm' => [0, 0, 0x1A, 0x15, 0x15, 0x11, 0x11],
+        'n' => [0, 0, 0x16, 0x19, 0x11, 0x11, 0x11],
+        'p' => [0, 0, 0x1E, 0x11, 0x1E, 0x10, 0x10],
+        'r' => [0, 0, 0x16, 0x19, 0x10, 0x10, 0x10],
+        's' => [0, 0, 0x0E, 0x10, 0x0E, 0x01, 0x1E],
+        't' => [0x08, 0x08, 0x1C, 0x08, 0x08, 0x09, 0x06],
+        'x' => [0, 0, 0x11, 0x0A, 0x04, 0x0A, 0x11],
+        'z' => [0, 0, 0x1F, 0x02, 0x04, 0x08, 0x1F],
+        _ => [0; 7],
+    }
+}
+
+struct Canvas {
+    w: usize,
+    h: usize,
+    px: Vec<u8>,
+}
+
+impl Canvas {
+    fn set(&mut self, x: usize, y: usize, c: [u8; 3]) {
+        if x < self.w && y < self.h {
+            let i = 3 * (y * self.w + x);
+            self.px[i..i + 3].copy_from_slice(&c);
+        }
+    }
+
+    fn text(&mut self, x: usize, y: usize, s: &str) {
+        for (i, ch) in s.chars().enumerate() {
+            for (r, bits) in glyph(ch).iter().enumerate() {
+                for b in 0..5 {
+                    if bits & (0x10 >> b) != 0 {
+                        self.set(x + 6 * i + b, y + r, [0, 0, 0]);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Draws one window as a PNG file.
+pub fn write_window_png(
+    path: &Path,
+    w: &Window,
+    cfg: &FeatureConfig,
+    title: &str,
+) -> std::io::Result<()> {
+    let (cols, rows) = (cfg.columns, cfg.scales);
+    let (sx, sy) = (2usize, 2usize);
+    let (left, top, bottom) = (44usize, 14usize, 24usize);
+    let (iw, ih) = (cols * sx, rows * sy);
+    let mut c = Canvas {
+        w: left + iw + 8,
+        h: top + ih + bottom,
+        px: vec![255; 3 * (left + iw + 8) * (top + ih + bottom)],
+    };
+    // Colour scale: feature −1.5 .. +2.5 (≈ 0.03 .. 3e5 m²/s⁴) onto viridis.
+    for r in 0..rows {
+        for col in 0..cols {
+            let v = w.features[r * cols + col];
+            let rgb = viridis((v + 1.5) / 4.0);
+            for dy in 0..sy {
+                for dx in 0..sx {
+                    // Row 0 (lowest frequency) at the bottom.
+                    c.set(left + col * sx + dx, top + (rows - 1 - r) * sy + dy, rgb);
+                }
+            }
+        }
+    }
+    let freqs = cfg.frequencies_hz();
+    for f in [20.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 2000.0] {
+        if f < freqs[0] || f > freqs[rows - 1] {
+            continue;
+        }
+        let r = (f / freqs[0]).ln() / (freqs[rows - 1] / freqs[0]).ln() * (rows - 1) as f64;
+        let y = top + ((rows - 1) as f64 - r) as usize * sy;
+        for dx in 0..4 {
+            c.set(left - 1 - dx, y, [0, 0, 0]);
+        }
+        c.text(2, y.saturating_sub(3), &format!("{f:>4.0}"));
+    }
+    c.text(2, top + ih + 2, "Hz");
+    for k in 0..=4 {
+        let x = left + k * (iw - 1) / 4;
+        for dy in 0..4 {
+            c.set(x, top + ih + dy, [0, 0, 0]);
+        }
+        let m = w.start_m + k as f64 * (w.end_m - w.start_m) / 4.0;
+        let label = format!("{m:.1}");
+        c.text(x.saturating_sub(3 * label.len()), top + ih + 6, &label);
+    }
+    c.text(left + iw / 2 - 3, top + ih + 15, "m");
+    c.text(left, 3, title);
+    let file = std::fs::File::create(path)?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), c.w as u32, c.h as u32);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut wr = enc.write_header().map_err(std::io::Error::other)?;
+    wr.write_image_data(&c.px).map_err(std::io::Error::other)?;
+    wr.finish().map_err(std::io::Error::other)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn viridis_ends_match_the_published_map() {
+        // viridis(0) = #440154, viridis(1) = #fde725.
+        let a = viridis(0.0);
+        let b = viridis(1.0);
+        for (x, y) in a
+            .iter()
+            .zip([0x44u8, 0x01, 0x54])
+            .chain(b.iter().zip([0xfdu8, 0xe7, 0x25]))
+        {
+            assert!((*x as i32 - y as i32).abs() <= 5, "{a:?} {b:?}");
+        }
+    }
+}
