@@ -72,6 +72,39 @@ struct Channel {
     buf: Vec<f64>,
 }
 
+impl Channel {
+    /// The channel's transform and the sink that places each of its outputs on the track
+    /// (host time from the sensor clock, chainage from the fusion) and windows it.
+    fn placer<'a>(
+        &'a mut self,
+        fusion: &'a PositionFusion,
+        axle_offset_m: f64,
+        out: &'a mut Vec<Window>,
+    ) -> (&'a mut StreamingWps, impl FnMut(u64, &[f32]) + 'a) {
+        let (pending, clock, windower) = (&mut self.pending, &self.clock, &mut self.windower);
+        let place = move |_: u64, power: &[f32]| {
+            // Flush pads past the last sample: nothing is pending for the padding.
+            let Some((t_sensor, lost)) = pending.pop_front() else {
+                return;
+            };
+            let host = clock.host_s(t_sensor);
+            let p = fusion.at(host);
+            windower.push(
+                PlacedSample {
+                    chainage_m: p.chainage_m - axle_offset_m,
+                    time_s: host,
+                    speed_mps: p.speed_mps,
+                    power,
+                    lost,
+                    no_position: false,
+                },
+                out,
+            );
+        };
+        (&mut self.wps, place)
+    }
+}
+
 /// The extraction state of one run.
 pub struct FeatureExtractor {
     cfg: FeatureConfig,
@@ -194,26 +227,10 @@ impl FeatureExtractor {
         c.last_sensor_s = t_first + n as f64 / fs;
         let buf = std::mem::take(&mut c.buf);
         let axle_offset = self.geometry.axle_offsets_m[ch / 2];
-        let fusion = &self.fusion;
-        let out = &mut self.out;
-        let pending = &mut c.pending;
-        let clock = &c.clock;
-        let windower = &mut c.windower;
-        c.wps.push(&buf, &mut |_, power| {
-            let (t_sensor, lost) = pending.pop_front().expect("one pending entry per sample");
-            let p = fusion.at(clock.host_s(t_sensor));
-            windower.push(
-                PlacedSample {
-                    chainage_m: p.chainage_m - axle_offset,
-                    time_s: clock.host_s(t_sensor),
-                    speed_mps: p.speed_mps,
-                    power,
-                    lost,
-                    no_position: false,
-                },
-                out,
-            );
-        });
+        {
+            let (wps, mut place) = c.placer(&self.fusion, axle_offset, &mut self.out);
+            wps.push(&buf, &mut place);
+        }
         c.buf = buf;
     }
 
@@ -244,28 +261,8 @@ impl FeatureExtractor {
             let Some(c) = self.channels[ch].as_mut() else {
                 continue;
             };
-            let fusion = &self.fusion;
-            let out = &mut self.out;
-            let pending = &mut c.pending;
-            let clock = &c.clock;
-            let windower = &mut c.windower;
-            c.wps.flush(&mut |_, power| {
-                let Some((t_sensor, lost)) = pending.pop_front() else {
-                    return;
-                };
-                let p = fusion.at(clock.host_s(t_sensor));
-                windower.push(
-                    PlacedSample {
-                        chainage_m: p.chainage_m - axle_offset,
-                        time_s: clock.host_s(t_sensor),
-                        speed_mps: p.speed_mps,
-                        power,
-                        lost,
-                        no_position: false,
-                    },
-                    out,
-                );
-            });
+            let (wps, mut place) = c.placer(&self.fusion, axle_offset, &mut self.out);
+            wps.flush(&mut place);
         }
         self.locate()
     }

@@ -624,6 +624,33 @@ mod tests {
     }
 
     #[test]
+    fn batch_power_of_white_noise_equals_its_variance_at_every_scale() {
+        // Torrence & Compo's normalisation: E|W|² = σ² for white noise.
+        let mut lcg = 7u64;
+        let mut uniform = || {
+            lcg = lcg
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (lcg >> 11) as f64 / (1u64 << 53) as f64
+        };
+        // Box–Muller, σ = 2.
+        let x: Vec<f64> = (0..32768)
+            .map(|_| {
+                2.0 * (-2.0 * uniform().max(1e-300).ln()).sqrt() * (2.0 * PI * uniform()).cos()
+            })
+            .collect();
+        let cfg = FeatureConfig {
+            scales: 8,
+            f_min_hz: 100.0,
+            ..FeatureConfig::default()
+        };
+        for (f, row) in cfg.frequencies_hz().iter().zip(batch_power(&x, &cfg)) {
+            let m = row[4000..28000].iter().sum::<f64>() / 24000.0;
+            assert!((m / 4.0 - 1.0).abs() < 0.15, "{f} Hz: {m}");
+        }
+    }
+
+    #[test]
     fn hash_is_stable_and_changes_with_any_field() {
         let c = FeatureConfig::default();
         c.validate().unwrap();

@@ -1,11 +1,13 @@
 //! A decoder nobody here wrote agrees with ours: Python `cantools` with
 //! `deploy/axlewatch.dbc` decodes rendered frames to the same physical values.
 
+mod common;
+use common::{bin, repo};
+
 use axlewatch::candump::LogReader;
 use axlewatch::protocol::{decode, Frame, ACCEL_SCALE_MPS2};
 use serde_json::{json, Map, Value};
 use std::io::{BufReader, Write};
-use std::path::PathBuf;
 use std::process::Command;
 
 fn physical(f: &Frame) -> Value {
@@ -57,20 +59,10 @@ fn physical(f: &Frame) -> Value {
 
 #[test]
 fn cantools_with_our_dbc_decodes_rendered_frames_to_the_same_values() {
-    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let repo = repo();
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("run.log");
-    let sim = std::env::current_exe()
-        .unwrap()
-        .parent()
-        .unwrap()
-        .parent()
-        .unwrap()
-        .join("axlewatch-sim");
-    assert!(
-        sim.exists(),
-        "build the workspace first (cargo test --workspace --release)"
-    );
+    let sim = bin("axlewatch-sim");
     let st = Command::new(&sim)
         .args([
             "render",

@@ -1,24 +1,10 @@
 //! End to end, recorded run → windows: `axlewatch-sim render` then `axlewatch features`.
 //! Every impact-type defect must show up in the window that holds it, at its chainage.
 
-use std::path::PathBuf;
-use std::process::Command;
+mod common;
+use common::{bin, repo};
 
-fn bin(name: &str) -> PathBuf {
-    let p = std::env::current_exe()
-        .unwrap()
-        .parent()
-        .unwrap()
-        .parent()
-        .unwrap()
-        .join(name);
-    assert!(
-        p.exists(),
-        "{} not built: run `cargo test --workspace --release`",
-        p.display()
-    );
-    p
-}
+use std::process::Command;
 
 fn npy_f32(path: &std::path::Path) -> (Vec<usize>, Vec<f32>) {
     let b = std::fs::read(path).unwrap();
@@ -43,7 +29,7 @@ fn npy_f32(path: &std::path::Path) -> (Vec<usize>, Vec<f32>) {
 
 #[test]
 fn defects_appear_in_their_windows_at_their_chainage() {
-    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let repo = repo();
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("short.log");
     let st = Command::new(bin("axlewatch-sim"))

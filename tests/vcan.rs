@@ -3,29 +3,15 @@
 //! once; on a host that has vcan it runs directly. Where neither works the test FAILS saying
 //! why; `AXLEWATCH_SKIP_VCAN=1` skips it and says so loudly.
 
+mod common;
+use common::{bin, repo};
+
 use axlewatch::candump::{parse_line, LogReader};
 use axlewatch::protocol::{decode, Frame};
 use std::io::BufReader;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn bin(name: &str) -> PathBuf {
-    // Both binaries live next to the test's own target directory.
-    let exe = std::env::current_exe().expect("test exe");
-    let dir = exe.parent().and_then(Path::parent).expect("target dir");
-    let p = dir.join(name);
-    assert!(
-        p.exists(),
-        "{} not built: run the suite with `cargo test --workspace --release`",
-        p.display()
-    );
-    p
-}
 
 #[test]
 fn vcan_suite() {

@@ -128,17 +128,7 @@ fn signals(path: &Path, out: &Path, quiet: bool) -> Result<()> {
     std::fs::create_dir_all(out)
         .with_context(|| format!("cannot create output directory {}", out.display()))?;
     let mut sim = Simulation::new(&scenario, &SimOptions::default());
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(scenario.track.length_m.ceil() as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} m ({eta} left)")
-            .expect("static template")
-            .progress_chars("=> "),
-    );
-    bar.set_message("simulating");
+    let bar = track_progress(quiet, scenario.track.length_m, "simulating");
     let create = |name: &str, dtype, layout| {
         let p = out.join(name);
         NpyWriter::create(&p, dtype, layout)
@@ -231,17 +221,7 @@ fn render(path: &Path, out: &Path, iface: &str, quiet: bool) -> Result<()> {
     let file =
         std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
     let mut w = std::io::BufWriter::new(file);
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(scenario.track.length_m.ceil() as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} m ({eta} left)")
-            .expect("static template")
-            .progress_chars("=> "),
-    );
-    bar.set_message("rendering");
+    let bar = track_progress(quiet, scenario.track.length_m, "rendering");
     let mut n = 0u64;
     let t0 = axlewatch_sim::render::RUN_EPOCH_S as f64;
     let speed0 = scenario.speed_at(0.0);
@@ -276,6 +256,21 @@ fn truth_path_of(log: &Path) -> PathBuf {
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
     log.with_file_name(format!("{stem}.truth.json"))
+}
+
+/// A progress bar over metres of track (hidden when `quiet` or not on a terminal).
+fn track_progress(quiet: bool, length_m: f64, what: &'static str) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(length_m.ceil() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} m ({eta} left)")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    bar.set_message(what);
+    bar
 }
 
 fn write_json_atomic(path: &Path, value: &impl serde::Serialize) -> Result<()> {

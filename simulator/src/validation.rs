@@ -365,9 +365,17 @@ fn axle1_window(sc: &Scenario, from_m: f64, to_m: f64) -> Vec<f64> {
 /// the whole image, as the study compares the colour-scale maxima of its WPS figures.
 fn wps_signature(def: &[f64], healthy: &[f64], fs: f64) -> (f64, f64) {
     let n = def.len().min(healthy.len());
-    let freqs = crate::spectral::morlet_frequencies(20.0, 2500.0, 96);
-    let pd = crate::spectral::morlet_power(&def[..n], fs, &freqs);
-    let ph = crate::spectral::morlet_power(&healthy[..n], fs, &freqs);
+    // The daemon's own reference transform (axlewatch::wps), over 20–2500 Hz.
+    let cfg = axlewatch::wps::FeatureConfig {
+        f_min_hz: 20.0,
+        f_max_hz: 2500.0,
+        scales: 96,
+        sample_rate_hz: fs,
+        ..Default::default()
+    };
+    let freqs = cfg.frequencies_hz();
+    let pd = axlewatch::wps::batch_power(&def[..n], &cfg);
+    let ph = axlewatch::wps::batch_power(&healthy[..n], &cfg);
     // Skip the cone of influence at both ends of the record.
     let (a, b) = (n / 6, n - n / 6);
     let (mut best, mut f_best) = (f64::MIN, 0.0);
