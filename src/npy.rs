@@ -12,6 +12,8 @@ pub enum Dtype {
     F32,
     /// Little-endian f64.
     F64,
+    /// Unsigned bytes.
+    U8,
 }
 
 impl Dtype {
@@ -19,6 +21,7 @@ impl Dtype {
         match self {
             Dtype::F32 => "<f4",
             Dtype::F64 => "<f8",
+            Dtype::U8 => "|u1",
         }
     }
 }
@@ -71,6 +74,13 @@ impl NpyWriter {
         for x in v {
             out.write_all(&x.to_le_bytes())?;
         }
+        self.rows += 1;
+        Ok(())
+    }
+
+    /// Appends one record of bytes.
+    pub fn push_u8(&mut self, v: &[u8]) -> std::io::Result<()> {
+        self.out.as_mut().expect("not finished").write_all(v)?;
         self.rows += 1;
         Ok(())
     }

@@ -18,6 +18,7 @@
 // over four zipped slices would hide the equations.
 #![allow(clippy::needless_range_loop)]
 
+pub mod dataset;
 pub mod geo;
 pub mod profile;
 pub mod rail;

@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
+mod dataset_cmd;
 mod play;
 
 #[derive(Parser)]
@@ -72,6 +73,33 @@ enum Command {
         #[arg(long)]
         iface: String,
     },
+    /// Generate labelled training windows, balanced over TSS1..TSS10, with the daemon's features.
+    Dataset {
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Number of windows.
+        #[arg(long)]
+        n: usize,
+        /// Seed.
+        #[arg(long)]
+        seed: u64,
+        /// Speed range, `MIN..MAX` m/s.
+        #[arg(long, default_value = "8..25")]
+        speed_mps: String,
+        /// Payloads, comma-separated (aw0..aw3).
+        #[arg(long, default_value = "aw0,aw1,aw2,aw3")]
+        payload: String,
+        /// Irregularity classes, comma-separated.
+        #[arg(long, default_value = "good,fair")]
+        irregularity: String,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Run the physics checks; exit 1 when one fails.
     Validate {
         /// Print the checks as JSON.
@@ -108,6 +136,26 @@ fn main() -> ExitCode {
         } => render(&scenario, &out, &iface, quiet).map(|_| true),
         Command::Play { log, iface, rate } => play::play(&log, &iface, rate).map(|_| true),
         Command::Live { scenario, iface } => play::live(&scenario, &iface).map(|_| true),
+        Command::Dataset {
+            out,
+            n,
+            seed,
+            speed_mps,
+            payload,
+            irregularity,
+            threads,
+            quiet,
+        } => dataset_cmd::run(
+            &out,
+            n,
+            seed,
+            &speed_mps,
+            &payload,
+            &irregularity,
+            threads,
+            quiet,
+        )
+        .map(|_| true),
         Command::Validate { json } => validate(json),
         Command::Bench { length_m, memory } => bench(length_m, memory).map(|_| true),
         Command::MemoryProbe { length_m } => memory_probe(length_m).map(|_| true),

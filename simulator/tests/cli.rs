@@ -231,3 +231,68 @@ fn render_writes_a_candump_log_and_its_truth() {
     assert_eq!(truth["defects"][0]["kind"], "squat");
     assert!(!dir.path().join("RUN.log.partial").exists());
 }
+
+#[test]
+fn dataset_is_balanced_and_the_same_whatever_the_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, threads: &str| {
+        let out = dir.path().join(name);
+        let st = sim()
+            .args([
+                "dataset",
+                "--n",
+                "20",
+                "--seed",
+                "9",
+                "--quiet",
+                "--threads",
+                threads,
+                "--out",
+            ])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(
+            st.status.success(),
+            "{}",
+            String::from_utf8_lossy(&st.stderr)
+        );
+        out
+    };
+    let a = run("a", "2");
+    let b = run("b", "1");
+    for f in ["features_000.npy", "labels_000.npy", "meta.jsonl"] {
+        assert!(
+            std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap(),
+            "{f} differs"
+        );
+    }
+    let (shape, _, _) = npy_shape(&a.join("features_000.npy"));
+    assert_eq!(shape, "20, 128, 256");
+    let labels = std::fs::read(a.join("labels_000.npy")).unwrap();
+    let hlen = u16::from_le_bytes([labels[8], labels[9]]) as usize;
+    let mut counts = [0; 11];
+    for &l in &labels[10 + hlen..] {
+        counts[l as usize] += 1;
+    }
+    assert_eq!(&counts[1..], &[2; 10]);
+    let doc: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("dataset.json")).unwrap()).unwrap();
+    assert_eq!(doc["feature_hash"].as_str().unwrap().len(), 16);
+    let st = sim()
+        .args([
+            "dataset",
+            "--n",
+            "20",
+            "--seed",
+            "1",
+            "--payload",
+            "aw9",
+            "--out",
+        ])
+        .arg(dir.path().join("c"))
+        .output()
+        .unwrap();
+    assert_eq!(st.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&st.stderr).contains("aw9"));
+}

@@ -1,0 +1,176 @@
+//! `axlewatch-sim dataset`: parallel, deterministic, balanced.
+
+use anyhow::{bail, Context, Result};
+use axlewatch::npy::{Dtype, Layout, NpyWriter};
+use axlewatch::wps::FeatureConfig;
+use axlewatch_sim::dataset::{scenario_windows, DatasetSpec, WindowMeta};
+use axlewatch_sim::scenario::{IrregularityClass, Payload};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc;
+
+/// Windows per shard file.
+const SHARD: usize = 1024;
+
+fn parse_list<T: serde::de::DeserializeOwned>(what: &str, s: &str) -> Result<Vec<T>> {
+    s.split(',')
+        .map(|x| {
+            serde_json::from_value(serde_json::Value::String(x.trim().to_string()))
+                .with_context(|| format!("--{what}: unknown value {:?}", x.trim()))
+        })
+        .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    out: &Path,
+    n: usize,
+    seed: u64,
+    speed: &str,
+    payload: &str,
+    irr: &str,
+    threads: Option<usize>,
+    quiet: bool,
+) -> Result<()> {
+    if n < 10 {
+        bail!("--n {n}: at least 10 windows (one per class)");
+    }
+    let (lo, hi) = speed
+        .split_once("..")
+        .and_then(|(a, b)| Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?)))
+        .with_context(|| format!("--speed-mps {speed:?}: expected MIN..MAX, e.g. 8..25"))?;
+    if !(lo > 0.0 && hi >= lo && hi <= 60.0) {
+        bail!("--speed-mps {speed:?}: need 0 < MIN <= MAX <= 60");
+    }
+    let spec = DatasetSpec {
+        n,
+        seed,
+        speed_mps: (lo, hi),
+        payloads: parse_list::<Payload>("payload", payload)?,
+        irregularity: parse_list::<IrregularityClass>("irregularity", irr)?,
+    };
+    let cfg = FeatureConfig::default();
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let quota: Vec<usize> = (0..10).map(|c| n / 10 + usize::from(c < n % 10)).collect();
+    let threads = threads
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|p| p.get())
+                .unwrap_or(1)
+        })
+        .max(1);
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(n as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("dataset [{bar:40}] {pos}/{len} windows ({eta} left)")
+            .expect("static")
+            .progress_chars("=> "),
+    );
+
+    let next = AtomicU64::new(0);
+    let stop = AtomicBool::new(false);
+    let (tx, rx) = mpsc::sync_channel::<(u64, Vec<(Vec<f32>, WindowMeta)>)>(4 * threads);
+    let mut counts = [0usize; 10];
+    let mut written = 0usize;
+    std::thread::scope(|s| -> Result<()> {
+        for _ in 0..threads {
+            let (tx, next, stop, spec, cfg) = (tx.clone(), &next, &stop, &spec, &cfg);
+            s.spawn(move || {
+                while !stop.load(Ordering::Relaxed) {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if tx.send((i, scenario_windows(spec, i, cfg))).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        // Consume in scenario order so the result does not depend on thread timing.
+        let mut pending: BTreeMap<u64, Vec<(Vec<f32>, WindowMeta)>> = BTreeMap::new();
+        let mut want = 0u64;
+        let mut shard: Option<(NpyWriter, NpyWriter)> = None;
+        let mut meta = std::io::BufWriter::new(
+            std::fs::File::create(out.join("meta.jsonl")).context("cannot write meta.jsonl")?,
+        );
+        let mut shard_no = 0usize;
+        'outer: for (i, w) in rx.iter() {
+            pending.insert(i, w);
+            while let Some(ws) = pending.remove(&want) {
+                want += 1;
+                for (features, m) in ws {
+                    let c = m.tss as usize - 1;
+                    if counts[c] >= quota[c] {
+                        continue;
+                    }
+                    if shard.is_none() {
+                        let f = NpyWriter::create(
+                            &out.join(format!("features_{shard_no:03}.npy")),
+                            Dtype::F32,
+                            Layout::Records(vec![cfg.scales, cfg.columns]),
+                        )?;
+                        let l = NpyWriter::create(
+                            &out.join(format!("labels_{shard_no:03}.npy")),
+                            Dtype::U8,
+                            Layout::Records(vec![]),
+                        )?;
+                        shard = Some((f, l));
+                    }
+                    let (f, l) = shard.as_mut().expect("just opened");
+                    f.push_f32(&features)?;
+                    l.push_u8(&[m.tss])?;
+                    writeln!(
+                        meta,
+                        "{}",
+                        serde_json::json!({"shard": shard_no, "tss": m.tss, "meta": m})
+                    )?;
+                    counts[c] += 1;
+                    written += 1;
+                    bar.set_position(written as u64);
+                    if written % SHARD == 0 {
+                        let (f, l) = shard.take().expect("open");
+                        f.finish()?;
+                        l.finish()?;
+                        shard_no += 1;
+                    }
+                    if written == n {
+                        stop.store(true, Ordering::Relaxed);
+                        break 'outer;
+                    }
+                }
+            }
+        }
+        stop.store(true, Ordering::Relaxed);
+        // Let the workers see the closed channel.
+        drop(rx);
+        if let Some((f, l)) = shard.take() {
+            f.finish()?;
+            l.finish()?;
+        }
+        meta.flush()?;
+        Ok(())
+    })?;
+    bar.finish_and_clear();
+    let doc = serde_json::json!({
+        "format": "features_NNN.npy: float32 [window, scale, column] (axlewatch feature windows); labels_NNN.npy: uint8 TSS 1..10; meta.jsonl: one line per window in the same order",
+        "feature_config": cfg, "feature_hash": cfg.hash(),
+        "seed": seed, "n": written, "per_class": counts,
+        "speed_mps": [lo, hi], "payloads": spec.payloads, "irregularity": spec.irregularity,
+        "shard_size": SHARD,
+    });
+    std::fs::write(
+        out.join("dataset.json"),
+        serde_json::to_string_pretty(&doc)? + "\n",
+    )
+    .context("cannot write dataset.json")?;
+    eprintln!(
+        "wrote {written} windows ({counts:?} per class) to {}",
+        out.display()
+    );
+    Ok(())
+}
