@@ -183,7 +183,7 @@ pub fn scenario_windows(
                     axle: win.channel / 2 + 1,
                     rail,
                     start_m: win.start_m,
-                    defect_offset_m: (tss != 1).then(|| at - win.start_m),
+                    defect_offset_m: (tss != 1).then_some(at - win.start_m),
                     speed_mps: speed,
                     payload,
                     irregularity,
