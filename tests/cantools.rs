@@ -2,7 +2,7 @@
 //! `deploy/axlewatch.dbc` decodes rendered frames to the same physical values.
 
 mod common;
-use common::{bin, repo};
+use common::repo;
 
 use axlewatch::candump::LogReader;
 use axlewatch::protocol::{decode, Frame, ACCEL_SCALE_MPS2};
@@ -62,19 +62,7 @@ fn cantools_with_our_dbc_decodes_rendered_frames_to_the_same_values() {
     let repo = repo();
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("run.log");
-    let sim = bin("axlewatch-sim");
-    let st = Command::new(&sim)
-        .args([
-            "render",
-            "simulator/scenarios/vcan.toml",
-            "--quiet",
-            "--out",
-        ])
-        .arg(&log)
-        .current_dir(&repo)
-        .status()
-        .unwrap();
-    assert!(st.success());
+    common::render("simulator/scenarios/vcan.toml", &log);
     let ours = dir.path().join("ours.jsonl");
     let mut w = std::fs::File::create(&ours).unwrap();
     let mut n = 0;

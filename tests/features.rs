@@ -2,7 +2,7 @@
 //! Every impact-type defect must show up in the window that holds it, at its chainage.
 
 mod common;
-use common::{bin, repo};
+use common::bin;
 
 use std::process::Command;
 
@@ -29,21 +29,9 @@ fn npy_f32(path: &std::path::Path) -> (Vec<usize>, Vec<f32>) {
 
 #[test]
 fn defects_appear_in_their_windows_at_their_chainage() {
-    let repo = repo();
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("short.log");
-    let st = Command::new(bin("axlewatch-sim"))
-        .args([
-            "render",
-            "simulator/scenarios/short.toml",
-            "--quiet",
-            "--out",
-        ])
-        .arg(&log)
-        .current_dir(&repo)
-        .status()
-        .unwrap();
-    assert!(st.success());
+    common::render("simulator/scenarios/short.toml", &log);
     let out = dir.path().join("feat");
     let r = Command::new(bin("axlewatch"))
         .args([

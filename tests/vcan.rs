@@ -124,14 +124,7 @@ fn inside() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let run = dir.join("run.log");
-    let st = Command::new(bin("axlewatch-sim"))
-        .args(["render", "simulator/scenarios/vcan.toml", "--out"])
-        .arg(&run)
-        .args(["--quiet"])
-        .current_dir(repo())
-        .status()
-        .unwrap();
-    assert!(st.success(), "render");
+    common::render("simulator/scenarios/vcan.toml", &run);
     let (frames, blocks, last0) = can0_frames(&run);
     let duration_s = {
         let lines: Vec<String> = std::fs::read_to_string(&run)

@@ -1,4 +1,5 @@
-//! Helpers shared by the end-to-end tests.
+//! Helpers shared by the end-to-end tests (each test crate uses a different subset).
+#![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
 
@@ -18,4 +19,15 @@ pub fn bin(name: &str) -> PathBuf {
 /// The repository root.
 pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Renders a bundled scenario (path relative to the repository) to a candump log.
+pub fn render(scenario: &str, log: &Path) {
+    let st = std::process::Command::new(bin("axlewatch-sim"))
+        .args(["render", scenario, "--quiet", "--out"])
+        .arg(log)
+        .current_dir(repo())
+        .status()
+        .expect("run axlewatch-sim render");
+    assert!(st.success(), "axlewatch-sim render {scenario} failed");
 }
