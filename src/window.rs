@@ -262,11 +262,6 @@ impl Windower {
             self.first_col = keep_from;
         }
     }
-
-    /// Emits the windows that are complete at the end of a run (none that is still open).
-    pub fn finish(&mut self, _out: &mut Vec<Window>) {
-        self.columns.clear();
-    }
 }
 
 #[cfg(test)]

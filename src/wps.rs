@@ -336,11 +336,6 @@ impl StreamingWps {
         self.half
     }
 
-    /// New samples per block (outputs arrive in bursts of this many).
-    pub fn block_samples(&self) -> usize {
-        self.block
-    }
-
     /// Feeds samples; calls `out(sample_index, power_per_scale)` for every sample whose
     /// power is complete, in order.
     pub fn push(&mut self, x: &[f64], out: &mut impl FnMut(u64, &[f32])) {

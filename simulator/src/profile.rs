@@ -385,13 +385,6 @@ impl RailProfile {
         let b = self.eff[(i + 1 - self.base) as usize];
         a + t * (b - a)
     }
-
-    /// Raw rail height (no wheel filter) at an already generated chainage.
-    pub fn rail_height_m(&mut self, x_m: f64) -> f64 {
-        let i = ((x_m - self.origin_m) / PROFILE_STEP_M).round().max(0.0) as i64;
-        self.ensure(i);
-        self.raw[(i - self.base) as usize]
-    }
 }
 
 #[cfg(test)]

@@ -233,11 +233,6 @@ impl RailSegment {
         self.start_m() + (self.w.len() - 1) as f64 * self.h_m
     }
 
-    /// Node spacing.
-    pub fn node_spacing_m(&self) -> f64 {
-        self.h_m
-    }
-
     /// Number of bay shifts so far.
     pub fn shifts(&self) -> u64 {
         self.shifts
@@ -265,16 +260,6 @@ impl RailSegment {
     pub fn deflection_at(&self, x_m: f64) -> f64 {
         let (b, wt) = self.locate(x_m);
         wt[0] * self.w[b] + wt[1] * self.w[b + 1] + wt[2] * self.w[b + 2] + wt[3] * self.w[b + 3]
-    }
-
-    /// Velocity under a point.
-    #[inline]
-    pub fn velocity_at(&self, x_m: f64) -> f64 {
-        let (b, wt) = self.locate(x_m);
-        wt[0] * self.vw[b]
-            + wt[1] * self.vw[b + 1]
-            + wt[2] * self.vw[b + 2]
-            + wt[3] * self.vw[b + 3]
     }
 
     /// Adds a downward point force for the next step.

@@ -183,11 +183,6 @@ impl Renderer {
         }
     }
 
-    /// Estimated samples of the run (for progress bars).
-    pub fn estimated_samples(&self) -> u64 {
-        self.sim.estimated_samples()
-    }
-
     /// Interfaces used.
     pub fn ifaces(&self) -> &[String; 2] {
         &self.ifaces

@@ -2,7 +2,7 @@
 
 use crate::profile::{class_spectra, RailProfile, RandomIrregularity};
 use crate::rail::{Fastener, FastenerField, RailParams, RailSegment};
-use crate::scenario::{DefectSpec, RailSide, Scenario, WheelDefectSpec};
+use crate::scenario::{DefectSpec, Scenario, WheelDefectSpec};
 use crate::sensor::SensorChain;
 use crate::vehicle::{VehicleParams, VehicleState, AXLES};
 use rand::SeedableRng;
@@ -450,20 +450,4 @@ impl Simulation {
             }
         }
     }
-
-    /// Estimated number of output samples of the whole run (from the speed profile).
-    pub fn estimated_samples(&self) -> u64 {
-        let mut t = 0.0;
-        let n = 1000;
-        let dx = self.length_m / n as f64;
-        for i in 0..n {
-            t += dx / self.scenario.speed_at((i as f64 + 0.5) * dx);
-        }
-        (t * self.scenario.sample_rate_hz) as u64
-    }
-}
-
-/// Which rails a [`RailSide`] touches, as indices.
-pub fn rail_indices(side: RailSide) -> impl Iterator<Item = usize> {
-    (0..2).filter(move |&r| side.covers(r))
 }

@@ -45,21 +45,6 @@ pub fn band_energy(x: &[f64], fs_hz: f64, lo_hz: f64, hi_hz: f64) -> f64 {
         .sum()
 }
 
-/// Frequency of the largest DFT magnitude of `x` within [lo, hi] Hz, on a grid of `step_hz`.
-pub fn peak_frequency(x: &[f64], fs_hz: f64, lo_hz: f64, hi_hz: f64, step_hz: f64) -> f64 {
-    let mut best = (lo_hz, 0.0);
-    let mut f = lo_hz;
-    while f <= hi_hz {
-        let (re, im) = dft_at(x, fs_hz, f);
-        let m = re * re + im * im;
-        if m > best.1 {
-            best = (f, m);
-        }
-        f += step_hz;
-    }
-    best.0
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -73,6 +58,5 @@ mod tests {
         let inside = band_energy(&x, fs, 600.0, 800.0);
         let outside = band_energy(&x, fs, 1000.0, 2000.0);
         assert!(inside > 1e4 * outside);
-        assert!((peak_frequency(&x, fs, 100.0, 2000.0, 1.0) - 700.0).abs() < 1.5);
     }
 }
