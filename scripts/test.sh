@@ -6,13 +6,14 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/setup.sh
 py=target/pyenv
-if [ ! -x "$py/bin/python" ] || ! "$py/bin/python" -c "import cantools" 2>/dev/null; then
+if [ ! -x "$py/bin/python" ] || ! cmp -s tests/requirements.txt "$py/requirements.txt"; then
   python3 -m venv "$py" 2>/dev/null || {
     echo "installing python3-venv ..." >&2
     if [ "$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq python3-venv >/dev/null; else sudo apt-get install -y -qq python3-venv >/dev/null; fi
     python3 -m venv "$py"
   }
   "$py/bin/pip" install -q --disable-pip-version-check -r tests/requirements.txt
+  cp tests/requirements.txt "$py/requirements.txt"
 fi
 export AXLEWATCH_PYTHON="$PWD/$py/bin/python"
 cargo fmt --all -- --check

@@ -93,7 +93,7 @@ pub fn parse_line(line: &str) -> Result<LogRecord, &'static str> {
 }
 
 fn parse_hex_bytes(s: &str) -> Result<Vec<u8>, &'static str> {
-    if s.len() % 2 != 0 {
+    if !s.len().is_multiple_of(2) {
         return Err("odd number of hex digits in data");
     }
     (0..s.len())

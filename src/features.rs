@@ -148,6 +148,11 @@ impl FeatureExtractor {
         &self.decode
     }
 
+    /// Latitude and longitude of a chainage.
+    pub fn latlon_of(&self, chainage_m: f64) -> (f64, f64) {
+        self.fusion.latlon_of(chainage_m)
+    }
+
     /// The fused position at a host time.
     pub fn position_at(&self, host_s: f64) -> Position {
         self.fusion.at(host_s)
@@ -244,9 +249,10 @@ impl FeatureExtractor {
                     self.stats.flagged_windows += 1;
                 }
                 let p = self.fusion.at(0.5 * (w.time_s.0 + w.time_s.1));
+                let (lat, lon) = self.fusion.latlon_of(0.5 * (w.start_m + w.end_m));
                 LocatedWindow {
-                    lat: p.lat,
-                    lon: p.lon,
+                    lat,
+                    lon,
                     sigma_m: p.sigma_m,
                     window: w,
                 }

@@ -126,7 +126,11 @@ pub fn run(log: &Path, out: &Path, png: bool, quiet: bool) -> Result<()> {
         let tss = truth
             .as_ref()
             .map(|t| label(t, ch % 2, w.window.start_m, w.window.end_m));
-        let rail = if ch % 2 == 0 { "left" } else { "right" };
+        let rail = if ch.is_multiple_of(2) {
+            "left"
+        } else {
+            "right"
+        };
         if png {
             let title = format!(
                 "axle{} {rail} {:.1}-{:.1} m {:.1} m/s{}",

@@ -66,6 +66,16 @@ fn glyph(c: char) -> [u8; 7] {
         't' => [0x08, 0x08, 0x1C, 0x08, 0x08, 0x09, 0x06],
         'x' => [0, 0, 0x11, 0x0A, 0x04, 0x0A, 0x11],
         'z' => [0, 0, 0x1F, 0x02, 0x04, 0x08, 0x1F],
+        'o' => [0, 0, 0x0E, 0x11, 0x11, 0x11, 0x0E],
+        'd' => [0x01, 0x01, 0x0D, 0x13, 0x11, 0x11, 0x0F],
+        'u' => [0, 0, 0x11, 0x11, 0x11, 0x13, 0x0D],
+        '+' => [0, 0x04, 0x04, 0x1F, 0x04, 0x04, 0],
+        '|' => [0x04, 0x04, 0x04, 0x04, 0x04, 0x04, 0x04],
+        'w' => [0, 0, 0x11, 0x11, 0x15, 0x15, 0x0A],
+        'b' => [0x10, 0x10, 0x16, 0x19, 0x11, 0x11, 0x1E],
+        'y' => [0, 0, 0x11, 0x11, 0x0F, 0x01, 0x0E],
+        'v' => [0, 0, 0x11, 0x11, 0x11, 0x0A, 0x04],
+        ';' => [0, 0x0C, 0x0C, 0, 0x0C, 0x04, 0x08],
         _ => [0; 7],
     }
 }
@@ -85,16 +95,155 @@ impl Canvas {
     }
 
     fn text(&mut self, x: usize, y: usize, s: &str) {
+        self.text_rgb(x, y, s, [0, 0, 0]);
+    }
+
+    fn text_rgb(&mut self, x: usize, y: usize, s: &str, rgb: [u8; 3]) {
         for (i, ch) in s.chars().enumerate() {
             for (r, bits) in glyph(ch).iter().enumerate() {
                 for b in 0..5 {
                     if bits & (0x10 >> b) != 0 {
-                        self.set(x + 6 * i + b, y + r, [0, 0, 0]);
+                        self.set(x + 6 * i + b, y + r, rgb);
                     }
                 }
             }
         }
     }
+
+    fn write(&self, path: &Path) -> std::io::Result<()> {
+        let file = std::fs::File::create(path)?;
+        let mut enc =
+            png::Encoder::new(std::io::BufWriter::new(file), self.w as u32, self.h as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut wr = enc.write_header().map_err(std::io::Error::other)?;
+        wr.write_image_data(&self.px)
+            .map_err(std::io::Error::other)?;
+        wr.finish().map_err(std::io::Error::other)
+    }
+}
+
+/// One colour per track service state (Tableau 10), TSS1..TSS10.
+const CLASS_RGB: [[u8; 3]; 10] = [
+    [0x7f, 0x7f, 0x7f],
+    [0xd6, 0x27, 0x28],
+    [0x1f, 0x77, 0xb4],
+    [0xff, 0x7f, 0x0e],
+    [0x8c, 0x56, 0x4b],
+    [0x2c, 0xa0, 0x2c],
+    [0x94, 0x67, 0xbd],
+    [0x17, 0xbe, 0xcf],
+    [0xe3, 0x77, 0xc2],
+    [0xbc, 0xbd, 0x22],
+];
+
+/// A defect on the strip: rail (0 left, 1 right), extent, class 1..=10.
+#[derive(Debug, Clone, Copy)]
+pub struct StripDefect {
+    /// 0 left, 1 right.
+    pub rail: usize,
+    /// Extent start, m.
+    pub start_m: f64,
+    /// Extent end, m.
+    pub end_m: f64,
+    /// 1..=10.
+    pub tss: u8,
+}
+
+/// An alarm on the strip.
+#[derive(Debug, Clone, Copy)]
+pub struct StripAlarm {
+    /// 0 left, 1 right.
+    pub rail: usize,
+    /// Located chainage, m.
+    pub chainage_m: f64,
+    /// 1..=10.
+    pub tss: u8,
+    /// 0..1.
+    pub confidence: f32,
+}
+
+/// Draws a run as two strips (left rail above, right rail below): chainage along x, truth
+/// defects as grey bands labelled with their class, alarms as bars as tall as their confidence
+/// in their class's colour, labelled with the class found.
+pub fn write_strip_png(
+    path: &Path,
+    length_m: f64,
+    truth: &[StripDefect],
+    alarms: &[StripAlarm],
+) -> std::io::Result<()> {
+    let (left, right, top, lane_h, gap) = (60usize, 20usize, 20usize, 160usize, 40usize);
+    let plot_w = 1600usize;
+    let w = left + plot_w + right;
+    let h = top + 2 * lane_h + gap + 30;
+    let mut c = Canvas {
+        w,
+        h,
+        px: vec![255; 3 * w * h],
+    };
+    let x_of = |m: f64| left + ((m / length_m).clamp(0.0, 1.0) * (plot_w - 1) as f64) as usize;
+    for lane in 0..2 {
+        let y0 = top + lane * (lane_h + gap);
+        let base = y0 + lane_h - 1;
+        for d in truth.iter().filter(|d| d.rail == lane) {
+            let (a, b) = (x_of(d.start_m - 2.0), x_of(d.end_m + 2.0));
+            for x in a..=b {
+                for y in y0 + 12..=base {
+                    c.set(x, y, [0xdd, 0xdd, 0xdd]);
+                }
+            }
+            c.text(a.saturating_sub(3), y0 + 2, &format!("{}", d.tss));
+        }
+        for a in alarms.iter().filter(|a| a.rail == lane) {
+            let x = x_of(a.chainage_m);
+            let top_y = base - ((lane_h - 30) as f32 * a.confidence.clamp(0.0, 1.0)) as usize;
+            let rgb = CLASS_RGB[(a.tss.clamp(1, 10) - 1) as usize];
+            for y in top_y..=base {
+                for dx in 0..3 {
+                    c.set(x + dx, y, rgb);
+                }
+            }
+            c.text_rgb(
+                x.saturating_sub(2),
+                top_y.saturating_sub(9),
+                &format!("{}", a.tss),
+                rgb,
+            );
+        }
+        for x in left..left + plot_w {
+            c.set(x, base, [0, 0, 0]);
+        }
+        for y in y0 + 12..=base {
+            c.set(left - 1, y, [0, 0, 0]);
+        }
+        // Confidence ticks 0, 0.5, 1.
+        for (v, label) in [(0.0, "0"), (0.5, "0.5"), (1.0, "1")] {
+            let y = base - ((lane_h - 30) as f64 * v) as usize;
+            for dx in 0..4 {
+                c.set(left - 1 - dx, y, [0, 0, 0]);
+            }
+            c.text(left - 8 - 6 * label.len(), y.saturating_sub(3), label);
+        }
+        c.text(2, y0 + 2, if lane == 0 { "left" } else { "right" });
+        let step = if length_m > 2000.0 { 500.0 } else { 100.0 };
+        let mut m = 0.0;
+        while m <= length_m + 1e-9 {
+            let x = x_of(m);
+            for dy in 0..4 {
+                c.set(x, base + dy, [0, 0, 0]);
+            }
+            let label = format!("{m:.0}");
+            c.text(x.saturating_sub(3 * label.len()), base + 6, &label);
+            m += step;
+        }
+    }
+    c.text(left + plot_w / 2 - 30, h - 10, "chainage m");
+    c.text(
+        left,
+        4,
+        "truth: grey bands with TSS; alarms: bars of confidence coloured by TSS found",
+    );
+    c.write(path)
 }
 
 /// Draws one window as a PNG file.
@@ -150,13 +299,7 @@ pub fn write_window_png(
     }
     c.text(left + iw / 2 - 3, top + ih + 15, "m");
     c.text(left, 3, title);
-    let file = std::fs::File::create(path)?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), c.w as u32, c.h as u32);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut wr = enc.write_header().map_err(std::io::Error::other)?;
-    wr.write_image_data(&c.px).map_err(std::io::Error::other)?;
-    wr.finish().map_err(std::io::Error::other)
+    c.write(path)
 }
 
 #[cfg(test)]

@@ -3,15 +3,24 @@
 //! Onboard, real-time railway track-defect detection from axle-box vibration acceleration.
 //!
 //! The daemon's library, one module per concept: [`protocol`] (the CAN FD wire format),
-//! [`candump`] (recorded runs), [`can_bus`] (SocketCAN source). Odometry, windowing, the streaming wavelet power spectrum, the
-//! model, alarms, journal and configuration arrive with their issues.
+//! [`candump`] (recorded runs), [`can_bus`] (SocketCAN source), [`position`] (odometry and
+//! GNSS fusion), [`wps`] (streaming wavelet power spectrum), [`window`] (distance windows),
+//! [`features`] (frames to windows), [`model`] (the ONNX classifier), [`alarm`] (alarm
+//! logic), [`journal`] (SQLite alarm journal), [`bus`] (iceoryx2 publication), [`config`]
+//! (the daemon's settings) and [`pipeline`] (all of them in a row).
 #![deny(missing_docs)]
 
+pub mod alarm;
+pub mod bus;
 pub mod can_bus;
 pub mod candump;
+pub mod config;
 pub mod features;
 pub mod image;
+pub mod journal;
+pub mod model;
 pub mod npy;
+pub mod pipeline;
 pub mod position;
 pub mod protocol;
 pub mod window;

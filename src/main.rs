@@ -1,8 +1,6 @@
-//! `axlewatch`: the track-defect detection service's command line.
-//!
-//! The detection pipeline itself (`run`, `replay`, `demo`) arrives with its issue; today the
-//! binary offers `listen` (receive and account for the protocol's frames on CAN interfaces)
-//! and `features` (a recorded run's distance windows of wavelet power, as `.npy`).
+//! `axlewatch`: the track-defect detection service's command line: `run` (the service),
+//! `replay` (a recorded run through the same pipeline), `demo`, `alarms` (the journal),
+//! `eval` (the model on a labelled set), `features` and `listen` (inspection).
 
 use anyhow::{bail, Context, Result};
 use axlewatch::can_bus::{run_source, Received, SourceStats};
@@ -16,7 +14,13 @@ use std::sync::Arc;
 use std::time::{Duration, Instant, UNIX_EPOCH};
 use tokio::sync::{mpsc, watch};
 
+mod alarms_cmd;
+mod daemon;
+mod demo_cmd;
+mod eval_cmd;
 mod features_cmd;
+mod replay_cmd;
+mod run_cmd;
 
 #[derive(Parser)]
 #[command(
@@ -31,6 +35,64 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The service: CAN interfaces → windows → DCNN → alarms (journal, iceoryx2, JSON lines).
+    Run {
+        /// The configuration (deploy/axlewatch.toml documents every key).
+        #[arg(long)]
+        config: PathBuf,
+        /// Stop after this many seconds (tests); default: until SIGTERM or SIGINT.
+        #[arg(long)]
+        max_s: Option<f64>,
+    },
+    /// A recorded run (candump log) through the same pipeline; with RUN.truth.json beside it,
+    /// recall, precision and localisation error against truth.
+    Replay {
+        /// The recorded run.
+        log: PathBuf,
+        /// The configuration; default: built-in defaults (journal RUN.journal.db).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Append the alarms as JSON lines to this file.
+        #[arg(long)]
+        alarms: Option<PathBuf>,
+        /// The journal (overrides journal.path).
+        #[arg(long)]
+        journal: Option<PathBuf>,
+        /// At the pace of the recording instead of as fast as possible.
+        #[arg(long)]
+        realtime: bool,
+        /// Write the summary, score and alarms as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// No progress bar or alarm lines.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// The whole chain on the bundled simulator: render, pipeline, iceoryx2, table vs truth,
+    /// alarms.geojson and strip.png.
+    Demo {
+        /// Output directory.
+        #[arg(long, default_value = "out/demo")]
+        out: PathBuf,
+        /// The scenario to render.
+        #[arg(long, default_value = "simulator/scenarios/demo.toml")]
+        scenario: PathBuf,
+    },
+    /// The journal's alarms.
+    Alarms {
+        /// The journal; default: journal.path of --config (or of the defaults).
+        #[arg(long)]
+        db: Option<PathBuf>,
+        /// The configuration naming the journal.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Only alarms at or after this time (RFC 3339 UTC or Unix seconds).
+        #[arg(long)]
+        since: Option<String>,
+        /// Output format.
+        #[arg(long, value_enum, default_value = "table")]
+        format: alarms_cmd::Format,
+    },
     /// Receive axlewatch frames on CAN interfaces and account for every one of them.
     Listen {
         /// Interfaces (e.g. can0 can1).
@@ -63,10 +125,46 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Classify a labelled dataset (`axlewatch-sim dataset`): accuracy, per-class precision,
+    /// recall and F1, confusion matrix.
+    Eval {
+        /// The dataset directory.
+        dir: PathBuf,
+        /// The ONNX model.
+        #[arg(long, default_value = "models/axlewatch-compact.onnx")]
+        model: PathBuf,
+        /// Print the figures as JSON (`accuracy`, `per_class`, `confusion`, `model`).
+        #[arg(long)]
+        json: bool,
+        /// Also write every window's probabilities as float32 [n, 10] `.npy`.
+        #[arg(long)]
+        probabilities: Option<PathBuf>,
+        /// Exit with status 1 when the accuracy is below this share (0..1).
+        #[arg(long)]
+        min_accuracy: Option<f64>,
+        /// Worker threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    let default_level = if matches!(cli.command, Command::Run { .. }) {
+        "info"
+    } else {
+        "warn"
+    };
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_level)),
+        )
+        .init();
     let rt = match tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -79,6 +177,37 @@ fn main() -> ExitCode {
         }
     };
     let r = match cli.command {
+        Command::Run { config, max_s } => run_cmd::run(&config, max_s),
+        Command::Replay {
+            log,
+            config,
+            alarms,
+            journal,
+            realtime,
+            json,
+            quiet,
+        } => replay_cmd::run(replay_cmd::ReplayArgs {
+            log,
+            config,
+            alarms,
+            journal,
+            realtime,
+            json,
+            quiet,
+        }),
+        Command::Demo { out, scenario } => demo_cmd::run(&out, &scenario),
+        Command::Alarms {
+            db,
+            config,
+            since,
+            format,
+        } => (|| {
+            let db = match db {
+                Some(d) => d,
+                None => daemon::settings(config.as_deref())?.journal.path,
+            };
+            alarms_cmd::run(&db, since.as_deref(), format)
+        })(),
         Command::Listen {
             ifaces,
             blocks,
@@ -92,6 +221,27 @@ fn main() -> ExitCode {
             png,
             quiet,
         } => features_cmd::run(&log, &out, png, quiet),
+        Command::Eval {
+            dir,
+            model,
+            json,
+            probabilities,
+            min_accuracy,
+            threads,
+            quiet,
+        } => match eval_cmd::run(eval_cmd::EvalArgs {
+            dir,
+            model,
+            json,
+            probabilities,
+            min_accuracy,
+            threads,
+            quiet,
+        }) {
+            Ok(true) => Ok(()),
+            Ok(false) => return ExitCode::from(1),
+            Err(e) => Err(e),
+        },
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

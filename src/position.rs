@@ -280,6 +280,13 @@ impl PositionFusion {
         }
     }
 
+    /// Latitude and longitude of a chainage (NaN before the first fix): where each axle's
+    /// window lies, not where the reference axle was at the time.
+    pub fn latlon_of(&self, chainage_m: f64) -> (f64, f64) {
+        let (lat, lon, _) = self.latlon_at(chainage_m * self.scale);
+        (lat, lon)
+    }
+
     fn latlon_at(&self, d: f64) -> (f64, f64, bool) {
         let n = self.track.len();
         if n == 0 {

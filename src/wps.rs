@@ -30,7 +30,7 @@ const OVERSAMPLE: usize = 8;
 /// Everything that determines the model's input features. Its [`FeatureConfig::hash`] goes
 /// into the model's metadata: a model trained on other features is refused.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct FeatureConfig {
     /// Morlet non-dimensional frequency ω0.
     pub omega0: f64,

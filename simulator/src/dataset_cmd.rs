@@ -132,7 +132,7 @@ pub fn run(
                     counts[c] += 1;
                     written += 1;
                     bar.set_position(written as u64);
-                    if written % SHARD == 0 {
+                    if written.is_multiple_of(SHARD) {
                         let (f, l) = shard.take().expect("open");
                         f.finish()?;
                         l.finish()?;

@@ -214,7 +214,7 @@ fn signals(path: &Path, out: &Path, quiet: bool) -> Result<()> {
         chain.push_f64(&[s.chainage_m])?;
         speed.push_f32(&[s.speed_mps])?;
         n += 1;
-        if n % 4096 == 0 {
+        if n.is_multiple_of(4096) {
             bar.set_position(s.chainage_m as u64);
         }
     }
@@ -277,7 +277,7 @@ fn render(path: &Path, out: &Path, iface: &str, quiet: bool) -> Result<()> {
         axlewatch::candump::write_record(&mut w, &rec)
             .with_context(|| format!("cannot write {}", tmp.display()))?;
         n += 1;
-        if n % 8192 == 0 {
+        if n.is_multiple_of(8192) {
             bar.set_position(((rec.time_s() - t0) * speed0).min(scenario.track.length_m) as u64);
         }
     }

@@ -1,0 +1,522 @@
+//! From classified windows to alarms a maintenance crew can act on.
+//!
+//! A window whose most probable class is a defect (TSS2..TSS10) above that class's threshold
+//! is a *sighting*, located within the window at the column of peak high-band power. Sightings
+//! on one rail within `merge_radius_m` are one defect: the two overlapping windows of one axle
+//! count once, successive axles are *confirmations*. A defect closes once every axle that
+//! reports on its rail has passed it (or nothing has been seen near it for
+//! [`STALE_AFTER_S`]); it becomes an alarm when confirmed by `min_confirmations` axles or when
+//! one window alone reached `high_confidence`. Each defect yields at most one alarm.
+
+use crate::config::AlarmSettings;
+use crate::model::CLASSES;
+use crate::wps::FeatureConfig;
+use serde::{Deserialize, Serialize};
+
+/// A candidate that no axle has added to for this long (sensor lost, train stopped) closes.
+pub const STALE_AFTER_S: f64 = 30.0;
+
+/// Lowest Fourier frequency of the rows used to locate a defect in its window: impacts are
+/// broadband, and the high rows have the shortest wavelets along the track.
+pub const LOCATE_MIN_HZ: f64 = 200.0;
+
+/// One classified window.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Verdict {
+    /// Accelerometer channel (axle = channel / 2 + 1, rail = channel % 2: 0 left, 1 right).
+    pub channel: u8,
+    /// Window start chainage (of this axle), m.
+    pub start_m: f64,
+    /// Window end chainage, m.
+    pub end_m: f64,
+    /// Host time at the window's end, Unix seconds.
+    pub time_s: f64,
+    /// Mean speed over the window.
+    pub speed_mps: f64,
+    /// Position of the window centre.
+    pub lat: f64,
+    /// Position of the window centre.
+    pub lon: f64,
+    /// Chainage uncertainty.
+    pub sigma_m: f64,
+    /// Class probabilities TSS1..TSS10.
+    pub probabilities: [f32; CLASSES],
+    /// Where in the window the defect most likely is, m.
+    pub peak_chainage_m: f64,
+}
+
+/// The rail, seen in the direction of increasing chainage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Rail {
+    /// Left rail.
+    Left,
+    /// Right rail.
+    Right,
+}
+
+impl Rail {
+    /// The rail of an accelerometer channel.
+    pub fn of_channel(channel: u8) -> Rail {
+        if channel.is_multiple_of(2) {
+            Rail::Left
+        } else {
+            Rail::Right
+        }
+    }
+}
+
+/// An alarm: the JSON-lines record, the journal's row and the iceoryx2 payload's content.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Alarm {
+    /// Unique and deterministic for a source: replaying a run gives the same ids.
+    pub id: String,
+    /// When the first confirming window ended, RFC 3339 UTC.
+    pub time_utc: String,
+    /// The same, Unix seconds.
+    pub time_s: f64,
+    /// Located chainage (mean of the confirming axles' peak locations), m.
+    pub chainage_m: f64,
+    /// Latitude, degrees (WGS 84).
+    pub lat: f64,
+    /// Longitude, degrees (WGS 84).
+    pub lon: f64,
+    /// Chainage uncertainty of the fused position, m.
+    pub position_sigma_m: f64,
+    /// Speed when seen.
+    pub speed_mps: f64,
+    /// Which rail.
+    pub rail: Rail,
+    /// The axles (1..4) that saw it.
+    pub axles: Vec<u8>,
+    /// 1..=10.
+    pub tss: u8,
+    /// The class's name.
+    pub class: String,
+    /// Mean probability of `tss` over the confirming windows.
+    pub confidence: f32,
+    /// Mean class probabilities over the confirming windows.
+    pub probabilities: [f32; CLASSES],
+    /// Axles that saw it.
+    pub confirmations: u32,
+    /// The model that classified it.
+    pub model: String,
+}
+
+/// The best sighting of one axle.
+#[derive(Debug, Clone)]
+struct AxleSighting {
+    confidence: f32,
+    verdict: Verdict,
+}
+
+#[derive(Debug, Clone)]
+struct Candidate {
+    rail: Rail,
+    /// Best sighting per axle (index axle − 1).
+    axles: [Option<AxleSighting>; 4],
+    last_time_s: f64,
+}
+
+impl Candidate {
+    fn chainage_m(&self) -> f64 {
+        let v: Vec<f64> = self
+            .axles
+            .iter()
+            .flatten()
+            .map(|s| s.verdict.peak_chainage_m)
+            .collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    }
+
+    fn max_confidence(&self) -> f32 {
+        self.axles
+            .iter()
+            .flatten()
+            .map(|s| s.confidence)
+            .fold(0.0, f32::max)
+    }
+}
+
+/// The column (0-based) of a window `[scales × columns]` with the most power in rows at or
+/// above `min_hz`.
+pub fn peak_column(features: &[f32], cfg: &FeatureConfig, min_hz: f64) -> usize {
+    let ratio = (cfg.f_max_hz / cfg.f_min_hz).ln();
+    let first_row = ((min_hz / cfg.f_min_hz).ln() / ratio * (cfg.scales - 1) as f64)
+        .ceil()
+        .clamp(0.0, (cfg.scales - 1) as f64) as usize;
+    let mut energy = vec![0f64; cfg.columns];
+    for row in features.chunks_exact(cfg.columns).skip(first_row) {
+        for (e, &f) in energy.iter_mut().zip(row) {
+            // Back from the feature to power: the log would let quiet rows dominate.
+            *e += 10f64.powf(f as f64 * cfg.log_scale + cfg.log_offset);
+        }
+    }
+    energy
+        .iter()
+        .enumerate()
+        .fold((0, f64::MIN), |b, (i, &e)| if e > b.1 { (i, e) } else { b })
+        .0
+}
+
+/// RFC 3339 UTC of Unix seconds, to the millisecond.
+pub fn rfc3339(unix_s: f64) -> String {
+    let ms = (unix_s * 1000.0).round() as i64;
+    let (days, rem) = (ms.div_euclid(86_400_000), ms.rem_euclid(86_400_000));
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{:03}Z",
+        rem / 3_600_000,
+        rem / 60_000 % 60,
+        rem / 1000 % 60,
+        rem % 1000
+    )
+}
+
+/// The alarm logic of one run.
+pub struct AlarmLogic {
+    settings: AlarmSettings,
+    source: String,
+    model: String,
+    window_m: f64,
+    open: Vec<Candidate>,
+    /// Latest window start per channel.
+    progress_m: Vec<Option<f64>>,
+}
+
+impl AlarmLogic {
+    /// Alarm logic for windows of `window_m`; `source` makes ids unique per run and `model`
+    /// labels the records.
+    pub fn new(settings: AlarmSettings, window_m: f64, source: &str, model: &str) -> AlarmLogic {
+        AlarmLogic {
+            settings,
+            source: source.to_string(),
+            model: model.to_string(),
+            window_m,
+            open: Vec::new(),
+            progress_m: vec![None; crate::protocol::MAX_CHANNELS as usize],
+        }
+    }
+
+    /// Candidates not yet closed.
+    pub fn open_candidates(&self) -> usize {
+        self.open.len()
+    }
+
+    /// Adds one classified window; alarms that closed are appended to `out`.
+    pub fn push(&mut self, v: Verdict, out: &mut Vec<Alarm>) {
+        let ch = v.channel as usize;
+        if ch < self.progress_m.len() {
+            self.progress_m[ch] = Some(self.progress_m[ch].map_or(v.start_m, |p| p.max(v.start_m)));
+        }
+        let (k, p) = crate::model::argmax(&v.probabilities);
+        let axle = (v.channel / 2) as usize;
+        if k != 0 && p as f64 >= self.settings.min_confidence[k] && axle < 4 {
+            let rail = Rail::of_channel(v.channel);
+            let r = self.settings.merge_radius_m;
+            let time_s = v.time_s;
+            let sighting = AxleSighting {
+                confidence: p,
+                verdict: v.clone(),
+            };
+            match self
+                .open
+                .iter_mut()
+                .filter(|c| c.rail == rail)
+                .map(|c| ((c.chainage_m() - v.peak_chainage_m).abs(), c))
+                .filter(|(d, _)| *d <= r)
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+            {
+                Some((_, c)) => {
+                    if c.axles[axle].as_ref().is_none_or(|s| s.confidence < p) {
+                        c.axles[axle] = Some(sighting);
+                    }
+                    c.last_time_s = c.last_time_s.max(time_s);
+                }
+                None => {
+                    let mut axles: [Option<AxleSighting>; 4] = Default::default();
+                    axles[axle] = Some(sighting);
+                    self.open.push(Candidate {
+                        rail,
+                        axles,
+                        last_time_s: time_s,
+                    });
+                }
+            }
+        }
+        self.close(Some(v.time_s), out);
+    }
+
+    /// Closes every open candidate (end of the run).
+    pub fn finish(&mut self, out: &mut Vec<Alarm>) {
+        self.close(None, out);
+    }
+
+    fn close(&mut self, now_s: Option<f64>, out: &mut Vec<Alarm>) {
+        let reach = self.settings.merge_radius_m + self.window_m;
+        let mut i = 0;
+        while i < self.open.len() {
+            let c = &self.open[i];
+            let at = c.chainage_m();
+            let rail = c.rail;
+            let passed = |(ch, p): (usize, &Option<f64>)| {
+                Rail::of_channel(ch as u8) != rail || p.is_none_or(|p| p > at + reach)
+            };
+            let done = match now_s {
+                None => true,
+                Some(t) => {
+                    self.progress_m.iter().enumerate().all(passed)
+                        || t - c.last_time_s > STALE_AFTER_S
+                }
+            };
+            if done {
+                let c = self.open.swap_remove(i);
+                if let Some(a) = self.alarm_of(&c) {
+                    out.push(a);
+                }
+            } else {
+                i += 1;
+            }
+        }
+        out.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+    }
+
+    fn alarm_of(&self, c: &Candidate) -> Option<Alarm> {
+        let seen: Vec<(u8, &AxleSighting)> = c
+            .axles
+            .iter()
+            .enumerate()
+            .filter_map(|(i, s)| s.as_ref().map(|s| (i as u8 + 1, s)))
+            .collect();
+        let confirmations = seen.len() as u32;
+        if confirmations < self.settings.min_confirmations
+            && (c.max_confidence() as f64) < self.settings.high_confidence
+        {
+            return None;
+        }
+        let mut mean = [0f32; CLASSES];
+        for (_, s) in &seen {
+            for (m, p) in mean.iter_mut().zip(s.verdict.probabilities) {
+                *m += p / confirmations as f32;
+            }
+        }
+        let (k, confidence) = best_defect_class(&mean);
+        let first = seen
+            .iter()
+            .map(|(_, s)| &s.verdict)
+            .min_by(|a, b| a.time_s.total_cmp(&b.time_s))
+            .expect("a candidate has a sighting");
+        let chainage_m = c.chainage_m();
+        Some(Alarm {
+            id: format!(
+                "{}:{}:{:.3}:{:.6}",
+                self.source,
+                match c.rail {
+                    Rail::Left => "L",
+                    Rail::Right => "R",
+                },
+                chainage_m,
+                first.time_s
+            ),
+            time_utc: rfc3339(first.time_s),
+            time_s: first.time_s,
+            chainage_m,
+            lat: first.lat,
+            lon: first.lon,
+            position_sigma_m: first.sigma_m,
+            speed_mps: first.speed_mps,
+            rail: c.rail,
+            axles: seen.iter().map(|(a, _)| *a).collect(),
+            tss: k as u8 + 1,
+            class: crate::TRACK_SERVICE_STATES[k].to_string(),
+            confidence,
+            probabilities: mean,
+            confirmations,
+            model: self.model.clone(),
+        })
+    }
+}
+
+/// The most probable defect class (0-based, never TSS1) and its probability.
+fn best_defect_class(p: &[f32; CLASSES]) -> (usize, f32) {
+    (1..CLASSES).fold((1, p[1]), |b, k| if p[k] > b.1 { (k, p[k]) } else { b })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn verdict(channel: u8, start_m: f64, peak_m: f64, tss: usize, p: f32, t: f64) -> Verdict {
+        let mut probabilities = [(1.0 - p) / 9.0; CLASSES];
+        probabilities[tss - 1] = p;
+        Verdict {
+            channel,
+            start_m,
+            end_m: start_m + 6.4,
+            time_s: t,
+            speed_mps: 10.0,
+            lat: 31.2,
+            lon: 121.4,
+            sigma_m: 0.3,
+            probabilities,
+            peak_chainage_m: peak_m,
+        }
+    }
+
+    fn logic(min_confirmations: u32) -> AlarmLogic {
+        AlarmLogic::new(
+            AlarmSettings {
+                min_confirmations,
+                ..AlarmSettings::default()
+            },
+            6.4,
+            "test",
+            "m",
+        )
+    }
+
+    /// Feeds the windows of 4 axles (channels 0, 2, 4, 6: left rail) over 0..200 m, with a
+    /// defect seen by `seeing` axles at 100.2 m (two overlapping windows each).
+    fn run(l: &mut AlarmLogic, seeing: &[u8], p: f32) -> Vec<Alarm> {
+        let mut out = Vec::new();
+        let offsets = [0.0, 2.2, 12.6, 14.8];
+        let mut t = 0.0;
+        for step in 0..70 {
+            let front = step as f64 * 3.2;
+            for (axle, off) in offsets.iter().enumerate() {
+                let start = front - off;
+                if start < 0.0 {
+                    continue;
+                }
+                t += 0.01;
+                let ch = 2 * axle as u8;
+                let holds = start <= 100.2 && 100.2 < start + 6.4;
+                let v = if holds && seeing.contains(&(axle as u8 + 1)) {
+                    verdict(ch, start, 100.2 + 0.05 * axle as f64, 2, p, t)
+                } else {
+                    verdict(ch, start, start + 3.2, 1, 0.9, t)
+                };
+                l.push(v, &mut out);
+            }
+        }
+        l.finish(&mut out);
+        out
+    }
+
+    #[test]
+    fn successive_axles_make_one_confirmed_alarm() {
+        let mut l = logic(2);
+        let a = run(&mut l, &[1, 2, 3, 4], 0.8);
+        assert_eq!(a.len(), 1, "{a:#?}");
+        assert_eq!(a[0].confirmations, 4);
+        assert_eq!(a[0].axles, vec![1, 2, 3, 4]);
+        assert_eq!(a[0].tss, 2);
+        assert_eq!(a[0].rail, Rail::Left);
+        assert!(
+            (a[0].chainage_m - 100.275).abs() < 1e-9,
+            "{}",
+            a[0].chainage_m
+        );
+        assert!((a[0].confidence - 0.8).abs() < 1e-6);
+        assert_eq!(l.open_candidates(), 0);
+    }
+
+    #[test]
+    fn one_axle_is_not_enough_unless_very_sure() {
+        assert!(run(&mut logic(2), &[3], 0.8).is_empty());
+        let a = run(&mut logic(2), &[3], 0.99);
+        assert_eq!((a.len(), a[0].confirmations), (1, 1));
+        assert_eq!(run(&mut logic(1), &[3], 0.8).len(), 1);
+    }
+
+    #[test]
+    fn alarms_close_once_the_last_axle_has_passed() {
+        let mut l = logic(2);
+        let mut out = Vec::new();
+        for axle in 0..4u8 {
+            l.push(
+                verdict(2 * axle, 98.0, 100.0, 4, 0.9, 1.0 + axle as f64),
+                &mut out,
+            );
+        }
+        assert!(out.is_empty() && l.open_candidates() == 1);
+        // Left-rail channels move on; a right-rail window changes nothing.
+        l.push(verdict(1, 200.0, 203.0, 1, 0.9, 5.0), &mut out);
+        assert!(out.is_empty());
+        for axle in 0..4u8 {
+            l.push(verdict(2 * axle, 120.0, 123.0, 1, 0.9, 6.0), &mut out);
+        }
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].tss, 4);
+    }
+
+    #[test]
+    fn defects_on_other_rails_or_further_apart_stay_apart() {
+        let mut l = logic(1);
+        let mut out = Vec::new();
+        l.push(verdict(0, 98.0, 100.0, 2, 0.9, 1.0), &mut out);
+        l.push(verdict(1, 98.0, 100.0, 2, 0.9, 1.0), &mut out);
+        l.push(verdict(2, 98.0, 101.5, 2, 0.9, 1.1), &mut out);
+        l.finish(&mut out);
+        assert_eq!(out.len(), 3);
+    }
+
+    #[test]
+    fn below_threshold_is_no_sighting() {
+        let mut l = AlarmLogic::new(
+            AlarmSettings {
+                min_confirmations: 1,
+                min_confidence: [0.95; CLASSES],
+                ..AlarmSettings::default()
+            },
+            6.4,
+            "t",
+            "m",
+        );
+        let mut out = Vec::new();
+        l.push(verdict(0, 98.0, 100.0, 2, 0.9, 1.0), &mut out);
+        l.finish(&mut out);
+        assert!(out.is_empty());
+    }
+
+    #[test]
+    fn a_silent_axle_does_not_hold_alarms_forever() {
+        let mut l = logic(1);
+        let mut out = Vec::new();
+        l.push(verdict(0, 98.0, 100.0, 2, 0.9, 1.0), &mut out);
+        // Channel 2 reported once, long ago, then went silent.
+        l.push(verdict(2, 50.0, 53.0, 1, 0.9, 1.0), &mut out);
+        l.push(verdict(0, 300.0, 303.0, 1, 0.9, 40.0), &mut out);
+        assert_eq!(out.len(), 1);
+    }
+
+    #[test]
+    fn peak_column_finds_the_loud_column() {
+        let cfg = FeatureConfig::default();
+        let mut f = vec![-1.0f32; cfg.scales * cfg.columns];
+        for row in 100..cfg.scales {
+            f[row * cfg.columns + 77] = 1.5;
+        }
+        // Loud low rows elsewhere do not move it.
+        for row in 0..20 {
+            f[row * cfg.columns + 10] = 3.0;
+        }
+        assert_eq!(peak_column(&f, &cfg, LOCATE_MIN_HZ), 77);
+    }
+
+    #[test]
+    fn rfc3339_is_right() {
+        assert_eq!(rfc3339(0.0), "1970-01-01T00:00:00.000Z");
+        assert_eq!(rfc3339(1_765_670_400.25), "2025-12-14T00:00:00.250Z");
+        assert_eq!(rfc3339(951_825_600.0), "2000-02-29T12:00:00.000Z");
+    }
+}

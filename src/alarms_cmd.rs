@@ -1,0 +1,128 @@
+//! `axlewatch alarms`: the journal's alarms as a table, JSON or GeoJSON.
+
+use anyhow::{bail, Context, Result};
+use axlewatch::alarm::Alarm;
+use axlewatch::journal::Journal;
+use serde_json::json;
+use std::path::Path;
+
+/// Output formats.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum Format {
+    Table,
+    Json,
+    Geojson,
+}
+
+/// Unix seconds of `2026-12-14T10:00:00Z` (fraction and `Z` optional; UTC) or of a number.
+pub fn parse_time(s: &str) -> Result<f64> {
+    if let Ok(v) = s.parse::<f64>() {
+        return Ok(v);
+    }
+    let bad = || {
+        anyhow::anyhow!(
+            "--since {s:?}: expected RFC 3339 UTC (2026-12-14T10:00:00Z) or Unix seconds"
+        )
+    };
+    let t = s.trim_end_matches('Z');
+    let (date, time) = t.split_once('T').unwrap_or((t, "00:00:00"));
+    let d: Vec<i64> = date
+        .split('-')
+        .map(|x| x.parse().map_err(|_| bad()))
+        .collect::<Result<_>>()?;
+    let hms: Vec<f64> = time
+        .split(':')
+        .map(|x| x.parse().map_err(|_| bad()))
+        .collect::<Result<_>>()?;
+    if d.len() != 3 || hms.len() != 3 || !(1..=12).contains(&d[1]) || !(1..=31).contains(&d[2]) {
+        return Err(bad());
+    }
+    // Days from civil (H. Hinnant).
+    let (y, m, day) = (d[0] - i64::from(d[1] <= 2), d[1], d[2]);
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let mp = (m + 9) % 12;
+    let doy = (153 * mp + 2) / 5 + day - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    let days = era * 146_097 + doe - 719_468;
+    Ok(days as f64 * 86_400.0 + hms[0] * 3600.0 + hms[1] * 60.0 + hms[2])
+}
+
+/// The alarms as an RFC 7946 FeatureCollection of Points ([lon, lat]); alarms without a
+/// position (no GNSS fix yet) are left out of the geometry but kept with `null`.
+pub fn geojson(alarms: &[Alarm]) -> serde_json::Value {
+    let features: Vec<serde_json::Value> = alarms
+        .iter()
+        .map(|a| {
+            let geometry = if a.lat.is_finite() && a.lon.is_finite() {
+                json!({"type": "Point", "coordinates": [a.lon, a.lat]})
+            } else {
+                serde_json::Value::Null
+            };
+            let mut props = serde_json::to_value(a).expect("alarms serialise");
+            if let Some(o) = props.as_object_mut() {
+                o.remove("lat");
+                o.remove("lon");
+            }
+            json!({"type": "Feature", "id": a.id, "geometry": geometry, "properties": props})
+        })
+        .collect();
+    json!({"type": "FeatureCollection", "features": features})
+}
+
+pub fn run(db: &Path, since: Option<&str>, format: Format) -> Result<()> {
+    if !db.exists() {
+        bail!("no journal at {} (set --db or journal.path)", db.display());
+    }
+    let since_s = since.map(parse_time).transpose()?.unwrap_or(f64::MIN);
+    let j = Journal::open_existing(db)?;
+    let alarms = j
+        .since(since_s)
+        .with_context(|| format!("cannot read {}", db.display()))?;
+    match format {
+        Format::Json => println!("{}", serde_json::to_string_pretty(&alarms)?),
+        Format::Geojson => println!("{}", serde_json::to_string_pretty(&geojson(&alarms))?),
+        Format::Table => {
+            println!(
+                "{:<24} {:>10} {:<5} {:<5} {:<36} {:>5} {:>5} {:>10} {:>11}",
+                "time_utc", "chainage_m", "rail", "tss", "class", "conf", "axles", "lat", "lon"
+            );
+            for a in &alarms {
+                println!(
+                    "{:<24} {:>10.2} {:<5} {:<5} {:<36} {:>5.2} {:>5} {:>10.6} {:>11.6}",
+                    a.time_utc,
+                    a.chainage_m,
+                    serde_json::to_value(a.rail)?.as_str().unwrap_or(""),
+                    format!("TSS{}", a.tss),
+                    a.class,
+                    a.confidence,
+                    a.confirmations,
+                    a.lat,
+                    a.lon
+                );
+            }
+            println!("{} alarms in {}", alarms.len(), db.display());
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn times_parse_both_ways() {
+        assert_eq!(parse_time("0").unwrap(), 0.0);
+        assert_eq!(parse_time("1970-01-01T00:00:00Z").unwrap(), 0.0);
+        assert_eq!(
+            parse_time("2025-12-14T00:00:00.25Z").unwrap(),
+            1_765_670_400.25
+        );
+        assert_eq!(parse_time("2000-02-29").unwrap(), 951_782_400.0);
+        assert!(parse_time("yesterday")
+            .unwrap_err()
+            .to_string()
+            .contains("yesterday"));
+    }
+}

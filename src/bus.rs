@@ -1,0 +1,332 @@
+//! Alarms and status over iceoryx2 shared memory: fixed-size `#[repr(C)]` payloads
+//! (zero-copy; the layout is mirrored by `examples/subscriber.py`), an event service of the
+//! same name that wakes subscribers (no polling), and a status service at 1 Hz.
+//!
+//! Every process opening a service must ask for the same settings ([`ServiceSettings`]): the
+//! creator fixes them, and a subscriber whose buffer is smaller than the publisher's traffic
+//! between two reads loses the oldest samples. Safe overflow is therefore off and the
+//! publisher waits for a full subscriber instead of overwriting its samples.
+
+use crate::alarm::{Alarm, Rail};
+use crate::model::CLASSES;
+use iceoryx2::prelude::*;
+
+/// Bytes of the alarm id in the payload (NUL-padded UTF-8).
+pub const ID_BYTES: usize = 96;
+/// Bytes of the model label in the payload (NUL-padded UTF-8).
+pub const MODEL_BYTES: usize = 48;
+
+/// An alarm as published. Strings are NUL-padded UTF-8, cut at the field's size.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("AxlewatchAlarm")]
+pub struct AlarmPayload {
+    /// Unix seconds when the first confirming window ended.
+    pub time_s: f64,
+    /// Located chainage, m.
+    pub chainage_m: f64,
+    /// Latitude, degrees.
+    pub lat: f64,
+    /// Longitude, degrees.
+    pub lon: f64,
+    /// Chainage uncertainty, m.
+    pub position_sigma_m: f64,
+    /// Speed, m/s.
+    pub speed_mps: f64,
+    /// Mean class probabilities TSS1..TSS10.
+    pub probabilities: [f32; CLASSES],
+    /// Probability of `tss`.
+    pub confidence: f32,
+    /// Axles that saw it.
+    pub confirmations: u32,
+    /// 1..=10.
+    pub tss: u8,
+    /// 0 left, 1 right.
+    pub rail: u8,
+    /// Bit `a − 1` set for every axle `a` that saw it.
+    pub axles_mask: u8,
+    /// Layout padding, zero.
+    pub reserved: [u8; 5],
+    /// The alarm's id (as in the journal).
+    pub id: [u8; ID_BYTES],
+    /// The model's label.
+    pub model: [u8; MODEL_BYTES],
+}
+
+/// The daemon's health, once per period.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+#[type_name("AxlewatchStatus")]
+pub struct StatusPayload {
+    /// Unix seconds of this sample.
+    pub time_s: f64,
+    /// Last fused chainage of axle 1, m.
+    pub chainage_m: f64,
+    /// Last position.
+    pub lat: f64,
+    /// Last position.
+    pub lon: f64,
+    /// Last speed.
+    pub speed_mps: f64,
+    /// Frames per second over the last period.
+    pub frames_per_s: f64,
+    /// Windows per second over the last period.
+    pub windows_per_s: f64,
+    /// Frames received.
+    pub frames: u64,
+    /// Windows made.
+    pub windows: u64,
+    /// Of which flagged and not classified (low speed, lost samples, no position).
+    pub flagged_windows: u64,
+    /// Accelerometer blocks lost (sequence gaps).
+    pub lost_blocks: u64,
+    /// Frames that did not decode.
+    pub decode_errors: u64,
+    /// Frames the sockets dropped (queue full, kernel overflow).
+    pub dropped_frames: u64,
+    /// Alarms published.
+    pub alarms: u64,
+    /// 1 when frames arrive and nothing was lost over the last period.
+    pub healthy: u8,
+    /// 1 when the position is GNSS-referenced.
+    pub position_valid: u8,
+    /// Layout padding, zero.
+    pub reserved: [u8; 6],
+}
+
+fn fill(dst: &mut [u8], s: &str) {
+    let b = s.as_bytes();
+    let n = b.len().min(dst.len());
+    dst[..n].copy_from_slice(&b[..n]);
+}
+
+/// The text of a NUL-padded field.
+pub fn text(field: &[u8]) -> String {
+    let end = field.iter().position(|&b| b == 0).unwrap_or(field.len());
+    String::from_utf8_lossy(&field[..end]).into_owned()
+}
+
+impl From<&Alarm> for AlarmPayload {
+    fn from(a: &Alarm) -> Self {
+        let mut p = AlarmPayload {
+            time_s: a.time_s,
+            chainage_m: a.chainage_m,
+            lat: a.lat,
+            lon: a.lon,
+            position_sigma_m: a.position_sigma_m,
+            speed_mps: a.speed_mps,
+            probabilities: a.probabilities,
+            confidence: a.confidence,
+            confirmations: a.confirmations,
+            tss: a.tss,
+            rail: match a.rail {
+                Rail::Left => 0,
+                Rail::Right => 1,
+            },
+            axles_mask: a
+                .axles
+                .iter()
+                .filter(|&&x| (1..=8).contains(&x))
+                .fold(0, |m, &x| m | 1 << (x - 1)),
+            reserved: [0; 5],
+            id: [0; ID_BYTES],
+            model: [0; MODEL_BYTES],
+        };
+        fill(&mut p.id, &a.id);
+        fill(&mut p.model, &a.model);
+        p
+    }
+}
+
+/// Settings every process must open the services with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServiceSettings {
+    /// Alarm service (publish-subscribe and event).
+    pub alarm_service: String,
+    /// Status service.
+    pub status_service: String,
+    /// Samples a subscriber may hold unread.
+    pub subscriber_buffer: usize,
+}
+
+/// Most subscribers per service.
+pub const MAX_SUBSCRIBERS: usize = 8;
+
+/// Why the bus failed.
+#[derive(Debug, thiserror::Error)]
+#[error("iceoryx2 {what}: {message}")]
+pub struct BusError {
+    /// What was being done.
+    pub what: String,
+    /// iceoryx2's account.
+    pub message: String,
+}
+
+fn bus_err(what: &str) -> impl Fn(&dyn std::fmt::Display) -> BusError + '_ {
+    move |e| BusError {
+        what: what.to_string(),
+        message: e.to_string(),
+    }
+}
+
+/// Opens a node for the daemon or a subscriber.
+pub fn node(name: &str) -> Result<Node<ipc::Service>, BusError> {
+    // Its default config is what we want; IOX2_LOG_LEVEL still raises the level.
+    set_log_level_from_env_or(LogLevel::Error);
+    let e = bus_err("node");
+    let name: NodeName = name.try_into().map_err(|x| e(&format!("{x:?}")))?;
+    NodeBuilder::new()
+        .name(&name)
+        .create::<ipc::Service>()
+        .map_err(|x| e(&x))
+}
+
+/// Opens (or creates) the alarm publish-subscribe service with the shared settings.
+pub fn alarm_service(
+    node: &Node<ipc::Service>,
+    s: &ServiceSettings,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, AlarmPayload, ()>,
+    BusError,
+> {
+    let e = bus_err(&s.alarm_service);
+    let name: ServiceName = s
+        .alarm_service
+        .as_str()
+        .try_into()
+        .map_err(|x| e(&format!("{x:?}")))?;
+    node.service_builder(&name)
+        .publish_subscribe::<AlarmPayload>()
+        .enable_safe_overflow(false)
+        .subscriber_max_buffer_size(s.subscriber_buffer)
+        .history_size(0)
+        .max_publishers(4)
+        .max_subscribers(MAX_SUBSCRIBERS)
+        .open_or_create()
+        .map_err(|x| e(&x))
+}
+
+/// Opens (or creates) the alarm event service.
+pub fn alarm_event(
+    node: &Node<ipc::Service>,
+    s: &ServiceSettings,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, BusError> {
+    let e = bus_err(&s.alarm_service);
+    let name: ServiceName = s
+        .alarm_service
+        .as_str()
+        .try_into()
+        .map_err(|x| e(&format!("{x:?}")))?;
+    node.service_builder(&name)
+        .event()
+        .open_or_create()
+        .map_err(|x| e(&x))
+}
+
+/// Opens (or creates) the status service (subscribers keep the newest sample).
+pub fn status_service(
+    node: &Node<ipc::Service>,
+    s: &ServiceSettings,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        ipc::Service,
+        StatusPayload,
+        (),
+    >,
+    BusError,
+> {
+    let e = bus_err(&s.status_service);
+    let name: ServiceName = s
+        .status_service
+        .as_str()
+        .try_into()
+        .map_err(|x| e(&format!("{x:?}")))?;
+    node.service_builder(&name)
+        .publish_subscribe::<StatusPayload>()
+        .subscriber_max_buffer_size(4)
+        .history_size(1)
+        .max_publishers(4)
+        .max_subscribers(MAX_SUBSCRIBERS)
+        .open_or_create()
+        .map_err(|x| e(&x))
+}
+
+/// The daemon's publishers.
+pub struct AlarmBus {
+    _node: Node<ipc::Service>,
+    alarms: iceoryx2::port::publisher::Publisher<ipc::Service, AlarmPayload, ()>,
+    notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    status: iceoryx2::port::publisher::Publisher<ipc::Service, StatusPayload, ()>,
+}
+
+impl AlarmBus {
+    /// Opens the services and their publishers.
+    pub fn open(s: &ServiceSettings) -> Result<AlarmBus, BusError> {
+        let node = node("axlewatch")?;
+        let alarms = alarm_service(&node, s)?
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .create()
+            .map_err(|x| bus_err("alarm publisher")(&x))?;
+        let notifier = alarm_event(&node, s)?
+            .notifier_builder()
+            .create()
+            .map_err(|x| bus_err("alarm notifier")(&x))?;
+        let status = status_service(&node, s)?
+            .publisher_builder()
+            .create()
+            .map_err(|x| bus_err("status publisher")(&x))?;
+        Ok(AlarmBus {
+            _node: node,
+            alarms,
+            notifier,
+            status,
+        })
+    }
+
+    /// Publishes one alarm and wakes the subscribers; returns how many received it.
+    pub fn publish(&self, a: &Alarm) -> Result<usize, BusError> {
+        let e = bus_err("alarm publish");
+        let sample = self.alarms.loan_uninit().map_err(|x| e(&x))?;
+        let n = sample
+            .write_payload(AlarmPayload::from(a))
+            .send()
+            .map_err(|x| e(&x))?;
+        self.notifier.notify().map_err(|x| e(&x))?;
+        Ok(n)
+    }
+
+    /// Publishes a status sample.
+    pub fn status(&self, s: StatusPayload) -> Result<(), BusError> {
+        let e = bus_err("status publish");
+        let sample = self.status.loan_uninit().map_err(|x| e(&x))?;
+        sample.write_payload(s).send().map_err(|x| e(&x))?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn payload_layout_is_what_the_python_subscriber_declares() {
+        // examples/subscriber.py mirrors these sizes; change both together.
+        assert_eq!(std::mem::size_of::<AlarmPayload>(), 248);
+        assert_eq!(std::mem::align_of::<AlarmPayload>(), 8);
+        assert_eq!(std::mem::size_of::<StatusPayload>(), 120);
+        assert_eq!(std::mem::offset_of!(AlarmPayload, tss), 96);
+        assert_eq!(std::mem::offset_of!(AlarmPayload, id), 104);
+    }
+
+    #[test]
+    fn strings_are_cut_and_padded() {
+        let mut b = [0u8; 4];
+        fill(&mut b, "abcdef");
+        assert_eq!(&b, b"abcd");
+        assert_eq!(text(&b), "abcd");
+        let mut b = [0u8; 8];
+        fill(&mut b, "ab");
+        assert_eq!(text(&b), "ab");
+    }
+}

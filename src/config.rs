@@ -1,0 +1,490 @@
+//! The daemon's configuration: a TOML file (every key documented with its default in
+//! `deploy/axlewatch.toml`) plus environment overrides `AXLEWATCH__SECTION__KEY`.
+//!
+//! Every section refuses unknown keys, and every value is checked after loading, so a typo
+//! or a bad value stops the daemon at start-up with the key, the value and the file named.
+
+use crate::features::VehicleGeometry;
+use crate::model::CLASSES;
+use crate::window::WindowRules;
+use crate::wps::FeatureConfig;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Why the configuration cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum SettingsError {
+    /// The file or an override could not be read or parsed (unknown key, wrong type).
+    #[error("configuration {origin}: {message}")]
+    Load {
+        /// The file, or "defaults" when none was given.
+        origin: String,
+        /// The parser's account, naming the key.
+        message: String,
+    },
+    /// A value is out of range.
+    #[error("configuration {origin}: {key} = {value}: {reason}")]
+    Value {
+        /// The file, or "defaults".
+        origin: String,
+        /// `section.key`.
+        key: String,
+        /// The offending value.
+        value: String,
+        /// What is allowed.
+        reason: String,
+    },
+}
+
+/// `[can]`: where the frames come from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CanSettings {
+    /// CAN FD interfaces read together (frames of one train on several buses).
+    pub interfaces: Vec<String>,
+    /// Frames buffered between the sockets and the decoder.
+    pub queue_frames: usize,
+}
+
+impl Default for CanSettings {
+    fn default() -> Self {
+        CanSettings {
+            interfaces: vec!["can0".into()],
+            queue_frames: 8192,
+        }
+    }
+}
+
+/// `[vehicle]`: where the axles are.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VehicleSettings {
+    /// Offsets of axles 1..4 behind the odometer's reference point (axle 1), m.
+    pub axle_offsets_m: [f64; 4],
+}
+
+impl Default for VehicleSettings {
+    fn default() -> Self {
+        VehicleSettings {
+            axle_offsets_m: VehicleGeometry::default().axle_offsets_m,
+        }
+    }
+}
+
+/// `[windows]`: which windows are classified.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WindowSettings {
+    /// Windows with a lower mean speed are flagged and not classified, m/s.
+    pub min_speed_mps: f64,
+    /// Windows with a larger share of lost samples are flagged and not classified.
+    pub max_lost_fraction: f64,
+}
+
+impl Default for WindowSettings {
+    fn default() -> Self {
+        let r = WindowRules::default();
+        WindowSettings {
+            min_speed_mps: r.min_speed_mps,
+            max_lost_fraction: r.max_lost_fraction,
+        }
+    }
+}
+
+/// `[model]`: the classifier.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelSettings {
+    /// The ONNX model; a relative path is relative to the configuration file.
+    pub path: PathBuf,
+}
+
+impl Default for ModelSettings {
+    fn default() -> Self {
+        ModelSettings {
+            path: PathBuf::from("models/axlewatch-compact.onnx"),
+        }
+    }
+}
+
+/// `[alarms]`: from window classifications to alarms.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AlarmSettings {
+    /// A window is a defect candidate when its most probable class is TSS2..TSS10 with at
+    /// least this probability; index 0 is TSS1 and unused.
+    pub min_confidence: [f64; CLASSES],
+    /// Axles that must see a candidate (same rail, within `merge_radius_m`) before it is an
+    /// alarm...
+    pub min_confirmations: u32,
+    /// ...unless one window alone is at least this sure.
+    pub high_confidence: f64,
+    /// Candidates on one rail closer than this are one defect, m.
+    pub merge_radius_m: f64,
+}
+
+impl Default for AlarmSettings {
+    fn default() -> Self {
+        AlarmSettings {
+            min_confidence: [0.5; CLASSES],
+            min_confirmations: 2,
+            high_confidence: 0.95,
+            merge_radius_m: 1.0,
+        }
+    }
+}
+
+/// `[journal]`: the alarm journal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct JournalSettings {
+    /// SQLite database; relative to the configuration file when relative.
+    pub path: PathBuf,
+}
+
+impl Default for JournalSettings {
+    fn default() -> Self {
+        JournalSettings {
+            path: PathBuf::from("alarms.db"),
+        }
+    }
+}
+
+/// `[output]`: the JSON-lines alarm log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OutputSettings {
+    /// One JSON alarm record per line, appended; empty: none.
+    pub alarms_jsonl: PathBuf,
+}
+
+impl Default for OutputSettings {
+    fn default() -> Self {
+        OutputSettings {
+            alarms_jsonl: PathBuf::new(),
+        }
+    }
+}
+
+/// `[iceoryx2]`: shared-memory publication.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BusSettings {
+    /// Publish alarms and status over iceoryx2.
+    pub enabled: bool,
+    /// Publish-subscribe (and event) service of the alarms.
+    pub alarm_service: String,
+    /// Publish-subscribe service of the 1 Hz status.
+    pub status_service: String,
+    /// Samples each subscriber may hold unread; every subscriber must open the service with
+    /// the same value (a smaller buffer silently drops the oldest samples).
+    pub subscriber_buffer: usize,
+    /// Seconds between status samples.
+    pub status_period_s: f64,
+}
+
+impl Default for BusSettings {
+    fn default() -> Self {
+        BusSettings {
+            enabled: true,
+            alarm_service: "axlewatch/alarms".into(),
+            status_service: "axlewatch/status".into(),
+            subscriber_buffer: 1024,
+            status_period_s: 1.0,
+        }
+    }
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Settings {
+    /// Frames in.
+    pub can: CanSettings,
+    /// Axle geometry.
+    pub vehicle: VehicleSettings,
+    /// The features; must match the model's (its hash is checked).
+    pub features: FeatureConfig,
+    /// Window flagging.
+    pub windows: WindowSettings,
+    /// The classifier.
+    pub model: ModelSettings,
+    /// Alarm logic.
+    pub alarms: AlarmSettings,
+    /// Alarm journal.
+    pub journal: JournalSettings,
+    /// JSON-lines log.
+    pub output: OutputSettings,
+    /// Shared-memory publication.
+    pub iceoryx2: BusSettings,
+}
+
+impl Settings {
+    /// Loads `file` (or the defaults when `None`) with the process environment's overrides.
+    pub fn load(file: Option<&Path>) -> Result<Settings, SettingsError> {
+        Settings::load_with_env(file, std::env::vars())
+    }
+
+    /// Loads `file` with overrides from `env` (`AXLEWATCH__SECTION__KEY=value`), relative
+    /// paths resolved against the file's directory, and every value checked.
+    pub fn load_with_env(
+        file: Option<&Path>,
+        env: impl IntoIterator<Item = (String, String)>,
+    ) -> Result<Settings, SettingsError> {
+        let origin = file.map_or("defaults".to_string(), |f| f.display().to_string());
+        let load = |message: String| SettingsError::Load {
+            origin: origin.clone(),
+            message,
+        };
+        let mut b = config::Config::builder();
+        if let Some(f) = file {
+            // Read it ourselves: the crate's "not found" does not say which file.
+            let text = std::fs::read_to_string(f).map_err(|e| load(format!("cannot read: {e}")))?;
+            b = b.add_source(config::File::from_str(&text, config::FileFormat::Toml));
+        }
+        let overrides: std::collections::HashMap<String, String> = env
+            .into_iter()
+            .filter(|(k, _)| k.starts_with("AXLEWATCH__"))
+            .collect();
+        let env_source = config::Environment::with_prefix("AXLEWATCH")
+            .prefix_separator("__")
+            .separator("__")
+            .try_parsing(true)
+            .list_separator(",")
+            .with_list_parse_key("can.interfaces")
+            .with_list_parse_key("vehicle.axle_offsets_m")
+            .with_list_parse_key("alarms.min_confidence")
+            .source(Some(overrides));
+        let c = b
+            .add_source(env_source)
+            .build()
+            .map_err(|e| load(e.to_string()))?;
+        let mut s: Settings = c.try_deserialize().map_err(|e| load(e.to_string()))?;
+        let base = file
+            .and_then(|f| f.parent())
+            .map(Path::to_path_buf)
+            .unwrap_or_default();
+        for p in [
+            &mut s.model.path,
+            &mut s.journal.path,
+            &mut s.output.alarms_jsonl,
+        ] {
+            if !p.as_os_str().is_empty() && p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
+        s.validate(&origin)?;
+        Ok(s)
+    }
+
+    fn validate(&self, origin: &str) -> Result<(), SettingsError> {
+        let bad = |key: &str, value: String, reason: &str| {
+            Err(SettingsError::Value {
+                origin: origin.to_string(),
+                key: key.to_string(),
+                value,
+                reason: reason.to_string(),
+            })
+        };
+        if let Err(e) = self.features.validate() {
+            return bad(&format!("features.{}", e.field), e.value, e.reason);
+        }
+        if self.can.queue_frames == 0 {
+            return bad("can.queue_frames", "0".into(), "must be at least 1");
+        }
+        if let Some(i) = self
+            .can
+            .interfaces
+            .iter()
+            .find(|i| i.is_empty() || i.len() > 15 || i.contains('/'))
+        {
+            return bad(
+                "can.interfaces",
+                format!("{i:?}"),
+                "an interface name has 1 to 15 characters and no '/'",
+            );
+        }
+        let o = &self.vehicle.axle_offsets_m;
+        if o[0] != 0.0 || o.windows(2).any(|w| w[1] < w[0] || w[1].is_nan()) || o[3] > 100.0 {
+            return bad(
+                "vehicle.axle_offsets_m",
+                format!("{o:?}"),
+                "axle 1 is the reference (0.0), the others follow in order, within 100 m",
+            );
+        }
+        let w = &self.windows;
+        if !(w.min_speed_mps >= 0.0 && w.min_speed_mps < 100.0) {
+            return bad(
+                "windows.min_speed_mps",
+                w.min_speed_mps.to_string(),
+                "must be in [0, 100) m/s",
+            );
+        }
+        if !(0.0..=1.0).contains(&w.max_lost_fraction) {
+            return bad(
+                "windows.max_lost_fraction",
+                w.max_lost_fraction.to_string(),
+                "must be in [0, 1]",
+            );
+        }
+        let a = &self.alarms;
+        if let Some(c) = a.min_confidence.iter().find(|c| !(0.0..=1.0).contains(*c)) {
+            return bad(
+                "alarms.min_confidence",
+                c.to_string(),
+                "every threshold is a probability in [0, 1]",
+            );
+        }
+        if !(0.0..=1.0).contains(&a.high_confidence) {
+            return bad(
+                "alarms.high_confidence",
+                a.high_confidence.to_string(),
+                "must be a probability in [0, 1]",
+            );
+        }
+        if !(1..=4).contains(&a.min_confirmations) {
+            return bad(
+                "alarms.min_confirmations",
+                a.min_confirmations.to_string(),
+                "must be 1 to 4 (axles of the car)",
+            );
+        }
+        if !(a.merge_radius_m > 0.0 && a.merge_radius_m <= 10.0) {
+            return bad(
+                "alarms.merge_radius_m",
+                a.merge_radius_m.to_string(),
+                "must be in (0, 10] m",
+            );
+        }
+        let i = &self.iceoryx2;
+        if i.enabled {
+            for (key, name) in [
+                ("iceoryx2.alarm_service", &i.alarm_service),
+                ("iceoryx2.status_service", &i.status_service),
+            ] {
+                if name.is_empty() || name.len() > 200 {
+                    return bad(key, format!("{name:?}"), "1 to 200 characters");
+                }
+            }
+            if !(1..=1_000_000).contains(&i.subscriber_buffer) {
+                return bad(
+                    "iceoryx2.subscriber_buffer",
+                    i.subscriber_buffer.to_string(),
+                    "must be 1 to 1000000",
+                );
+            }
+            if !(i.status_period_s >= 0.01 && i.status_period_s <= 3600.0) {
+                return bad(
+                    "iceoryx2.status_period_s",
+                    i.status_period_s.to_string(),
+                    "must be in [0.01, 3600] s",
+                );
+            }
+        }
+        if self.journal.path.as_os_str().is_empty() {
+            return bad("journal.path", "\"\"".into(), "the journal is required");
+        }
+        Ok(())
+    }
+
+    /// The window rules of `[windows]`.
+    pub fn window_rules(&self) -> WindowRules {
+        WindowRules {
+            min_speed_mps: self.windows.min_speed_mps,
+            max_lost_fraction: self.windows.max_lost_fraction,
+        }
+    }
+
+    /// The axle geometry of `[vehicle]`.
+    pub fn geometry(&self) -> VehicleGeometry {
+        VehicleGeometry {
+            axle_offsets_m: self.vehicle.axle_offsets_m,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with(text: &str, env: &[(&str, &str)]) -> Result<Settings, SettingsError> {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.toml");
+        std::fs::write(&p, text).unwrap();
+        Settings::load_with_env(
+            Some(&p),
+            env.iter().map(|(k, v)| (k.to_string(), v.to_string())),
+        )
+    }
+
+    #[test]
+    fn the_shipped_example_is_the_defaults() {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/axlewatch.toml");
+        let mut s = Settings::load_with_env(Some(&p), []).unwrap();
+        let d = Settings::default();
+        // Paths are resolved against the file; compare the rest.
+        s.model.path = d.model.path.clone();
+        s.journal.path = d.journal.path.clone();
+        s.output.alarms_jsonl = d.output.alarms_jsonl.clone();
+        s.can.interfaces = d.can.interfaces.clone();
+        d.validate("defaults").unwrap();
+        assert_eq!(s, d);
+    }
+
+    #[test]
+    fn environment_overrides_the_file() {
+        let s = with(
+            "[alarms]\nmin_confirmations = 3\n",
+            &[
+                ("AXLEWATCH__ALARMS__MIN_CONFIRMATIONS", "1"),
+                ("AXLEWATCH__CAN__INTERFACES", "vcan0,vcan1"),
+                ("OTHER__ALARMS__MIN_CONFIRMATIONS", "4"),
+            ],
+        )
+        .unwrap();
+        assert_eq!(s.alarms.min_confirmations, 1);
+        assert_eq!(s.can.interfaces, vec!["vcan0", "vcan1"]);
+    }
+
+    #[test]
+    fn relative_paths_are_relative_to_the_file() {
+        let s = with("[journal]\npath = \"j/alarms.db\"\n", &[]).unwrap();
+        assert!(s.journal.path.ends_with("j/alarms.db") && s.journal.path.is_absolute());
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_name_key_value_and_file() {
+        let e = with("[alarms]\nmin_confirmation = 2\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("a.toml") && e.contains("min_confirmation"),
+            "{e}"
+        );
+        let e = with("[alarm]\n", &[]).unwrap_err().to_string();
+        assert!(e.contains("a.toml") && e.contains("alarm"), "{e}");
+        let e = with("[alarms]\nmin_confirmations = 7\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("a.toml") && e.contains("alarms.min_confirmations = 7"),
+            "{e}"
+        );
+        let e = with("[alarms]\nhigh_confidence = \"high\"\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a.toml") && e.contains("high_confidence"), "{e}");
+        let e = with("[features]\nf_max_hz = 9000.0\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("features.f_max_hz = 9000"), "{e}");
+        let e = with("", &[("AXLEWATCH__ALARMS__MERGE_RADIUS_M", "-1")])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("alarms.merge_radius_m = -1"), "{e}");
+        let e = Settings::load_with_env(Some(Path::new("/nonexistent/x.toml")), [])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("/nonexistent/x.toml"), "{e}");
+    }
+}

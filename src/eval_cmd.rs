@@ -1,0 +1,192 @@
+//! `axlewatch eval DIR`: the shipped model's figures on a labelled `axlewatch-sim dataset`.
+
+use anyhow::{bail, Context, Result};
+use axlewatch::model::{argmax, Classifier, Evaluation, CLASSES};
+use axlewatch::npy::{read_npy, Dtype, Layout, NpyData, NpyWriter};
+use axlewatch::wps::FeatureConfig;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Options of `axlewatch eval`.
+pub struct EvalArgs {
+    pub dir: PathBuf,
+    pub model: PathBuf,
+    pub json: bool,
+    pub probabilities: Option<PathBuf>,
+    pub min_accuracy: Option<f64>,
+    pub threads: usize,
+    pub quiet: bool,
+}
+
+/// The windows and labels of a dataset directory, shard by shard.
+fn load(dir: &Path, cfg: &FeatureConfig) -> Result<(Vec<f32>, Vec<u8>)> {
+    let meta_path = dir.join("dataset.json");
+    let meta: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&meta_path)
+            .with_context(|| format!("cannot read {} (not a dataset?)", meta_path.display()))?,
+    )
+    .with_context(|| format!("{} is not JSON", meta_path.display()))?;
+    let hash = meta["feature_hash"].as_str().unwrap_or("");
+    if hash != cfg.hash() {
+        bail!(
+            "{} was computed with feature hash {hash:?}, the running configuration has {}",
+            meta_path.display(),
+            cfg.hash()
+        );
+    }
+    let mut shards: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot list {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("features_") && n.ends_with(".npy"))
+        })
+        .collect();
+    shards.sort();
+    if shards.is_empty() {
+        bail!("{}: no features_NNN.npy shards", dir.display());
+    }
+    let per = cfg.scales * cfg.columns;
+    let (mut x, mut y) = (Vec::new(), Vec::new());
+    for s in shards {
+        let name = s.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        let l = s.with_file_name(name.replace("features_", "labels_"));
+        let f = read_npy(&s)?;
+        let NpyData::F32(v) = f.data else {
+            bail!("{}: windows must be float32", s.display());
+        };
+        if f.shape.len() != 3 || f.shape[1] * f.shape[2] != per {
+            bail!(
+                "{}: shape {:?}, the configuration's windows are [n, {}, {}]",
+                s.display(),
+                f.shape,
+                cfg.scales,
+                cfg.columns
+            );
+        }
+        let labels = read_npy(&l)?;
+        let NpyData::U8(lv) = labels.data else {
+            bail!("{}: labels must be uint8", l.display());
+        };
+        if lv.len() != f.shape[0] {
+            bail!(
+                "{} has {} labels for {} windows in {}",
+                l.display(),
+                lv.len(),
+                f.shape[0],
+                s.display()
+            );
+        }
+        if let Some(bad) = lv.iter().find(|&&t| !(1..=CLASSES as u8).contains(&t)) {
+            bail!("{}: label {bad} is not a TSS (1..=10)", l.display());
+        }
+        x.extend_from_slice(&v);
+        y.extend_from_slice(&lv);
+    }
+    Ok((x, y))
+}
+
+pub fn run(a: EvalArgs) -> Result<bool> {
+    let cfg = FeatureConfig::default();
+    let model = Classifier::load(&a.model, &cfg)?;
+    let (x, y) = load(&a.dir, &cfg)?;
+    let per = cfg.scales * cfg.columns;
+    let n = y.len();
+    let bar = if a.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(n as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("eval [{bar:40}] {pos}/{len} windows ({eta} left)")
+            .expect("static")
+            .progress_chars("=> "),
+    );
+    let done = AtomicU64::new(0);
+    let t0 = std::time::Instant::now();
+    let threads = a.threads.clamp(1, 64);
+    let chunk = n.div_ceil(threads).max(1);
+    let probs: Vec<[f32; CLASSES]> = std::thread::scope(|s| {
+        let workers: Vec<_> = x
+            .chunks(chunk * per)
+            .map(|part| {
+                let (model, done, bar) = (&model, &done, &bar);
+                s.spawn(move || {
+                    part.chunks(per)
+                        .map(|w| {
+                            let p = model.classify(w);
+                            bar.set_position(done.fetch_add(1, Ordering::Relaxed) + 1);
+                            p
+                        })
+                        .collect::<Result<Vec<_>, _>>()
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .map(|w| w.join().expect("eval worker panicked"))
+            .collect::<Result<Vec<Vec<_>>, _>>()
+            .map(|v| v.into_iter().flatten().collect())
+    })?;
+    bar.finish_and_clear();
+    let secs = t0.elapsed().as_secs_f64();
+    let eval = Evaluation::from_pairs(
+        y.iter()
+            .zip(&probs)
+            .map(|(&t, p)| (t as usize - 1, argmax(p).0)),
+    );
+    if let Some(path) = &a.probabilities {
+        let mut w = NpyWriter::create(path, Dtype::F32, Layout::Records(vec![CLASSES]))
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        for p in &probs {
+            w.push_f32(p)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        }
+        w.finish()
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    let pass = a.min_accuracy.is_none_or(|m| eval.accuracy >= m);
+    if a.json {
+        let mut doc = serde_json::to_value(&eval)?;
+        doc["model"] = serde_json::to_value(model.info())?;
+        doc["dataset"] = a.dir.display().to_string().into();
+        doc["seconds"] = secs.into();
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+    } else {
+        println!(
+            "{} on {} windows of {}: accuracy {:.2}% ({:.1} windows/s on {threads} threads)",
+            model.info().label(),
+            eval.windows,
+            a.dir.display(),
+            100.0 * eval.accuracy,
+            n as f64 / secs.max(1e-9)
+        );
+        println!("class  precision  recall     f1  windows");
+        for c in &eval.per_class {
+            println!(
+                "TSS{:<3} {:>9.3} {:>7.3} {:>6.3} {:>8}",
+                c.tss, c.precision, c.recall, c.f1, c.support
+            );
+        }
+        println!("confusion (rows truth TSS1..10, columns predicted):");
+        for row in &eval.confusion {
+            println!(
+                "  {}",
+                row.iter()
+                    .map(|v| format!("{v:>5}"))
+                    .collect::<Vec<_>>()
+                    .join("")
+            );
+        }
+    }
+    if !pass {
+        eprintln!(
+            "axlewatch eval: accuracy {:.4} is below --min-accuracy {}",
+            eval.accuracy,
+            a.min_accuracy.unwrap_or_default()
+        );
+    }
+    Ok(pass)
+}

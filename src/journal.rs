@@ -1,0 +1,225 @@
+//! The alarm journal: every alarm is committed to SQLite (WAL, synchronous=FULL) before it is
+//! published, so a published alarm survives any crash; ids are unique, so a replay after a
+//! restart records nothing twice; alarms committed but not yet marked published are published
+//! again at the next start (subscribers may see such an alarm twice, never zero times).
+
+use crate::alarm::Alarm;
+use rusqlite::{params, Connection, OptionalExtension};
+use std::path::{Path, PathBuf};
+
+/// Why the journal failed.
+#[derive(Debug, thiserror::Error)]
+pub enum JournalError {
+    /// SQLite failed.
+    #[error("alarm journal {path}: {source}")]
+    Sqlite {
+        /// The database.
+        path: PathBuf,
+        /// The cause.
+        source: rusqlite::Error,
+    },
+    /// A stored record does not parse.
+    #[error("alarm journal {path}: row {seq} is not an alarm record: {source}")]
+    Record {
+        /// The database.
+        path: PathBuf,
+        /// Its row.
+        seq: i64,
+        /// The cause.
+        source: serde_json::Error,
+    },
+}
+
+/// The journal, open.
+pub struct Journal {
+    conn: Connection,
+    path: PathBuf,
+}
+
+const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS alarms (
+    seq INTEGER PRIMARY KEY AUTOINCREMENT,
+    id TEXT NOT NULL UNIQUE,
+    time_s REAL NOT NULL,
+    record TEXT NOT NULL,
+    published INTEGER NOT NULL DEFAULT 0
+);
+CREATE INDEX IF NOT EXISTS alarms_time ON alarms(time_s);
+";
+
+impl Journal {
+    /// Opens (creating) the journal at `path`; its directory must exist.
+    pub fn open(path: &Path) -> Result<Journal, JournalError> {
+        let err = |source| JournalError::Sqlite {
+            path: path.to_path_buf(),
+            source,
+        };
+        let conn = Connection::open(path).map_err(err)?;
+        conn.pragma_update(None, "journal_mode", "WAL")
+            .map_err(err)?;
+        // FULL: a committed alarm survives power loss, not only a crash of the process.
+        conn.pragma_update(None, "synchronous", "FULL")
+            .map_err(err)?;
+        conn.busy_timeout(std::time::Duration::from_secs(5))
+            .map_err(err)?;
+        conn.execute_batch(SCHEMA).map_err(err)?;
+        Ok(Journal {
+            conn,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Opens an existing journal read-only (for `axlewatch alarms`).
+    pub fn open_existing(path: &Path) -> Result<Journal, JournalError> {
+        let conn = Connection::open_with_flags(
+            path,
+            rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )
+        .map_err(|source| JournalError::Sqlite {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(Journal {
+            conn,
+            path: path.to_path_buf(),
+        })
+    }
+
+    fn err(&self, source: rusqlite::Error) -> JournalError {
+        JournalError::Sqlite {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// Commits `alarm`; false when an alarm with its id is already there (nothing written).
+    pub fn commit(&mut self, alarm: &Alarm) -> Result<bool, JournalError> {
+        let record = serde_json::to_string(alarm).expect("alarms serialise");
+        let n = self
+            .conn
+            .execute(
+                "INSERT OR IGNORE INTO alarms (id, time_s, record) VALUES (?1, ?2, ?3)",
+                params![alarm.id, alarm.time_s, record],
+            )
+            .map_err(|e| self.err(e))?;
+        Ok(n == 1)
+    }
+
+    /// Marks `id` published.
+    pub fn mark_published(&mut self, id: &str) -> Result<(), JournalError> {
+        self.conn
+            .execute("UPDATE alarms SET published = 1 WHERE id = ?1", params![id])
+            .map_err(|e| self.err(e))?;
+        Ok(())
+    }
+
+    /// Whether `id` was already published.
+    pub fn is_published(&self, id: &str) -> Result<Option<bool>, JournalError> {
+        self.conn
+            .query_row(
+                "SELECT published FROM alarms WHERE id = ?1",
+                params![id],
+                |r| r.get::<_, i64>(0),
+            )
+            .optional()
+            .map(|o| o.map(|p| p != 0))
+            .map_err(|e| self.err(e))
+    }
+
+    fn select(&self, sql: &str, arg: f64) -> Result<Vec<Alarm>, JournalError> {
+        let mut stmt = self.conn.prepare(sql).map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map(params![arg], |r| {
+                Ok((r.get::<_, i64>(0)?, r.get::<_, String>(1)?))
+            })
+            .map_err(|e| self.err(e))?;
+        let mut out = Vec::new();
+        for row in rows {
+            let (seq, text) = row.map_err(|e| self.err(e))?;
+            out.push(
+                serde_json::from_str(&text).map_err(|source| JournalError::Record {
+                    path: self.path.clone(),
+                    seq,
+                    source,
+                })?,
+            );
+        }
+        Ok(out)
+    }
+
+    /// Alarms committed but not marked published, oldest first.
+    pub fn unpublished(&self) -> Result<Vec<Alarm>, JournalError> {
+        self.select(
+            "SELECT seq, record FROM alarms WHERE published = 0 AND time_s >= ?1 ORDER BY seq",
+            f64::MIN,
+        )
+    }
+
+    /// Alarms seen at or after `since_s` (Unix seconds), in commit order.
+    pub fn since(&self, since_s: f64) -> Result<Vec<Alarm>, JournalError> {
+        self.select(
+            "SELECT seq, record FROM alarms WHERE time_s >= ?1 ORDER BY seq",
+            since_s,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::alarm::Rail;
+
+    fn alarm(id: &str, t: f64) -> Alarm {
+        Alarm {
+            id: id.into(),
+            time_utc: crate::alarm::rfc3339(t),
+            time_s: t,
+            chainage_m: 12.5,
+            lat: 31.2,
+            lon: 121.4,
+            position_sigma_m: 0.4,
+            speed_mps: 12.0,
+            rail: Rail::Right,
+            axles: vec![1, 2],
+            tss: 2,
+            class: "local squats".into(),
+            confidence: 0.9,
+            probabilities: [0.1; 10],
+            confirmations: 2,
+            model: "m".into(),
+        }
+    }
+
+    #[test]
+    fn commits_once_survives_reopen_and_tracks_publication() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("j.db");
+        {
+            let mut j = Journal::open(&p).unwrap();
+            assert!(j.commit(&alarm("a", 10.0)).unwrap());
+            assert!(!j.commit(&alarm("a", 10.0)).unwrap());
+            assert!(j.commit(&alarm("b", 20.0)).unwrap());
+            j.mark_published("a").unwrap();
+        }
+        let j = Journal::open(&p).unwrap();
+        assert_eq!(
+            j.since(0.0).unwrap(),
+            vec![alarm("a", 10.0), alarm("b", 20.0)]
+        );
+        assert_eq!(j.since(15.0).unwrap().len(), 1);
+        assert_eq!(j.unpublished().unwrap(), vec![alarm("b", 20.0)]);
+        assert_eq!(j.is_published("a").unwrap(), Some(true));
+        assert_eq!(j.is_published("zz").unwrap(), None);
+        let r = Journal::open_existing(&p).unwrap();
+        assert_eq!(r.since(0.0).unwrap().len(), 2);
+    }
+
+    #[test]
+    fn errors_name_the_file() {
+        let e = Journal::open(Path::new("/nonexistent/dir/j.db"))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("/nonexistent/dir/j.db"), "{e}");
+    }
+}

@@ -1,0 +1,344 @@
+//! The track-state classifier: the exported ONNX DCNN, run with tract.
+//!
+//! Loading checks the model against the running feature configuration — input shape
+//! `[1, 1, scales, columns]`, ten output probabilities, the classes TSS1..TSS10 and the
+//! feature-config hash the model was trained on — so a model trained on other features never
+//! classifies silently wrong windows.
+
+use crate::wps::FeatureConfig;
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use tract_onnx::prelude::*;
+use tract_onnx::tract_hir::infer::Factoid;
+
+/// Number of track service states.
+pub const CLASSES: usize = 10;
+
+/// Why a model cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// The file could not be read.
+    #[error("cannot read the model {path}: {source}")]
+    Io {
+        /// The model file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// tract could not parse or optimise it.
+    #[error("cannot load the model {path}: {message}")]
+    Load {
+        /// The model file.
+        path: PathBuf,
+        /// tract's account.
+        message: String,
+    },
+    /// Metadata the daemon relies on is missing or wrong.
+    #[error("the model {path}: {what}")]
+    Metadata {
+        /// The model file.
+        path: PathBuf,
+        /// What is wrong, with the value found.
+        what: String,
+    },
+    /// The model's input or output shape does not fit the configuration.
+    #[error("the model {path} has {what} {found}, the configuration needs {expected}")]
+    Shape {
+        /// The model file.
+        path: PathBuf,
+        /// Input or output.
+        what: &'static str,
+        /// The model's shape.
+        found: String,
+        /// The configuration's.
+        expected: String,
+    },
+    /// The model was trained on features computed otherwise.
+    #[error(
+        "the model {path} was trained on features with hash {model}, the running feature \
+         configuration has hash {running}: retrain it or use the matching [features] settings"
+    )]
+    FeatureHash {
+        /// The model file.
+        path: PathBuf,
+        /// The hash in the model's metadata.
+        model: String,
+        /// The running configuration's hash.
+        running: String,
+    },
+    /// A window of the wrong size was given.
+    #[error("a window has {found} values, the model takes {expected}")]
+    WindowSize {
+        /// Values given.
+        found: usize,
+        /// Values expected.
+        expected: usize,
+    },
+    /// Inference failed.
+    #[error("inference failed: {0}")]
+    Run(String),
+}
+
+/// What a loaded model says about itself.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ModelInfo {
+    /// Where it was loaded from.
+    pub path: PathBuf,
+    /// Architecture name (`compact`, `paper`).
+    pub arch: String,
+    /// Model version.
+    pub version: String,
+    /// The feature-config hash it was trained on.
+    pub feature_hash: String,
+    /// First 12 hex digits of the file's SHA-256.
+    pub sha256: String,
+}
+
+impl ModelInfo {
+    /// A short identifier for alarm records: `axlewatch-compact v1 3f2a…`.
+    pub fn label(&self) -> String {
+        format!("axlewatch-{} v{} {}", self.arch, self.version, self.sha256)
+    }
+}
+
+/// A loaded, optimised classifier. Cheap to share between threads (`Arc` inside).
+#[derive(Clone)]
+pub struct Classifier {
+    plan: Arc<TypedSimplePlan>,
+    info: ModelInfo,
+    shape: [usize; 4],
+}
+
+fn metadata(model: &InferenceModel, key: &str) -> Option<String> {
+    let t = model
+        .properties
+        .get(&format!("onnx.metadata_props.{key}"))?;
+    t.try_as_plain_ram()
+        .ok()?
+        .to_scalar::<String>()
+        .ok()
+        .cloned()
+}
+
+impl Classifier {
+    /// Loads `path` and checks it against `cfg`.
+    pub fn load(path: &Path, cfg: &FeatureConfig) -> Result<Classifier, ModelError> {
+        let _span = tracing::info_span!("model_load", path = %path.display()).entered();
+        let p = path.to_path_buf();
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+            path: p.clone(),
+            source,
+        })?;
+        let load_err = |e: TractError| ModelError::Load {
+            path: p.clone(),
+            message: format!("{e:#}"),
+        };
+        let model = tract_onnx::onnx()
+            .model_for_read(&mut bytes.as_slice())
+            .map_err(load_err)?;
+        let meta = |key: &str| {
+            metadata(&model, key).ok_or_else(|| ModelError::Metadata {
+                path: p.clone(),
+                what: format!(
+                    "no `{key}` in its metadata (export it with models/training/train.py)"
+                ),
+            })
+        };
+        let feature_hash = meta("feature_hash")?;
+        if feature_hash != cfg.hash() {
+            return Err(ModelError::FeatureHash {
+                path: p.clone(),
+                model: feature_hash,
+                running: cfg.hash(),
+            });
+        }
+        let (arch, version) = (meta("arch")?, meta("version")?);
+        let classes = meta("classes")?;
+        let want: Vec<String> = (1..=CLASSES).map(|i| format!("TSS{i}")).collect();
+        if serde_json::from_str::<Vec<String>>(&classes).ok().as_ref() != Some(&want) {
+            return Err(ModelError::Metadata {
+                path: p.clone(),
+                what: format!("classes {classes}, expected {want:?}"),
+            });
+        }
+        let shape = [1, 1, cfg.scales, cfg.columns];
+        let input = model.input_fact(0).map_err(load_err)?;
+        let dims = input.shape.dims().collect::<Vec<_>>();
+        let concrete: Vec<Option<i64>> = dims
+            .iter()
+            .map(|d| d.concretize().and_then(|d| d.to_i64().ok()))
+            .collect();
+        let fits = concrete.len() == 4
+            && concrete
+                .iter()
+                .zip(shape)
+                .all(|(d, want)| d.is_none_or(|d| d == want as i64));
+        if !fits {
+            return Err(ModelError::Shape {
+                path: p.clone(),
+                what: "input",
+                found: format!("{:?}", input.shape),
+                expected: format!("{shape:?}"),
+            });
+        }
+        // A fixed input shape before optimising lets tract pick its kernels (symbolic shapes
+        // ran ~1.9x slower).
+        let typed = model
+            .with_input_fact(0, f32::fact(shape).into())
+            .and_then(|m| m.into_optimized())
+            .map_err(load_err)?;
+        let out = typed.output_fact(0).map_err(load_err)?;
+        let out_shape: Option<Vec<usize>> = out.shape.as_concrete().map(|s| s.to_vec());
+        if out_shape.as_deref().map(|s| s.iter().product::<usize>()) != Some(CLASSES) {
+            return Err(ModelError::Shape {
+                path: p.clone(),
+                what: "output",
+                found: format!("{:?}", out.shape),
+                expected: format!("[1, {CLASSES}]"),
+            });
+        }
+        let plan = typed.into_runnable().map_err(load_err)?;
+        let digest = Sha256::digest(&bytes);
+        let sha256: String = digest[..6].iter().map(|b| format!("{b:02x}")).collect();
+        Ok(Classifier {
+            plan,
+            info: ModelInfo {
+                path: p.clone(),
+                arch,
+                version,
+                feature_hash,
+                sha256,
+            },
+            shape,
+        })
+    }
+
+    /// What the model says about itself.
+    pub fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+
+    /// Class probabilities (TSS1..TSS10) of one window `[scales × columns]`, row-major.
+    pub fn classify(&self, features: &[f32]) -> Result<[f32; CLASSES], ModelError> {
+        let expected = self.shape.iter().product();
+        if features.len() != expected {
+            return Err(ModelError::WindowSize {
+                found: features.len(),
+                expected,
+            });
+        }
+        let run = |e: TractError| ModelError::Run(format!("{e:#}"));
+        let input = Tensor::from_shape(&self.shape, features).map_err(run)?;
+        let out = self.plan.run(tvec!(input.into())).map_err(run)?;
+        let view = out[0].to_plain_array_view::<f32>().map_err(run)?;
+        let mut p = [0f32; CLASSES];
+        for (o, v) in p.iter_mut().zip(view.iter()) {
+            *o = *v;
+        }
+        Ok(p)
+    }
+}
+
+/// The most probable class (0-based) and its probability.
+pub fn argmax(p: &[f32; CLASSES]) -> (usize, f32) {
+    p.iter().copied().enumerate().fold(
+        (0, f32::MIN),
+        |best, (i, v)| if v > best.1 { (i, v) } else { best },
+    )
+}
+
+/// Precision, recall and F1 of one class.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ClassScore {
+    /// 1..=10.
+    pub tss: u8,
+    /// Of the windows called this class, the share that were.
+    pub precision: f64,
+    /// Of the windows of this class, the share called so.
+    pub recall: f64,
+    /// Harmonic mean of the two.
+    pub f1: f64,
+    /// Windows of this class.
+    pub support: u64,
+}
+
+/// Classification figures of a labelled set.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Evaluation {
+    /// Share of windows classified right.
+    pub accuracy: f64,
+    /// Per class, TSS1..TSS10.
+    pub per_class: Vec<ClassScore>,
+    /// `confusion[truth][predicted]`, 0-based classes.
+    pub confusion: Vec<Vec<u64>>,
+    /// Windows evaluated.
+    pub windows: u64,
+}
+
+impl Evaluation {
+    /// Figures from (truth, predicted) pairs of 0-based classes.
+    pub fn from_pairs(pairs: impl IntoIterator<Item = (usize, usize)>) -> Evaluation {
+        let mut cm = vec![vec![0u64; CLASSES]; CLASSES];
+        for (t, p) in pairs {
+            cm[t][p] += 1;
+        }
+        let n: u64 = cm.iter().flatten().sum();
+        let right: u64 = (0..CLASSES).map(|k| cm[k][k]).sum();
+        let per_class = (0..CLASSES)
+            .map(|k| {
+                let tp = cm[k][k] as f64;
+                let called: u64 = cm.iter().map(|row| row[k]).sum();
+                let support: u64 = cm[k].iter().sum();
+                let precision = tp / (called.max(1) as f64);
+                let recall = tp / (support.max(1) as f64);
+                let f1 = if precision + recall > 0.0 {
+                    2.0 * precision * recall / (precision + recall)
+                } else {
+                    0.0
+                };
+                ClassScore {
+                    tss: k as u8 + 1,
+                    precision,
+                    recall,
+                    f1,
+                    support,
+                }
+            })
+            .collect();
+        Evaluation {
+            accuracy: right as f64 / n.max(1) as f64,
+            per_class,
+            confusion: cm,
+            windows: n,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn evaluation_counts_as_defined() {
+        // 3 windows of TSS1 (one called TSS2), 1 of TSS2 called right.
+        let e = Evaluation::from_pairs([(0, 0), (0, 0), (0, 1), (1, 1)]);
+        assert_eq!(e.windows, 4);
+        assert!((e.accuracy - 0.75).abs() < 1e-12);
+        assert_eq!(e.confusion[0][1], 1);
+        let c1 = &e.per_class[0];
+        assert!((c1.precision - 1.0).abs() < 1e-12 && (c1.recall - 2.0 / 3.0).abs() < 1e-12);
+        assert!((c1.f1 - 0.8).abs() < 1e-12);
+        let c2 = &e.per_class[1];
+        assert!((c2.precision - 0.5).abs() < 1e-12 && (c2.recall - 1.0).abs() < 1e-12);
+        assert_eq!(e.per_class[5].support, 0);
+        assert_eq!(e.per_class[5].f1, 0.0);
+    }
+
+    #[test]
+    fn argmax_picks_the_largest() {
+        let mut p = [0.05f32; CLASSES];
+        p[6] = 0.5;
+        assert_eq!(argmax(&p), (6, 0.5));
+    }
+}

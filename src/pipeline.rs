@@ -1,0 +1,401 @@
+//! The detection pipeline, shared by the daemon (`run`), `replay` and `demo`:
+//! frames → decode → position fusion → per-channel windows → WPS → DCNN → alarm logic →
+//! sinks (journal first, then iceoryx2 and the JSON-lines log).
+//!
+//! Three threads joined by bounded channels (back-pressure, nothing dropped inside): the
+//! feature thread (decode, fusion, streaming WPS, windows), the classifier thread (tract and
+//! the alarm logic) and the sink thread (journal, publication, status). The frame source is
+//! the caller's: an iterator that ends when the run ends or a shutdown is asked for; the
+//! pipeline then drains every window in flight before it returns.
+
+use crate::alarm::{peak_column, Alarm, AlarmLogic, Verdict, LOCATE_MIN_HZ};
+use crate::bus::{AlarmBus, ServiceSettings, StatusPayload};
+use crate::candump::LogRecord;
+use crate::config::Settings;
+use crate::features::{FeatureExtractor, LocatedWindow};
+use crate::journal::Journal;
+use crate::model::Classifier;
+use serde::Serialize;
+use std::io::Write;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Counters shared by the stages, read by the status publisher.
+#[derive(Debug, Default)]
+pub struct Counters {
+    /// Frames read from the source.
+    pub frames: AtomicU64,
+    /// Windows made.
+    pub windows: AtomicU64,
+    /// Windows flagged and not classified.
+    pub flagged_windows: AtomicU64,
+    /// Windows classified.
+    pub classified: AtomicU64,
+    /// Accelerometer blocks lost.
+    pub lost_blocks: AtomicU64,
+    /// Frames that did not decode.
+    pub decode_errors: AtomicU64,
+    /// Frames dropped before the pipeline (sockets, queues); set by the source.
+    pub dropped_frames: AtomicU64,
+    /// Alarms delivered (committed and published).
+    pub alarms: AtomicU64,
+    /// Alarms found already in the journal (a replay after a restart).
+    pub duplicate_alarms: AtomicU64,
+    /// Windows whose classification failed.
+    pub model_errors: AtomicU64,
+    /// Last fused position of axle 1: (host time, chainage, lat, lon, speed, valid).
+    pub last_position: Mutex<(f64, f64, f64, f64, f64, bool)>,
+}
+
+/// Summary of a finished run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Frames read.
+    pub frames: u64,
+    /// Windows made.
+    pub windows: u64,
+    /// Windows flagged.
+    pub flagged_windows: u64,
+    /// Windows classified.
+    pub classified: u64,
+    /// Accelerometer blocks lost.
+    pub lost_blocks: u64,
+    /// Undecodable frames.
+    pub decode_errors: u64,
+    /// Alarms delivered.
+    pub alarms: u64,
+    /// Alarms already journalled.
+    pub duplicate_alarms: u64,
+    /// Failed classifications.
+    pub model_errors: u64,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+}
+
+/// Where alarms go, in order: the journal, then iceoryx2, then the log and the callback.
+pub struct Sinks {
+    /// The journal (required).
+    pub journal: Journal,
+    /// The iceoryx2 services, when enabled.
+    pub bus: Option<ServiceSettings>,
+    /// JSON-lines log.
+    pub jsonl: Option<std::fs::File>,
+    /// Called with every delivered alarm (progress output, tests).
+    pub on_alarm: Box<dyn FnMut(&Alarm) + Send>,
+    /// Seconds between status samples.
+    pub status_period_s: f64,
+}
+
+/// A stage that could not go on.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    /// The journal failed: alarms can no longer be kept, so the pipeline stops.
+    #[error(transparent)]
+    Journal(#[from] crate::journal::JournalError),
+    /// iceoryx2 failed.
+    #[error(transparent)]
+    Bus(#[from] crate::bus::BusError),
+    /// The JSON-lines log could not be written.
+    #[error("cannot write the alarm log: {0}")]
+    Log(std::io::Error),
+    /// A stage thread panicked.
+    #[error("the {0} thread panicked")]
+    Panic(&'static str),
+}
+
+/// Frames in flight between the source and the feature thread.
+const FRAME_QUEUE: usize = 4096;
+/// Windows in flight between the feature and classifier threads.
+const WINDOW_QUEUE: usize = 64;
+
+/// Runs the pipeline over `frames` until they end; returns the summary. `source` makes alarm
+/// ids unique per run (replays of one log share it, so a restart records nothing twice).
+pub fn run(
+    settings: &Settings,
+    classifier: Classifier,
+    source: &str,
+    frames: impl Iterator<Item = LogRecord> + Send,
+    sinks: Sinks,
+    counters: Arc<Counters>,
+) -> Result<Summary, PipelineError> {
+    let t0 = Instant::now();
+    let cfg = settings.features.clone();
+    let (frame_tx, frame_rx) = sync_channel::<LogRecord>(FRAME_QUEUE);
+    let (win_tx, win_rx) = sync_channel::<Located>(WINDOW_QUEUE);
+    let (alarm_tx, alarm_rx) = sync_channel::<Alarm>(1024);
+    let model_label = classifier.info().label();
+    let result = std::thread::scope(|s| {
+        let c = counters.clone();
+        let (rules, geometry) = (settings.window_rules(), settings.geometry());
+        let cfg_f = cfg.clone();
+        let features = s.spawn(move || {
+            let _span = tracing::info_span!("features").entered();
+            let mut ex = FeatureExtractor::new(&cfg_f, rules, geometry);
+            let mut n = 0u64;
+            let send = |ex: &FeatureExtractor, ws: Vec<LocatedWindow>| {
+                for w in ws {
+                    if win_tx.send(locate(ex, w, &cfg_f)).is_err() {
+                        return false;
+                    }
+                }
+                true
+            };
+            for rec in frame_rx {
+                n += 1;
+                let ws = ex.push(&rec);
+                if !send(&ex, ws) {
+                    return;
+                }
+                if n.is_multiple_of(256) {
+                    publish_counts(&c, &ex, n, rec.time_s());
+                }
+            }
+            let last = ex.finish();
+            send(&ex, last);
+            publish_counts(&c, &ex, n, f64::NAN);
+        });
+        let c = counters.clone();
+        let settings_c = settings.clone();
+        let classify = s.spawn(move || {
+            let _span = tracing::info_span!("classify").entered();
+            let mut logic = AlarmLogic::new(
+                settings_c.alarms.clone(),
+                settings_c.features.window_m,
+                source,
+                &model_label,
+            );
+            let mut out = Vec::new();
+            let deliver = |out: &mut Vec<Alarm>| {
+                for a in out.drain(..) {
+                    if alarm_tx.send(a).is_err() {
+                        return false;
+                    }
+                }
+                true
+            };
+            for Located {
+                window: lw,
+                peak_m,
+                lat,
+                lon,
+            } in win_rx
+            {
+                let w = &lw.window;
+                if !w.flags.usable() {
+                    continue;
+                }
+                let p = match classifier.classify(&w.features) {
+                    Ok(p) => p,
+                    Err(e) => {
+                        c.model_errors.fetch_add(1, Ordering::Relaxed);
+                        tracing::error!(channel = w.channel, start_m = w.start_m, "{e}");
+                        continue;
+                    }
+                };
+                c.classified.fetch_add(1, Ordering::Relaxed);
+                logic.push(
+                    Verdict {
+                        channel: w.channel,
+                        start_m: w.start_m,
+                        end_m: w.end_m,
+                        time_s: w.time_s.1,
+                        speed_mps: w.speed_mps,
+                        lat,
+                        lon,
+                        sigma_m: lw.sigma_m,
+                        probabilities: p,
+                        peak_chainage_m: peak_m,
+                    },
+                    &mut out,
+                );
+                if !deliver(&mut out) {
+                    return;
+                }
+            }
+            logic.finish(&mut out);
+            deliver(&mut out);
+        });
+        let c = counters.clone();
+        let sink = s.spawn(move || sink_loop(sinks, alarm_rx, &c));
+        // The source runs on the caller's thread: a blocking iterator (file or CAN queue).
+        for rec in frames {
+            counters.frames.fetch_add(1, Ordering::Relaxed);
+            if frame_tx.send(rec).is_err() {
+                break;
+            }
+        }
+        drop(frame_tx);
+        let f = features.join();
+        let k = classify.join();
+        let r = sink.join().map_err(|_| PipelineError::Panic("sink"))?;
+        f.map_err(|_| PipelineError::Panic("feature"))?;
+        k.map_err(|_| PipelineError::Panic("classifier"))?;
+        r
+    });
+    result?;
+    let g = |a: &AtomicU64| a.load(Ordering::Relaxed);
+    Ok(Summary {
+        frames: g(&counters.frames),
+        windows: g(&counters.windows),
+        flagged_windows: g(&counters.flagged_windows),
+        classified: g(&counters.classified),
+        lost_blocks: g(&counters.lost_blocks),
+        decode_errors: g(&counters.decode_errors),
+        alarms: g(&counters.alarms),
+        duplicate_alarms: g(&counters.duplicate_alarms),
+        model_errors: g(&counters.model_errors),
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// A window with the chainage and position of its peak (where a defect in it most likely is).
+struct Located {
+    window: LocatedWindow,
+    peak_m: f64,
+    lat: f64,
+    lon: f64,
+}
+
+fn locate(ex: &FeatureExtractor, w: LocatedWindow, cfg: &crate::wps::FeatureConfig) -> Located {
+    let (peak_m, lat, lon) = if w.window.flags.usable() {
+        let col = peak_column(&w.window.features, cfg, LOCATE_MIN_HZ);
+        let span = w.window.end_m - w.window.start_m;
+        let peak = w.window.start_m + (col as f64 + 0.5) * span / cfg.columns as f64;
+        let (lat, lon) = ex.latlon_of(peak);
+        (peak, lat, lon)
+    } else {
+        (0.5 * (w.window.start_m + w.window.end_m), w.lat, w.lon)
+    };
+    Located {
+        window: w,
+        peak_m,
+        lat,
+        lon,
+    }
+}
+
+fn publish_counts(c: &Counters, ex: &FeatureExtractor, _frames: u64, host_s: f64) {
+    let s = ex.stats();
+    c.windows.store(s.windows, Ordering::Relaxed);
+    c.flagged_windows
+        .store(s.flagged_windows, Ordering::Relaxed);
+    c.lost_blocks.store(s.lost_blocks, Ordering::Relaxed);
+    c.decode_errors.store(s.decode_errors, Ordering::Relaxed);
+    if host_s.is_finite() {
+        let p = ex.position_at(host_s);
+        if let Ok(mut l) = c.last_position.lock() {
+            *l = (host_s, p.chainage_m, p.lat, p.lon, p.speed_mps, p.valid);
+        }
+    }
+}
+
+/// Delivers one alarm: journal, then publication, then the log. An alarm already in the
+/// journal is published only if it was not before (a crash between commit and publication).
+fn deliver(
+    a: &Alarm,
+    journal: &mut Journal,
+    bus: Option<&AlarmBus>,
+    jsonl: &mut Option<std::fs::File>,
+    on_alarm: &mut (dyn FnMut(&Alarm) + Send),
+    c: &Counters,
+) -> Result<(), PipelineError> {
+    let _span = tracing::info_span!("deliver", id = %a.id).entered();
+    if !journal.commit(a)? && journal.is_published(&a.id)? == Some(true) {
+        c.duplicate_alarms.fetch_add(1, Ordering::Relaxed);
+        return Ok(());
+    }
+    if let Some(b) = bus {
+        b.publish(a)?;
+    }
+    journal.mark_published(&a.id)?;
+    if let Some(f) = jsonl.as_mut() {
+        let line = serde_json::to_string(a).expect("alarms serialise") + "\n";
+        f.write_all(line.as_bytes()).map_err(PipelineError::Log)?;
+    }
+    c.alarms.fetch_add(1, Ordering::Relaxed);
+    on_alarm(a);
+    Ok(())
+}
+
+fn sink_loop(sinks: Sinks, rx: Receiver<Alarm>, c: &Counters) -> Result<(), PipelineError> {
+    let _span = tracing::info_span!("sink").entered();
+    let Sinks {
+        mut journal,
+        bus,
+        mut jsonl,
+        mut on_alarm,
+        status_period_s,
+    } = sinks;
+    // iceoryx2 ports stay on the thread that made them.
+    let bus = match bus {
+        Some(s) => Some(AlarmBus::open(&s)?),
+        None => None,
+    };
+    for a in journal.unpublished()? {
+        tracing::info!(id = %a.id, "publishing an alarm journalled before a restart");
+        deliver(
+            &a,
+            &mut journal,
+            bus.as_ref(),
+            &mut jsonl,
+            &mut *on_alarm,
+            c,
+        )?;
+    }
+    let period = Duration::from_secs_f64(status_period_s.max(0.01));
+    let mut next = Instant::now() + period;
+    let (mut last_frames, mut last_windows, mut last_lost) = (0u64, 0u64, 0u64);
+    loop {
+        let wait = next.saturating_duration_since(Instant::now());
+        match rx.recv_timeout(wait) {
+            Ok(a) => deliver(
+                &a,
+                &mut journal,
+                bus.as_ref(),
+                &mut jsonl,
+                &mut *on_alarm,
+                c,
+            )?,
+            Err(RecvTimeoutError::Disconnected) => break,
+            Err(RecvTimeoutError::Timeout) => {}
+        }
+        if Instant::now() >= next {
+            next += period;
+            if let Some(b) = &bus {
+                let g = |a: &AtomicU64| a.load(Ordering::Relaxed);
+                let (frames, windows, lost) = (g(&c.frames), g(&c.windows), g(&c.lost_blocks));
+                let pos = c.last_position.lock().map(|p| *p).unwrap_or_default();
+                let dt = period.as_secs_f64();
+                b.status(StatusPayload {
+                    time_s: std::time::SystemTime::now()
+                        .duration_since(std::time::UNIX_EPOCH)
+                        .map(|d| d.as_secs_f64())
+                        .unwrap_or_default(),
+                    chainage_m: pos.1,
+                    lat: pos.2,
+                    lon: pos.3,
+                    speed_mps: pos.4,
+                    frames_per_s: (frames - last_frames) as f64 / dt,
+                    windows_per_s: (windows - last_windows) as f64 / dt,
+                    frames,
+                    windows,
+                    flagged_windows: g(&c.flagged_windows),
+                    lost_blocks: lost,
+                    decode_errors: g(&c.decode_errors),
+                    dropped_frames: g(&c.dropped_frames),
+                    alarms: g(&c.alarms),
+                    healthy: u8::from(frames > last_frames && lost == last_lost),
+                    position_valid: u8::from(pos.5),
+                    reserved: [0; 6],
+                })?;
+                (last_frames, last_windows, last_lost) = (frames, windows, lost);
+            }
+        }
+    }
+    if let Some(f) = jsonl.as_mut() {
+        f.sync_all().map_err(PipelineError::Log)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,212 @@
+//! `axlewatch replay RUN.log`: a recorded run through the daemon's pipeline.
+
+use crate::daemon::{self, Score, Truth};
+use anyhow::{Context, Result};
+use axlewatch::alarm::Alarm;
+use axlewatch::candump::{LogReader, LogRecord};
+use axlewatch::config::Settings;
+use axlewatch::pipeline::{self, Counters, Summary};
+use indicatif::{ProgressBar, ProgressStyle};
+use sha2::{Digest, Sha256};
+use std::io::{BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Options of `axlewatch replay`.
+pub struct ReplayArgs {
+    pub log: PathBuf,
+    pub config: Option<PathBuf>,
+    pub alarms: Option<PathBuf>,
+    pub journal: Option<PathBuf>,
+    pub realtime: bool,
+    pub json: Option<PathBuf>,
+    pub quiet: bool,
+}
+
+/// What a replay found.
+pub struct Replayed {
+    pub summary: Summary,
+    pub alarms: Vec<Alarm>,
+    pub score: Option<Score>,
+}
+
+/// The run's identity: the same log gives the same alarm ids, so a replay restarted after a
+/// crash adds nothing twice to the journal.
+fn source_id(log: &Path) -> Result<String> {
+    let mut f =
+        std::fs::File::open(log).with_context(|| format!("cannot open {}", log.display()))?;
+    let size = f.metadata().map(|m| m.len()).unwrap_or(0);
+    let mut head = vec![0u8; 1 << 16];
+    let n = f
+        .read(&mut head)
+        .with_context(|| format!("cannot read {}", log.display()))?;
+    let mut h = Sha256::new();
+    h.update(&head[..n]);
+    h.update(size.to_le_bytes());
+    let d = h.finalize();
+    Ok(format!(
+        "replay-{}",
+        d[..6]
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect::<String>()
+    ))
+}
+
+/// Replays `a.log` with `settings`, calling `on_alarm` for every delivered alarm.
+pub fn replay(
+    a: &ReplayArgs,
+    mut settings: Settings,
+    mut on_alarm: Box<dyn FnMut(&Alarm) + Send>,
+) -> Result<Replayed> {
+    if let Some(j) = &a.journal {
+        settings.journal.path = j.clone();
+    } else if a.config.is_none() {
+        settings.journal.path = a.log.with_extension("journal.db");
+    }
+    if let Some(p) = &a.alarms {
+        settings.output.alarms_jsonl = p.clone();
+    }
+    // Everything that can be refused is checked before anything is written.
+    let classifier = daemon::classifier(&settings, a.config.as_deref())?;
+    let source = source_id(&a.log)?;
+    let stem = a
+        .log
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let truth_path = a.log.with_file_name(format!("{stem}.truth.json"));
+    let truth: Option<Truth> = if truth_path.exists() {
+        let text = std::fs::read_to_string(&truth_path)
+            .with_context(|| format!("cannot read {}", truth_path.display()))?;
+        Some(
+            serde_json::from_str(&text)
+                .with_context(|| format!("{} is not a truth file", truth_path.display()))?,
+        )
+    } else {
+        None
+    };
+    let file =
+        std::fs::File::open(&a.log).with_context(|| format!("cannot open {}", a.log.display()))?;
+    let size = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let collected = Arc::new(Mutex::new(Vec::new()));
+    let c2 = collected.clone();
+    let sinks = daemon::sinks(
+        &settings,
+        Box::new(move |al: &Alarm| {
+            if let Ok(mut v) = c2.lock() {
+                v.push(al.clone());
+            }
+            on_alarm(al)
+        }),
+    )?;
+    let bar = if a.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(size)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("replay [{bar:40}] {bytes}/{total_bytes} ({eta} left) {msg}")
+            .expect("static")
+            .progress_chars("=> "),
+    );
+    let stop = daemon::shutdown_flag();
+    let read_error: Arc<Mutex<Option<anyhow::Error>>> = Arc::new(Mutex::new(None));
+    let counters = Arc::new(Counters::default());
+    let mut reader = LogReader::new(BufReader::new(file), a.log.display().to_string());
+    let (mut bytes, mut first) = (0u64, None::<(f64, Instant)>);
+    let realtime = a.realtime;
+    let (err_slot, bar2, counters2) = (read_error.clone(), bar.clone(), counters.clone());
+    let frames = std::iter::from_fn(move || {
+        if stop.load(Ordering::Relaxed) {
+            return None;
+        }
+        let rec: LogRecord = match reader.next()? {
+            Ok(r) => r,
+            Err(e) => {
+                if let Ok(mut s) = err_slot.lock() {
+                    *s = Some(e.into());
+                }
+                return None;
+            }
+        };
+        bytes += 40 + 2 * rec.frame.data.len() as u64;
+        if bytes % 65536 < 200 {
+            bar2.set_position(bytes.min(size));
+            bar2.set_message(format!(
+                "{} alarms",
+                counters2.alarms.load(Ordering::Relaxed)
+            ));
+        }
+        if realtime {
+            let t = rec.time_s();
+            let (t0, w0) = *first.get_or_insert((t, Instant::now()));
+            let due = Duration::from_secs_f64((t - t0).max(0.0));
+            if let Some(wait) = due.checked_sub(w0.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        Some(rec)
+    });
+    let summary = pipeline::run(&settings, classifier, &source, frames, sinks, counters)?;
+    bar.finish_and_clear();
+    if let Some(e) = read_error.lock().ok().and_then(|mut e| e.take()) {
+        return Err(e.context(format!(
+            "replay stopped at a bad record; {} alarms delivered before it are journalled in {}",
+            summary.alarms,
+            settings.journal.path.display()
+        )));
+    }
+    let alarms = collected.lock().map(|v| v.clone()).unwrap_or_default();
+    let score = truth.as_ref().map(|t| daemon::score(&alarms, t));
+    Ok(Replayed {
+        summary,
+        alarms,
+        score,
+    })
+}
+
+pub fn run(a: ReplayArgs) -> Result<()> {
+    let settings = daemon::settings(a.config.as_deref())?;
+    let quiet = a.quiet;
+    let r = replay(
+        &a,
+        settings,
+        Box::new(move |al: &Alarm| {
+            if quiet {
+                return;
+            }
+            eprintln!(
+                "alarm TSS{} {} at {:.2} m ({}), {:.5},{:.5}, confidence {:.2}, axles {:?}",
+                al.tss,
+                al.class,
+                al.chainage_m,
+                serde_json::to_value(al.rail)
+                    .ok()
+                    .and_then(|v| v.as_str().map(String::from))
+                    .unwrap_or_default(),
+                al.lat,
+                al.lon,
+                al.confidence,
+                al.axles
+            )
+        }),
+    )?;
+    let s = &r.summary;
+    println!(
+        "{} frames, {} windows ({} flagged, {} classified), {} lost blocks, {} undecodable frames → {} alarms ({} already journalled) in {:.1} s",
+        s.frames, s.windows, s.flagged_windows, s.classified, s.lost_blocks, s.decode_errors,
+        s.alarms, s.duplicate_alarms, s.seconds
+    );
+    if let Some(score) = &r.score {
+        daemon::print_score(score);
+    }
+    if let Some(p) = &a.json {
+        let doc = serde_json::json!({"summary": s, "score": r.score, "alarms": r.alarms});
+        std::fs::write(p, serde_json::to_string_pretty(&doc)? + "\n")
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,113 @@
+//! `axlewatch run --config FILE`: the service on the train.
+
+use crate::daemon;
+use anyhow::{bail, Context, Result};
+use axlewatch::alarm::Alarm;
+use axlewatch::can_bus::{run_source, Received, SourceStats};
+use axlewatch::candump::LogRecord;
+use axlewatch::pipeline::{self, Counters};
+use std::path::Path;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::{Duration, UNIX_EPOCH};
+use tokio::sync::{mpsc, watch};
+
+/// Interfaces that do not exist are a configuration error, not something to retry forever.
+fn check_interfaces(ifaces: &[String], from: &str) -> Result<()> {
+    if ifaces.is_empty() {
+        bail!("can.interfaces in {from} is empty: name at least one CAN interface");
+    }
+    for i in ifaces {
+        if !Path::new("/sys/class/net").join(i).exists() {
+            bail!(
+                "can.interfaces in {from}: no network interface {i:?} on this host \
+                 (ip link show; for tests: deploy/vcan-setup.sh)"
+            );
+        }
+    }
+    Ok(())
+}
+
+pub fn run(config: &Path, max_s: Option<f64>) -> Result<()> {
+    let settings = daemon::settings(Some(config))?;
+    let from = config.display().to_string();
+    let classifier = daemon::classifier(&settings, Some(config))?;
+    check_interfaces(&settings.can.interfaces, &from)?;
+    let sinks = daemon::sinks(
+        &settings,
+        Box::new(|a: &Alarm| {
+            tracing::info!(
+                id = %a.id, tss = a.tss, chainage_m = a.chainage_m, lat = a.lat, lon = a.lon,
+                confidence = a.confidence, confirmations = a.confirmations, "alarm"
+            );
+        }),
+    )?;
+    tracing::info!(
+        model = %classifier.info().label(),
+        interfaces = ?settings.can.interfaces,
+        journal = %settings.journal.path.display(),
+        "axlewatch running"
+    );
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .context("cannot start the runtime")?;
+    let (tx, mut rx) = mpsc::channel::<Received>(settings.can.queue_frames);
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let stats: Vec<Arc<SourceStats>> = settings
+        .can
+        .interfaces
+        .iter()
+        .map(|_| Arc::new(SourceStats::default()))
+        .collect();
+    for (i, name) in settings.can.interfaces.iter().enumerate() {
+        rt.spawn(run_source(
+            name.clone(),
+            i,
+            tx.clone(),
+            stats[i].clone(),
+            stop_rx.clone(),
+        ));
+    }
+    drop(tx);
+    let stop = daemon::shutdown_flag();
+    let stop2 = stop.clone();
+    rt.spawn(async move {
+        let deadline = max_s.map(Duration::from_secs_f64);
+        let t0 = tokio::time::Instant::now();
+        loop {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            if stop2.load(Ordering::Relaxed) || deadline.is_some_and(|d| t0.elapsed() >= d) {
+                let _ = stop_tx.send(true);
+                return;
+            }
+        }
+    });
+    let counters = Arc::new(Counters::default());
+    let c2 = counters.clone();
+    let ifaces = settings.can.interfaces.clone();
+    let frames = std::iter::from_fn(move || {
+        let m = rx.blocking_recv()?;
+        let dropped: u64 = stats.iter().map(|s| s.snapshot().2).sum();
+        c2.dropped_frames.store(dropped, Ordering::Relaxed);
+        let d = m.rx_time.duration_since(UNIX_EPOCH).unwrap_or_default();
+        Some(LogRecord {
+            sec: d.as_secs(),
+            usec: d.subsec_micros(),
+            iface: ifaces[m.iface].clone(),
+            frame: m.frame,
+        })
+    });
+    let source = format!(
+        "run-{}",
+        std::time::SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_millis())
+            .unwrap_or_default()
+    );
+    let summary = pipeline::run(&settings, classifier, &source, frames, sinks, counters)?;
+    tracing::info!(?summary, "axlewatch stopped");
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
+}

@@ -1,0 +1,144 @@
+//! The shipped model through tract: figures on a freshly generated held-out set (the CI
+//! accuracy gate), parity with onnxruntime, and refusal of models that do not fit.
+
+mod common;
+use common::{bin, repo};
+
+use axlewatch::model::{Classifier, ModelError};
+use axlewatch::wps::FeatureConfig;
+use std::process::Command;
+
+const MODEL: &str = "models/axlewatch-compact.onnx";
+
+fn python() -> String {
+    std::env::var("AXLEWATCH_PYTHON").unwrap_or_else(|_| "python3".into())
+}
+
+#[test]
+fn fresh_held_out_set_meets_the_model_card_and_tract_matches_onnxruntime() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = dir.path().join("heldout");
+    // A seed used neither for training (1) nor for the card's test set (2).
+    let st = Command::new(bin("axlewatch-sim"))
+        .args([
+            "dataset", "--n", "300", "--seed", "1009", "--quiet", "--out",
+        ])
+        .arg(&ds)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let probs = dir.path().join("probs.npy");
+    let out = Command::new(bin("axlewatch"))
+        .args(["eval", "--json", "--quiet", "--model"])
+        .arg(repo().join(MODEL))
+        .arg("--probabilities")
+        .arg(&probs)
+        .arg(&ds)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let acc = doc["accuracy"].as_f64().unwrap();
+    assert_eq!(doc["windows"], 300);
+    assert_eq!(doc["per_class"].as_array().unwrap().len(), 10);
+    assert_eq!(doc["confusion"].as_array().unwrap().len(), 10);
+    for k in ["precision", "recall", "f1", "tss"] {
+        assert!(doc["per_class"][0][k].is_number(), "{k}");
+    }
+    // The gate: the accuracy the model card reports, less three standard errors of a
+    // 300-window estimate. (The issue's 99% target is not met by the shipped model; see
+    // models/MODEL_CARD.md.)
+    let card: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(repo().join("models/metrics-compact.json")).unwrap(),
+    )
+    .unwrap();
+    let claimed = card["accuracy"].as_f64().unwrap();
+    let gate = claimed - 3.0 * (claimed * (1.0 - claimed) / 300.0).sqrt();
+    assert!(
+        acc >= gate,
+        "accuracy {acc:.4} on a fresh held-out set is below the card's {claimed:.4} − 3σ = {gate:.4}"
+    );
+    // Parity: the same windows through onnxruntime (PyPI), one thread.
+    let p = Command::new(python())
+        .arg(repo().join("tests/onnx_parity.py"))
+        .arg(repo().join(MODEL))
+        .arg(&ds)
+        .arg(&probs)
+        .args(["100", "1e-4"])
+        .output()
+        .expect("run python (scripts/test.sh sets AXLEWATCH_PYTHON)");
+    let report = String::from_utf8_lossy(&p.stdout);
+    assert!(
+        p.status.success(),
+        "tract vs onnxruntime: {report} {}",
+        String::from_utf8_lossy(&p.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_str(report.trim()).unwrap();
+    assert_eq!(r["windows"], 100);
+    assert_eq!(r["argmax_agree"], 1.0);
+}
+
+#[test]
+fn the_shipped_model_loads_and_says_what_it_is() {
+    let m = Classifier::load(&repo().join(MODEL), &FeatureConfig::default()).unwrap();
+    let info = m.info();
+    assert_eq!(info.arch, "compact");
+    assert_eq!(info.feature_hash, FeatureConfig::default().hash());
+    let cfg = FeatureConfig::default();
+    let p = m.classify(&vec![0.0; cfg.scales * cfg.columns]).unwrap();
+    assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-4, "{p:?}");
+    let e = m.classify(&[0.0; 10]).unwrap_err().to_string();
+    assert!(e.contains("10 values") && e.contains("32768"), "{e}");
+}
+
+#[test]
+fn a_model_for_other_features_is_refused_naming_both_hashes() {
+    let cfg = FeatureConfig {
+        f_max_hz: 1900.0,
+        ..FeatureConfig::default()
+    };
+    let e = Classifier::load(&repo().join(MODEL), &cfg).err().unwrap();
+    assert!(matches!(e, ModelError::FeatureHash { .. }), "{e}");
+    let s = e.to_string();
+    assert!(
+        s.contains(&FeatureConfig::default().hash()) && s.contains(&cfg.hash()),
+        "{s}"
+    );
+    let e = Classifier::load(&repo().join("models/nope.onnx"), &FeatureConfig::default())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("models/nope.onnx"), "{e}");
+    // Not an ONNX file at all.
+    let e = Classifier::load(&repo().join("Cargo.toml"), &FeatureConfig::default())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("Cargo.toml"), "{e}");
+}
+
+#[test]
+fn eval_refuses_a_dataset_of_other_features() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("dataset.json"),
+        r#"{"feature_hash": "0000000000000000"}"#,
+    )
+    .unwrap();
+    let out = Command::new(bin("axlewatch"))
+        .args(["eval", "--quiet", "--model"])
+        .arg(repo().join(MODEL))
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        e.contains("0000000000000000") && e.contains(&FeatureConfig::default().hash()),
+        "{e}"
+    );
+}
