@@ -1,5 +1,5 @@
 # Sourced by demo.sh and test.sh: checks and installs what the build needs on Debian.
-need_rust="1.80"
+need_rust="1.91"
 if ! command -v cargo >/dev/null 2>&1; then
   echo "error: cargo not found. Install Rust >= $need_rust (rustup, or the distribution's rustup package) and rerun." >&2
   exit 2

@@ -16,6 +16,12 @@ if [ ! -x "$py/bin/python" ] || ! cmp -s tests/requirements.txt "$py/requirement
   cp tests/requirements.txt "$py/requirements.txt"
 fi
 export AXLEWATCH_PYTHON="$PWD/$py/bin/python"
+# tests/deploy.rs verifies the systemd unit with systemd-analyze.
+if ! command -v systemd-analyze >/dev/null 2>&1; then
+  echo "installing systemd (for systemd-analyze verify) ..." >&2
+  if [ "$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends systemd >/dev/null
+  else sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends systemd >/dev/null; fi
+fi
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 cargo test --workspace --release --no-fail-fast

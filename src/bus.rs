@@ -3,9 +3,11 @@
 //! same name that wakes subscribers (no polling), and a status service at 1 Hz.
 //!
 //! Every process opening a service must ask for the same settings ([`ServiceSettings`]): the
-//! creator fixes them, and a subscriber whose buffer is smaller than the publisher's traffic
-//! between two reads loses the oldest samples. Safe overflow is therefore off and the
-//! publisher waits for a full subscriber instead of overwriting its samples.
+//! creator fixes them. Safe overflow is off, so a full subscriber never loses samples it
+//! already holds (by default iceoryx2 silently overwrites the oldest); a sample that finds a
+//! subscriber's buffer full is not delivered to it and counted (`undelivered`), so a slow or
+//! crashed subscriber never blocks the pipeline. The journal, not the bus, is the record:
+//! a subscriber that fell behind reads what it missed with `axlewatch alarms --since`.
 
 use crate::alarm::{Alarm, Rail};
 use crate::model::CLASSES;
@@ -86,6 +88,8 @@ pub struct StatusPayload {
     pub dropped_frames: u64,
     /// Alarms published.
     pub alarms: u64,
+    /// Deliveries of alarms that found a subscriber's buffer full (the journal has them).
+    pub undelivered: u64,
     /// 1 when frames arrive and nothing was lost over the last period.
     pub healthy: u8,
     /// 1 when the position is GNSS-referenced.
@@ -254,6 +258,11 @@ pub fn status_service(
 /// The daemon's publishers.
 pub struct AlarmBus {
     _node: Node<ipc::Service>,
+    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        ipc::Service,
+        AlarmPayload,
+        (),
+    >,
     alarms: iceoryx2::port::publisher::Publisher<ipc::Service, AlarmPayload, ()>,
     notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
     status: iceoryx2::port::publisher::Publisher<ipc::Service, StatusPayload, ()>,
@@ -263,9 +272,10 @@ impl AlarmBus {
     /// Opens the services and their publishers.
     pub fn open(s: &ServiceSettings) -> Result<AlarmBus, BusError> {
         let node = node("axlewatch")?;
-        let alarms = alarm_service(&node, s)?
+        let service = alarm_service(&node, s)?;
+        let alarms = service
             .publisher_builder()
-            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
             .map_err(|x| bus_err("alarm publisher")(&x))?;
         let notifier = alarm_event(&node, s)?
@@ -278,22 +288,29 @@ impl AlarmBus {
             .map_err(|x| bus_err("status publisher")(&x))?;
         Ok(AlarmBus {
             _node: node,
+            service,
             alarms,
             notifier,
             status,
         })
     }
 
-    /// Publishes one alarm and wakes the subscribers; returns how many received it.
-    pub fn publish(&self, a: &Alarm) -> Result<usize, BusError> {
+    /// Publishes one alarm and wakes the subscribers; returns (subscribers that received it,
+    /// subscribers connected).
+    pub fn publish(&self, a: &Alarm) -> Result<(usize, usize), BusError> {
         let e = bus_err("alarm publish");
+        let connected = self.alarm_subscribers();
         let sample = self.alarms.loan_uninit().map_err(|x| e(&x))?;
         let n = sample
             .write_payload(AlarmPayload::from(a))
             .send()
             .map_err(|x| e(&x))?;
         self.notifier.notify().map_err(|x| e(&x))?;
-        Ok(n)
+        Ok((n, connected))
+    }
+
+    fn alarm_subscribers(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
     }
 
     /// Publishes a status sample.
@@ -314,7 +331,7 @@ mod tests {
         // examples/subscriber.py mirrors these sizes; change both together.
         assert_eq!(std::mem::size_of::<AlarmPayload>(), 248);
         assert_eq!(std::mem::align_of::<AlarmPayload>(), 8);
-        assert_eq!(std::mem::size_of::<StatusPayload>(), 120);
+        assert_eq!(std::mem::size_of::<StatusPayload>(), 128);
         assert_eq!(std::mem::offset_of!(AlarmPayload, tss), 96);
         assert_eq!(std::mem::offset_of!(AlarmPayload, id), 104);
     }

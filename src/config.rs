@@ -97,12 +97,16 @@ impl Default for WindowSettings {
 pub struct ModelSettings {
     /// The ONNX model; a relative path is relative to the configuration file.
     pub path: PathBuf,
+    /// If set, the model file's SHA-256 (64 hex digits) must be this: a pin against a
+    /// swapped or corrupted model.
+    pub sha256: String,
 }
 
 impl Default for ModelSettings {
     fn default() -> Self {
         ModelSettings {
             path: PathBuf::from("models/axlewatch-compact.onnx"),
+            sha256: String::new(),
         }
     }
 }
@@ -381,6 +385,15 @@ impl Settings {
                 );
             }
         }
+        let pin = &self.model.sha256;
+        let pin_ok = pin.len() == 64 && pin.chars().all(|c| c.is_ascii_hexdigit());
+        if !pin.is_empty() && !pin_ok {
+            return bad(
+                "model.sha256",
+                format!("{pin:?}"),
+                "64 hex digits, or empty for no pin",
+            );
+        }
         if self.journal.path.as_os_str().is_empty() {
             return bad("journal.path", "\"\"".into(), "the journal is required");
         }
@@ -474,6 +487,10 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("a.toml") && e.contains("high_confidence"), "{e}");
+        let e = with("[model]\nsha256 = \"abc\"\n", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("model.sha256 = \"abc\""), "{e}");
         let e = with("[features]\nf_max_hz = 9000.0\n", &[])
             .unwrap_err()
             .to_string();

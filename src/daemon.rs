@@ -20,7 +20,8 @@ pub fn settings(config: Option<&Path>) -> Result<Settings> {
 /// Loads and checks the model the settings name.
 pub fn classifier(s: &Settings, config: Option<&Path>) -> Result<Classifier> {
     let from = config.map_or("the defaults".to_string(), |c| c.display().to_string());
-    Classifier::load(&s.model.path, &s.features).with_context(|| format!("model.path from {from}"))
+    Classifier::load_pinned(&s.model.path, &s.features, &s.model.sha256)
+        .with_context(|| format!("model.path from {from}"))
 }
 
 /// Opens the sinks: the journal (its directory is created), the JSON-lines log, iceoryx2.

@@ -40,6 +40,18 @@ pub struct ExtractStats {
     pub lost_blocks: u64,
     /// Duplicate or out-of-order blocks dropped.
     pub dropped_blocks: u64,
+    /// Accelerometer blocks whose sequence number and timestamp disagree, and odometry
+    /// frames whose timestamp disagrees with their arrival (corrupted headers), dropped.
+    pub corrupt_blocks: u64,
+    /// Odometry readings and GNSS fixes refused as implausible (corrupted values).
+    pub rejected_position: u64,
+    /// Chainage jumps the windows restarted at.
+    pub position_jumps: u64,
+    /// Sensor timelines re-established (a clock jump or sequence restart confirmed by the
+    /// next block).
+    pub resyncs: u64,
+    /// Isolated single-sample spikes (corrupted samples) replaced by their neighbours' mean.
+    pub repaired_samples: u64,
     /// Frames that did not decode.
     pub decode_errors: u64,
     /// Windows emitted.
@@ -64,9 +76,17 @@ pub struct LocatedWindow {
 struct Channel {
     clock: ClockSync,
     last_seq: Option<u16>,
+    /// Raw header timestamp of the last accepted block.
+    last_ts_us: u32,
+    /// A block that disagreed with the timeline: (sequence, timestamp); the next block
+    /// decides whether it was corrupt or the start of a new timeline.
+    suspect: Option<(u16, u32)>,
+    /// Last sample of the last accepted block (gaps are bridged from it).
+    last_sample: f64,
     last_sensor_s: f64,
     wps: StreamingWps,
-    /// Sensor time and lost flag of every sample pushed and not yet output.
+    /// Host time (mapped at intake, so a sensor clock jump cannot misplace samples already
+    /// in the transform) and lost flag of every sample pushed and not yet output.
     pending: VecDeque<(f64, bool)>,
     windower: Windower,
     buf: Vec<f64>,
@@ -81,13 +101,12 @@ impl Channel {
         axle_offset_m: f64,
         out: &'a mut Vec<Window>,
     ) -> (&'a mut StreamingWps, impl FnMut(u64, &[f32]) + 'a) {
-        let (pending, clock, windower) = (&mut self.pending, &self.clock, &mut self.windower);
+        let (pending, windower) = (&mut self.pending, &mut self.windower);
         let place = move |_: u64, power: &[f32]| {
             // Flush pads past the last sample: nothing is pending for the padding.
-            let Some((t_sensor, lost)) = pending.pop_front() else {
+            let Some((host, lost)) = pending.pop_front() else {
                 return;
             };
-            let host = clock.host_s(t_sensor);
             let p = fusion.at(host);
             windower.push(
                 PlacedSample {
@@ -105,12 +124,42 @@ impl Channel {
     }
 }
 
+/// Replaces isolated single-sample spikes — a corrupted sample: the sensor's anti-alias
+/// filter makes a real signal change over several samples — by the mean of their
+/// neighbours; returns how many. A sample is a spike when it departs from both neighbours'
+/// mean by more than four times the block's largest excursion elsewhere (a band-limited
+/// impulse reaches ~3.3) and by at least 2 m/s².
+fn repair_spikes(x: &mut [f64], before: f64) -> u64 {
+    let n = x.len();
+    let mut repaired = 0;
+    for i in 0..n {
+        let prev = if i == 0 { before } else { x[i - 1] };
+        let Some(&next) = x.get(i + 1) else { break };
+        let mid = 0.5 * (prev + next);
+        let dev = (x[i] - mid).abs();
+        let elsewhere = x
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| j != i)
+            .map(|(_, v)| (v - mid).abs())
+            .fold(0.0, f64::max);
+        if dev > 4.0 * elsewhere && dev > 2.0 {
+            x[i] = mid;
+            repaired += 1;
+        }
+    }
+    repaired
+}
+
 /// The extraction state of one run.
 pub struct FeatureExtractor {
     cfg: FeatureConfig,
     geometry: VehicleGeometry,
     fusion: PositionFusion,
     odo_clock: ClockSync,
+    /// Raw timestamp and host time of the last accepted odometry frame.
+    last_odo: Option<(u32, f64)>,
+    odo_rejects: u32,
     channels: Vec<Option<Channel>>,
     rules: WindowRules,
     decode: DecodeStats,
@@ -130,6 +179,8 @@ impl FeatureExtractor {
             geometry,
             fusion: PositionFusion::default(),
             odo_clock: ClockSync::new(1 << 32),
+            last_odo: None,
+            odo_rejects: 0,
             channels: (0..MAX_CHANNELS).map(|_| None).collect(),
             rules,
             decode: DecodeStats::default(),
@@ -164,6 +215,23 @@ impl FeatureExtractor {
         match self.decode.decode(&rec.frame) {
             Err(_) => self.stats.decode_errors += 1,
             Ok(Frame::Odometry(o)) => {
+                // Its sensor-clock step must match the receive-time step (±50 ms): a corrupted
+                // timestamp would otherwise move the odometer's time base.
+                if let Some((ts, h)) = self.last_odo {
+                    let dts = o.timestamp_us.wrapping_sub(ts) as f64 * 1e-6;
+                    if (dts - (host - h)).abs() > 0.05 {
+                        self.stats.corrupt_blocks += 1;
+                        self.odo_rejects += 1;
+                        // Three in a row: the anchor itself was bad, or the clock jumped.
+                        if self.odo_rejects >= 3 {
+                            self.last_odo = Some((o.timestamp_us, host));
+                            self.odo_rejects = 0;
+                        }
+                        return self.locate();
+                    }
+                }
+                self.odo_rejects = 0;
+                self.last_odo = Some((o.timestamp_us, host));
                 let s = self.odo_clock.unwrap_s(o.timestamp_us);
                 self.odo_clock.observe(s, host);
                 let slipping = o.flags & (odo_flags::SLIP | odo_flags::SLIDE) != 0;
@@ -196,12 +264,17 @@ impl FeatureExtractor {
         let c = self.channels[ch].get_or_insert_with(|| Channel {
             clock: ClockSync::new(ACCEL_TIMESTAMP_MODULUS_US as u64),
             last_seq: None,
+            last_ts_us: 0,
+            suspect: None,
+            last_sample: 0.0,
             last_sensor_s: 0.0,
             wps: StreamingWps::new(cfg),
             pending: VecDeque::new(),
             windower: Windower::new(a.channel, cfg, rules),
             buf: Vec::with_capacity(4 * SAMPLES_PER_FRAME),
         });
+        let n = SAMPLES_PER_FRAME;
+        let block_us = n as f64 / fs * 1e6;
         let mut lost = 0u64;
         if let Some(prev) = c.last_seq {
             let step = a.sequence.wrapping_sub(prev);
@@ -209,26 +282,63 @@ impl FeatureExtractor {
                 self.stats.dropped_blocks += 1;
                 return;
             }
-            lost = (step - 1) as u64;
+            // A block's sequence step and timestamp step must agree: one corrupted header
+            // byte must not open a phantom gap (or stall the channel behind it).
+            let dts = (a.timestamp_us.wrapping_sub(c.last_ts_us)) % ACCEL_TIMESTAMP_MODULUS_US;
+            let expected = step as f64 * block_us;
+            let consistent = (dts as f64 - expected).abs() < 0.25 * block_us + 200.0;
+            if !consistent {
+                let follows = c.suspect.is_some_and(|(sq, ts)| {
+                    a.sequence.wrapping_sub(sq) == 1
+                        && ((a.timestamp_us.wrapping_sub(ts) % ACCEL_TIMESTAMP_MODULUS_US) as f64
+                            - block_us)
+                            .abs()
+                            < 0.25 * block_us + 200.0
+                });
+                if !follows {
+                    c.suspect = Some((a.sequence, a.timestamp_us));
+                    self.stats.corrupt_blocks += 1;
+                    return;
+                }
+                // Two blocks agree on a new timeline: a clock jump or a sequence restart.
+                // The first of them was counted corrupt and is lost.
+                self.stats.corrupt_blocks -= 1;
+                self.stats.resyncs += 1;
+                lost = 1;
+                c.clock = ClockSync::new(ACCEL_TIMESTAMP_MODULUS_US as u64);
+            } else {
+                lost = (step - 1) as u64;
+            }
         }
+        c.suspect = None;
         c.last_seq = Some(a.sequence);
+        c.last_ts_us = a.timestamp_us;
         let t_first = c.clock.unwrap_s(a.timestamp_us);
-        let n = SAMPLES_PER_FRAME;
         c.clock.observe(t_first + (n - 1) as f64 / fs, host);
         self.stats.blocks += 1;
         self.stats.lost_blocks += lost;
         c.buf.clear();
-        // Lost blocks: zeros in their place keep the transform's time axis; they are marked.
+        let mut block: Vec<f64> = a
+            .samples
+            .iter()
+            .map(|&s| s as f64 * ACCEL_SCALE_MPS2)
+            .collect();
+        self.stats.repaired_samples += repair_spikes(&mut block, c.last_sample);
+        // Lost blocks: a straight line from the last sample to the next keeps the transform's
+        // time axis without the click a zero fill would put into it; the samples are marked.
         let lost_samples = (lost as usize * n).min(fs as usize * 10);
         for i in 0..lost_samples {
             let t = t_first - (lost_samples - i) as f64 / fs;
-            c.pending.push_back((t, true));
-            c.buf.push(0.0);
+            c.pending.push_back((c.clock.host_s(t), true));
+            let w = (i + 1) as f64 / (lost_samples + 1) as f64;
+            c.buf.push(c.last_sample + w * (block[0] - c.last_sample));
         }
-        for (i, s) in a.samples.iter().enumerate() {
-            c.pending.push_back((t_first + i as f64 / fs, false));
-            c.buf.push(*s as f64 * ACCEL_SCALE_MPS2);
+        for (i, v) in block.iter().enumerate() {
+            c.pending
+                .push_back((c.clock.host_s(t_first + i as f64 / fs), false));
+            c.buf.push(*v);
         }
+        c.last_sample = block[n - 1];
         c.last_sensor_s = t_first + n as f64 / fs;
         let buf = std::mem::take(&mut c.buf);
         let axle_offset = self.geometry.axle_offsets_m[ch / 2];
@@ -240,6 +350,13 @@ impl FeatureExtractor {
     }
 
     fn locate(&mut self) -> Vec<LocatedWindow> {
+        self.stats.rejected_position = self.fusion.rejected_odometry + self.fusion.rejected_gnss;
+        self.stats.position_jumps = self
+            .channels
+            .iter()
+            .flatten()
+            .map(|c| c.windower.jumps)
+            .sum();
         let windows = std::mem::take(&mut self.out);
         windows
             .into_iter()
@@ -271,5 +388,84 @@ impl FeatureExtractor {
             wps.flush(&mut place);
         }
         self.locate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn isolated_spikes_are_repaired_and_real_signals_kept() {
+        // A sine near the anti-alias cutoff (0.4 fs): fast, but no sample stands alone.
+        let mut x: Vec<f64> = (0..29)
+            .map(|i| 30.0 * (2.0 * std::f64::consts::PI * 0.4 * i as f64).sin())
+            .collect();
+        let clean = x.clone();
+        assert_eq!(repair_spikes(&mut x, 0.0), 0);
+        assert_eq!(x, clean);
+        // A band-limited impulse (a real impact after the filter) is kept.
+        let mut imp: Vec<f64> = (0..29)
+            .map(|i| {
+                let t = (i as f64 - 14.0) * 0.8 * std::f64::consts::PI;
+                if t == 0.0 {
+                    200.0
+                } else {
+                    200.0 * t.sin() / t
+                }
+            })
+            .collect();
+        let orig = imp.clone();
+        assert_eq!(repair_spikes(&mut imp, 0.0), 0, "{imp:?}");
+        assert_eq!(imp, orig);
+        // A corrupted high byte: +256 LSB × 0.02 × 40 = 204.8 m/s² on one sample.
+        let mut y = clean.clone();
+        y[10] += 204.8;
+        assert_eq!(repair_spikes(&mut y, 0.0), 1);
+        assert!((y[10] - 0.5 * (clean[9] + clean[11])).abs() < 1e-9);
+    }
+
+    fn accel(seq: u16, ts_us: u32) -> LogRecord {
+        let a = crate::protocol::AccelBlock {
+            channel: 0,
+            flags: 0,
+            sequence: seq,
+            timestamp_us: ts_us,
+            samples: [10; SAMPLES_PER_FRAME],
+        };
+        let t = 1000.0 + ts_us as f64 * 1e-6;
+        LogRecord {
+            sec: t.floor() as u64,
+            usec: ((t - t.floor()) * 1e6) as u32,
+            iface: "can0".into(),
+            frame: crate::protocol::encode(&Frame::Accel(a)),
+        }
+    }
+
+    #[test]
+    fn a_corrupted_sequence_number_is_dropped_not_taken_for_a_gap() {
+        let mut ex = FeatureExtractor::new(
+            &FeatureConfig::default(),
+            WindowRules::default(),
+            VehicleGeometry::default(),
+        );
+        let step = SAMPLES_PER_FRAME as f64 / 10240.0 * 1e6;
+        for k in 0..20u16 {
+            let seq = if k == 10 { 5000 } else { k };
+            ex.push(&accel(seq, (k as f64 * step) as u32));
+        }
+        let s = ex.stats();
+        assert_eq!(
+            (s.corrupt_blocks, s.lost_blocks, s.blocks),
+            (1, 1, 19),
+            "{s:?}"
+        );
+        // A real clock jump: every later block agrees with the new timeline.
+        for k in 20..30u16 {
+            ex.push(&accel(k, (k as f64 * step) as u32 + 3_000_000));
+        }
+        let s = ex.stats();
+        assert_eq!((s.resyncs, s.corrupt_blocks), (1, 1), "{s:?}");
+        assert_eq!(s.blocks, 28);
     }
 }

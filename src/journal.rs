@@ -11,22 +11,22 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum JournalError {
     /// SQLite failed.
-    #[error("alarm journal {path}: {source}")]
+    #[error("alarm journal {path}: {cause}")]
     Sqlite {
         /// The database.
         path: PathBuf,
-        /// The cause.
-        source: rusqlite::Error,
+        /// The cause (in the message, so not also a `source`).
+        cause: rusqlite::Error,
     },
     /// A stored record does not parse.
-    #[error("alarm journal {path}: row {seq} is not an alarm record: {source}")]
+    #[error("alarm journal {path}: row {seq} is not an alarm record: {cause}")]
     Record {
         /// The database.
         path: PathBuf,
         /// Its row.
         seq: i64,
         /// The cause.
-        source: serde_json::Error,
+        cause: serde_json::Error,
     },
 }
 
@@ -50,9 +50,9 @@ CREATE INDEX IF NOT EXISTS alarms_time ON alarms(time_s);
 impl Journal {
     /// Opens (creating) the journal at `path`; its directory must exist.
     pub fn open(path: &Path) -> Result<Journal, JournalError> {
-        let err = |source| JournalError::Sqlite {
+        let err = |cause| JournalError::Sqlite {
             path: path.to_path_buf(),
-            source,
+            cause,
         };
         let conn = Connection::open(path).map_err(err)?;
         conn.pragma_update(None, "journal_mode", "WAL")
@@ -75,9 +75,9 @@ impl Journal {
             path,
             rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX,
         )
-        .map_err(|source| JournalError::Sqlite {
+        .map_err(|cause| JournalError::Sqlite {
             path: path.to_path_buf(),
-            source,
+            cause,
         })?;
         Ok(Journal {
             conn,
@@ -85,10 +85,10 @@ impl Journal {
         })
     }
 
-    fn err(&self, source: rusqlite::Error) -> JournalError {
+    fn err(&self, cause: rusqlite::Error) -> JournalError {
         JournalError::Sqlite {
             path: self.path.clone(),
-            source,
+            cause,
         }
     }
 
@@ -137,10 +137,10 @@ impl Journal {
         for row in rows {
             let (seq, text) = row.map_err(|e| self.err(e))?;
             out.push(
-                serde_json::from_str(&text).map_err(|source| JournalError::Record {
+                serde_json::from_str(&text).map_err(|cause| JournalError::Record {
                     path: self.path.clone(),
                     seq,
-                    source,
+                    cause,
                 })?,
             );
         }

@@ -273,6 +273,7 @@ async fn listen(
     if !(idle_s > 0.0 && max_s > 0.0) {
         bail!("--idle-s and --max-s must be > 0");
     }
+    run_cmd::check_interfaces(&ifaces, "the command line")?;
     let (tx, mut rx) = mpsc::channel::<Received>(8192);
     let (stop_tx, stop_rx) = watch::channel(false);
     let stats: Vec<Arc<SourceStats>> = ifaces

@@ -19,12 +19,12 @@ pub const CLASSES: usize = 10;
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
     /// The file could not be read.
-    #[error("cannot read the model {path}: {source}")]
+    #[error("cannot read the model {path}: {cause}")]
     Io {
         /// The model file.
         path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (in the message, so not also a `source`).
+        cause: std::io::Error,
     },
     /// tract could not parse or optimise it.
     #[error("cannot load the model {path}: {message}")]
@@ -53,6 +53,16 @@ pub enum ModelError {
         found: String,
         /// The configuration's.
         expected: String,
+    },
+    /// The file is not the pinned one.
+    #[error("the model {path} has SHA-256 {found}, model.sha256 pins {pinned}")]
+    Pin {
+        /// The model file.
+        path: PathBuf,
+        /// Its digest.
+        found: String,
+        /// The configured digest.
+        pinned: String,
     },
     /// The model was trained on features computed otherwise.
     #[error(
@@ -122,13 +132,39 @@ fn metadata(model: &InferenceModel, key: &str) -> Option<String> {
 }
 
 impl Classifier {
+    /// Loads `path` and checks it against `cfg` and, when `pin` is not empty, its SHA-256.
+    pub fn load_pinned(
+        path: &Path,
+        cfg: &FeatureConfig,
+        pin: &str,
+    ) -> Result<Classifier, ModelError> {
+        if !pin.is_empty() {
+            let bytes = std::fs::read(path).map_err(|cause| ModelError::Io {
+                path: path.to_path_buf(),
+                cause,
+            })?;
+            let found: String = Sha256::digest(&bytes)
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect();
+            if !found.eq_ignore_ascii_case(pin) {
+                return Err(ModelError::Pin {
+                    path: path.to_path_buf(),
+                    found,
+                    pinned: pin.to_string(),
+                });
+            }
+        }
+        Classifier::load(path, cfg)
+    }
+
     /// Loads `path` and checks it against `cfg`.
     pub fn load(path: &Path, cfg: &FeatureConfig) -> Result<Classifier, ModelError> {
         let _span = tracing::info_span!("model_load", path = %path.display()).entered();
         let p = path.to_path_buf();
-        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+        let bytes = std::fs::read(path).map_err(|cause| ModelError::Io {
             path: p.clone(),
-            source,
+            cause,
         })?;
         let load_err = |e: TractError| ModelError::Load {
             path: p.clone(),

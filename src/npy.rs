@@ -145,12 +145,12 @@ impl Drop for NpyWriter {
 #[derive(Debug, thiserror::Error)]
 pub enum NpyError {
     /// The file could not be read.
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}: {cause}")]
     Io {
         /// The file.
         path: String,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (in the message, so not also a `source`).
+        cause: std::io::Error,
     },
     /// The file is not an array this reader understands.
     #[error("{path}: {what}")]
@@ -197,9 +197,9 @@ fn header_value<'a>(header: &'a str, key: &str) -> Option<&'a str> {
 /// Reads a whole `.npy` file (format 1.0 or 2.0, C order).
 pub fn read_npy(path: &Path) -> Result<NpyArray, NpyError> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| NpyError::Io {
+    let bytes = std::fs::read(path).map_err(|cause| NpyError::Io {
         path: name.clone(),
-        source,
+        cause,
     })?;
     let bad = |what: String| NpyError::Format {
         path: name.clone(),

@@ -41,6 +41,8 @@ pub struct Counters {
     pub dropped_frames: AtomicU64,
     /// Alarms delivered (committed and published).
     pub alarms: AtomicU64,
+    /// Alarm deliveries that found a subscriber's buffer full.
+    pub undelivered: AtomicU64,
     /// Alarms found already in the journal (a replay after a restart).
     pub duplicate_alarms: AtomicU64,
     /// Windows whose classification failed.
@@ -307,7 +309,12 @@ fn deliver(
         return Ok(());
     }
     if let Some(b) = bus {
-        b.publish(a)?;
+        let (got, connected) = b.publish(a)?;
+        if got < connected {
+            c.undelivered
+                .fetch_add((connected - got) as u64, Ordering::Relaxed);
+            tracing::warn!(id = %a.id, got, connected, "a subscriber's buffer is full: alarm not delivered to it (journalled)");
+        }
     }
     journal.mark_published(&a.id)?;
     if let Some(f) = jsonl.as_mut() {
@@ -386,6 +393,7 @@ fn sink_loop(sinks: Sinks, rx: Receiver<Alarm>, c: &Counters) -> Result<(), Pipe
                     decode_errors: g(&c.decode_errors),
                     dropped_frames: g(&c.dropped_frames),
                     alarms: g(&c.alarms),
+                    undelivered: g(&c.undelivered),
                     healthy: u8::from(frames > last_frames && lost == last_lost),
                     position_valid: u8::from(pos.5),
                     reserved: [0; 6],

@@ -143,7 +143,18 @@ pub struct PositionFusion {
     scale: f64,
     /// (odometer-corrected distance, lat, lon) of recent fixes, to interpolate positions by distance.
     track: VecDeque<(f64, f64, f64)>,
+    /// Implausible readings in a row (and the last of them): a run of mutually consistent ones
+    /// is a real reset, accepted.
+    odo_suspects: u32,
+    gnss_suspect: Option<(f64, f64, f64)>,
+    /// Odometry readings refused as implausible (corrupted distance or speed).
+    pub rejected_odometry: u64,
+    /// GNSS fixes refused as implausible (a jump no train makes).
+    pub rejected_gnss: u64,
 }
+
+/// No train runs faster; readings implying more are corrupt.
+pub const MAX_SPEED_MPS: f64 = 100.0;
 
 impl Default for PositionFusion {
     fn default() -> Self {
@@ -158,6 +169,10 @@ impl Default for PositionFusion {
             sum_dd: 0.0,
             scale: 1.0,
             track: VecDeque::new(),
+            odo_suspects: 0,
+            gnss_suspect: None,
+            rejected_odometry: 0,
+            rejected_gnss: 0,
         }
     }
 }
@@ -182,8 +197,22 @@ impl PositionFusion {
                 d
             }
         };
-        self.last_raw_m = Some(raw);
         let dt = self.odo.back().map_or(0.0, |b| t_s - b.0);
+        let plausible = step.abs() <= MAX_SPEED_MPS * dt.max(0.0) + 1.0
+            && (0.0..=MAX_SPEED_MPS).contains(&speed_mps.abs());
+        if !plausible && self.odo.back().is_some() {
+            self.rejected_odometry += 1;
+            self.odo_suspects += 1;
+            if self.odo_suspects < 3 {
+                return;
+            }
+            // Three in a row: the counter was reset; carry on from here.
+            self.last_raw_m = Some(raw);
+            self.odo_suspects = 0;
+            return;
+        }
+        self.odo_suspects = 0;
+        self.last_raw_m = Some(raw);
         if slipping {
             // The wheel speed is wrong now: dead-reckon with the last good speed.
             self.corrected_m += self.good_speed * self.scale * dt.max(0.0);
@@ -200,9 +229,24 @@ impl PositionFusion {
 
     /// A GNSS fix at host time `t_s` (`valid` false during an outage).
     pub fn gnss(&mut self, t_s: f64, lat: f64, lon: f64, valid: bool) {
-        if !valid || !lat.is_finite() || !lon.is_finite() {
+        if !valid || !lat.is_finite() || !lon.is_finite() || lat.abs() > 90.0 || lon.abs() > 180.0 {
             return;
         }
+        if let Some(&(t0, la, lo)) = self.fixes.back() {
+            let moved = dist_m(la, lo, lat, lon);
+            if moved > MAX_SPEED_MPS * (t_s - t0).max(0.0) + 50.0 {
+                // Accept a jump only when the next fix confirms it (a reset after an outage).
+                let confirmed = self.gnss_suspect.is_some_and(|(ts, sla, slo)| {
+                    dist_m(sla, slo, lat, lon) <= MAX_SPEED_MPS * (t_s - ts).max(0.0) + 50.0
+                });
+                if !confirmed {
+                    self.rejected_gnss += 1;
+                    self.gnss_suspect = Some((t_s, lat, lon));
+                    return;
+                }
+            }
+        }
+        self.gnss_suspect = None;
         let d = self.distance_at(t_s).0;
         self.fixes.push_back((t_s, lat, lon));
         if self.fixes.len() > 600 {
@@ -342,6 +386,37 @@ mod tests {
             }
         }
         assert!(worst < 1e-4, "worst host-time error {worst}");
+    }
+
+    #[test]
+    fn implausible_odometry_and_gnss_are_refused_and_real_resets_accepted() {
+        let mut f = PositionFusion::default();
+        for i in 0..100 {
+            let t = i as f64 * 0.01;
+            f.odometry(t, (t * 20_000.0) as u32, 20.0, false);
+            f.gnss(t, 31.2 + t * 20.0 / 111_320.0, 121.4, true);
+        }
+        let before = f.at(0.99).chainage_m;
+        // One corrupted reading: 2,000 km in 10 ms; one fix 30 km away.
+        f.odometry(1.0, 2_000_000_000, 20.0, false);
+        f.gnss(1.0, 31.5, 121.4, true);
+        assert_eq!((f.rejected_odometry, f.rejected_gnss), (1, 1));
+        f.odometry(1.01, 20_200, 20.0, false);
+        assert!(
+            (f.at(1.01).chainage_m - before - 0.4).abs() < 0.05,
+            "{:?}",
+            f.at(1.01)
+        );
+        // A counter reset, confirmed by the readings after it, is accepted.
+        for k in 0..5 {
+            f.odometry(1.02 + k as f64 * 0.01, 5_000_000 + k * 200, 20.0, false);
+        }
+        assert!(f.rejected_odometry >= 3);
+        let c = f.at(1.06).chainage_m;
+        assert!(
+            (c - before).abs() < 5.0,
+            "chainage continues across the reset: {c} vs {before}"
+        );
     }
 
     #[test]

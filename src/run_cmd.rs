@@ -12,15 +12,17 @@ use std::sync::Arc;
 use std::time::{Duration, UNIX_EPOCH};
 use tokio::sync::{mpsc, watch};
 
-/// Interfaces that do not exist are a configuration error, not something to retry forever.
-fn check_interfaces(ifaces: &[String], from: &str) -> Result<()> {
+/// Interfaces that do not exist are a configuration error, not something to retry forever
+/// (an interface that exists but is down is retried: it may come up). `from` says where the
+/// names came from.
+pub fn check_interfaces(ifaces: &[String], from: &str) -> Result<()> {
     if ifaces.is_empty() {
-        bail!("can.interfaces in {from} is empty: name at least one CAN interface");
+        bail!("{from}: no interface given; name at least one CAN interface");
     }
     for i in ifaces {
         if !Path::new("/sys/class/net").join(i).exists() {
             bail!(
-                "can.interfaces in {from}: no network interface {i:?} on this host \
+                "{from}: no network interface {i:?} on this host \
                  (ip link show; for tests: deploy/vcan-setup.sh)"
             );
         }
@@ -30,7 +32,7 @@ fn check_interfaces(ifaces: &[String], from: &str) -> Result<()> {
 
 pub fn run(config: &Path, max_s: Option<f64>) -> Result<()> {
     let settings = daemon::settings(Some(config))?;
-    let from = config.display().to_string();
+    let from = format!("can.interfaces in {}", config.display());
     let classifier = daemon::classifier(&settings, Some(config))?;
     check_interfaces(&settings.can.interfaces, &from)?;
     let sinks = daemon::sinks(

@@ -65,7 +65,7 @@ impl Default for WindowRules {
     fn default() -> Self {
         WindowRules {
             min_speed_mps: 3.0,
-            max_lost_fraction: 0.01,
+            max_lost_fraction: 0.05,
         }
     }
 }
@@ -123,6 +123,8 @@ pub struct Windower {
     columns: VecDeque<Column>,
     first_col: i64,
     next_window: i64,
+    /// Chainage jumps (more than two windows ahead of the open ones) the windower restarted at.
+    pub jumps: u64,
 }
 
 impl Windower {
@@ -138,6 +140,7 @@ impl Windower {
             columns: VecDeque::new(),
             first_col: 0,
             next_window: 0,
+            jumps: 0,
         }
     }
 
@@ -146,6 +149,18 @@ impl Windower {
         let c = (s.chainage_m / self.column_m).floor() as i64;
         if c < 0 {
             return;
+        }
+        let span = self.cfg.columns as i64;
+        if !self.columns.is_empty() && c >= self.next_window * self.per_hop + 3 * span {
+            // A jump (a position reset, a corrupted odometer reading that got through): close
+            // the windows that hold samples, then start afresh at the new chainage — never
+            // emit the empty windows in between (a 2^31 mm jump would be 671k of them).
+            let filled_end = self.first_col + self.columns.len() as i64;
+            while self.next_window * self.per_hop < filled_end {
+                self.emit(out);
+            }
+            self.columns.clear();
+            self.jumps += 1;
         }
         if self.columns.is_empty() {
             // First sample: start at the first window that begins at or after it.
@@ -339,6 +354,16 @@ mod tests {
         assert_eq!(out[0].features[5 * n + 160], hot, "every scale row");
         assert_eq!(out[1].features[32], hot);
         assert_eq!(out[2].features.iter().filter(|&&v| v == hot).count(), 0);
+    }
+
+    #[test]
+    fn a_chainage_jump_restarts_the_windows_instead_of_emitting_empty_ones() {
+        let mut samples = constant_speed(0.0, 10.0, 20.0);
+        // 2,000 km ahead: a corrupted odometer reading that got through.
+        samples.extend(constant_speed(2_000_000.0, 2_000_010.0, 20.0));
+        let out = run(&samples, |_| 1.0);
+        assert!(out.len() <= 6, "{} windows", out.len());
+        assert!(out.iter().any(|w| w.start_m >= 2_000_000.0));
     }
 
     #[test]

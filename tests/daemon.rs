@@ -341,6 +341,19 @@ fn bad_config_missing_or_mismatched_model_and_unknown_interface_are_refused() {
         &[],
         &["/nonexistent/model.onnx", "model.path", "nomodel.toml"],
     );
+    let pinned = write(
+        "pinned.toml",
+        &base.replace(
+            "[journal]",
+            &format!("sha256 = \"{}\"\n[journal]", "0".repeat(64)),
+        ),
+    );
+    refused(
+        d,
+        &["run", "--config", &pinned],
+        &[],
+        &["SHA-256", "82c869b696d38748", &"0".repeat(64)],
+    );
     let other = write(
         "other.toml",
         &format!("{base}[features]\nf_max_hz = 1900.0\n"),

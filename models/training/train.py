@@ -58,6 +58,13 @@ class Paper(nn.Module):
             nn.Linear(256, 256), nn.ReLU(inplace=True), nn.Dropout(0.5), nn.Linear(256, 10),
         )
 
+        # He initialisation: ten ReLU convolutions without normalisation do not train from
+        # PyTorch's default (scaled-down) init — the loss stayed at ln 10 for epochs.
+        for m in self.modules():
+            if isinstance(m, (nn.Conv2d, nn.Linear)):
+                nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
+                nn.init.zeros_(m.bias)
+
     def forward(self, x):
         return self.head(F.adaptive_avg_pool2d(self.features(x), 1))
 

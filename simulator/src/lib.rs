@@ -19,6 +19,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod dataset;
+pub mod faults;
 pub mod geo;
 pub mod profile;
 pub mod rail;

@@ -1,0 +1,183 @@
+//! Faults injected into a rendered run (`axlewatch-sim faults`) and replayed: the pipeline
+//! never panics, detects and counts every fault, flags what it cannot trust, and still finds
+//! the defects.
+
+mod common;
+use common::bin;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+struct Faulted {
+    counts: serde_json::Value,
+    replay: serde_json::Value,
+}
+
+fn render_short(dir: &Path) -> PathBuf {
+    let log = dir.join("run.log");
+    common::render("simulator/scenarios/short.toml", &log);
+    log
+}
+
+fn replay(log: &Path, dir: &Path, name: &str) -> serde_json::Value {
+    let json = dir.join(format!("{name}.json"));
+    let o = Command::new(bin("axlewatch"))
+        .args(["replay", "--quiet", "--json"])
+        .arg(&json)
+        .arg("--journal")
+        .arg(dir.join(format!("{name}.db")))
+        .arg(log)
+        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "replay {name}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+}
+
+fn faulted(log: &Path, dir: &Path, name: &str, args: &[&str]) -> Faulted {
+    let out = dir.join(format!("{name}.log"));
+    let o = Command::new(bin("axlewatch-sim"))
+        .arg("faults")
+        .arg(log)
+        .arg("--out")
+        .arg(&out)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let counts = serde_json::from_slice(&o.stdout).unwrap();
+    Faulted {
+        counts,
+        replay: replay(&out, dir, name),
+    }
+}
+
+fn u(v: &serde_json::Value) -> u64 {
+    v.as_u64().unwrap()
+}
+
+#[test]
+fn every_fault_is_survived_detected_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let log = render_short(d);
+    let clean = replay(&log, d, "clean");
+    let cs = &clean["summary"];
+    assert_eq!(u(&cs["lost_blocks"]), 0);
+    assert_eq!(u(&cs["decode_errors"]), 0);
+
+    // Loss: every missing accelerometer block is seen as a sequence gap.
+    let f = faulted(&log, d, "loss", &["--loss", "0.02", "--seed", "4"]);
+    let s = &f.replay["summary"];
+    assert!(u(&s["lost_blocks"]) > 0, "{s}");
+    assert!(
+        u(&s["lost_blocks"]) <= u(&f.counts["lost"]),
+        "{s} {}",
+        f.counts
+    );
+    assert!(u(&s["frames"]) == u(&f.counts["frames_out"]), "{s}");
+
+    // Truncated frames and unknown identifiers are decode errors, each one counted.
+    let f = faulted(
+        &log,
+        d,
+        "garbled",
+        &["--truncate", "0.01", "--unknown-id", "0.01", "--seed", "5"],
+    );
+    let s = &f.replay["summary"];
+    let injected = u(&f.counts["truncated"]) + u(&f.counts["unknown_id"]);
+    assert!(injected > 100);
+    assert!(
+        u(&s["decode_errors"]) <= injected
+            && u(&s["decode_errors"]) >= u(&f.counts["truncated"]).max(u(&f.counts["unknown_id"])),
+        "{s} {}",
+        f.counts
+    );
+
+    // Duplicates and reordering: dropped, never counted twice.
+    let f = faulted(
+        &log,
+        d,
+        "dup",
+        &["--duplicate", "0.01", "--reorder", "0.01", "--seed", "6"],
+    );
+    let s = &f.replay["summary"];
+    assert_eq!(u(&s["decode_errors"]), 0);
+    assert_eq!(u(&s["windows"]), u(&cs["windows"]), "{s}");
+
+    // A sensor silent for 3 s: its gap is filled, marked lost, and those windows flagged.
+    let f = faulted(&log, d, "silent", &["--silent", "2:4:3"]);
+    let s = &f.replay["summary"];
+    assert!(u(&f.counts["silenced"]) > 1000, "{}", f.counts);
+    assert!(
+        u(&s["lost_blocks"]) > 0 && u(&s["flagged_windows"]) > 0,
+        "{s}"
+    );
+    for a in f.replay["alarms"].as_array().unwrap() {
+        assert!(a["lat"].as_f64().unwrap().is_finite());
+    }
+
+    // GNSS outage (a tunnel) and odometry dropout: the run goes on, alarms stay geo-tagged.
+    let f = faulted(
+        &log,
+        d,
+        "outage",
+        &["--gnss-outage", "3:6", "--odometry-dropout", "8:0.5"],
+    );
+    assert!(u(&f.counts["gnss_dropped"]) > 0 && u(&f.counts["odometry_dropped"]) > 0);
+    for a in f.replay["alarms"].as_array().unwrap() {
+        assert!(a["lat"].as_f64().unwrap().is_finite(), "{a}");
+    }
+}
+
+/// 2% loss + 1% duplicates + 1% corruption: detection as good as on the clean run (within one
+/// defect) and no more false alarms than it raised (within one). The absolute figures
+/// (≥ 90% found, none on healthy track) are bounded by the model: the clean run itself raises
+/// false alarms (tests/daemon.rs, README).
+#[test]
+fn detection_survives_loss_duplicates_and_corruption() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let log = render_short(d);
+    let clean = replay(&log, d, "clean");
+    let f = faulted(
+        &log,
+        d,
+        "mixed",
+        &[
+            "--loss",
+            "0.02",
+            "--duplicate",
+            "0.01",
+            "--corrupt",
+            "0.01",
+            "--seed",
+            "7",
+        ],
+    );
+    let (c, m) = (&clean["score"], &f.replay["score"]);
+    let found = |s: &serde_json::Value| {
+        s["findings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|x| !x["error_m"].is_null())
+            .count()
+    };
+    eprintln!(
+        "clean: found {} false {}; faulted: found {} false {}",
+        found(c),
+        c["false_alarms"],
+        found(m),
+        m["false_alarms"]
+    );
+    assert!(found(m) + 1 >= found(c), "clean {c}\nfaulted {m}");
+    assert!(
+        u(&m["false_alarms"]) <= u(&c["false_alarms"]) + 1,
+        "clean {c}\nfaulted {m}"
+    );
+}
