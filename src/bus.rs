@@ -90,6 +90,12 @@ pub struct StatusPayload {
     pub alarms: u64,
     /// Deliveries of alarms that found a subscriber's buffer full (the journal has them).
     pub undelivered: u64,
+    /// Frames with inconsistent headers (corrupted), dropped.
+    pub corrupt_blocks: u64,
+    /// Corrupted samples repaired.
+    pub repaired_samples: u64,
+    /// Odometry readings and GNSS fixes refused as implausible.
+    pub rejected_position: u64,
     /// 1 when frames arrive and nothing was lost over the last period.
     pub healthy: u8,
     /// 1 when the position is GNSS-referenced.
@@ -185,6 +191,11 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, BusError> {
         .map_err(|x| e(&x))
 }
 
+fn service_name(name: &str) -> Result<ServiceName, BusError> {
+    name.try_into()
+        .map_err(|x| bus_err(name)(&format!("not a service name: {x:?}")))
+}
+
 /// Opens (or creates) the alarm publish-subscribe service with the shared settings.
 pub fn alarm_service(
     node: &Node<ipc::Service>,
@@ -194,11 +205,7 @@ pub fn alarm_service(
     BusError,
 > {
     let e = bus_err(&s.alarm_service);
-    let name: ServiceName = s
-        .alarm_service
-        .as_str()
-        .try_into()
-        .map_err(|x| e(&format!("{x:?}")))?;
+    let name = service_name(&s.alarm_service)?;
     node.service_builder(&name)
         .publish_subscribe::<AlarmPayload>()
         .enable_safe_overflow(false)
@@ -216,11 +223,7 @@ pub fn alarm_event(
     s: &ServiceSettings,
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, BusError> {
     let e = bus_err(&s.alarm_service);
-    let name: ServiceName = s
-        .alarm_service
-        .as_str()
-        .try_into()
-        .map_err(|x| e(&format!("{x:?}")))?;
+    let name = service_name(&s.alarm_service)?;
     node.service_builder(&name)
         .event()
         .open_or_create()
@@ -240,11 +243,7 @@ pub fn status_service(
     BusError,
 > {
     let e = bus_err(&s.status_service);
-    let name: ServiceName = s
-        .status_service
-        .as_str()
-        .try_into()
-        .map_err(|x| e(&format!("{x:?}")))?;
+    let name = service_name(&s.status_service)?;
     node.service_builder(&name)
         .publish_subscribe::<StatusPayload>()
         .subscriber_max_buffer_size(4)
@@ -331,7 +330,7 @@ mod tests {
         // examples/subscriber.py mirrors these sizes; change both together.
         assert_eq!(std::mem::size_of::<AlarmPayload>(), 248);
         assert_eq!(std::mem::align_of::<AlarmPayload>(), 8);
-        assert_eq!(std::mem::size_of::<StatusPayload>(), 128);
+        assert_eq!(std::mem::size_of::<StatusPayload>(), 152);
         assert_eq!(std::mem::offset_of!(AlarmPayload, tss), 96);
         assert_eq!(std::mem::offset_of!(AlarmPayload, id), 104);
     }

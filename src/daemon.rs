@@ -107,13 +107,33 @@ pub struct TruthDefect {
     pub end_m: f64,
 }
 
-/// What the simulator knows about a run.
+/// What the simulator knows about a run (`RUN.truth.json`).
 #[derive(Debug, Clone, Deserialize)]
 pub struct Truth {
     /// Track length.
     pub length_m: f64,
     /// Defects.
     pub defects: Vec<TruthDefect>,
+    /// (time, chainage, lat, lon) of axle 1, when the scenario recorded it.
+    #[serde(default)]
+    pub trajectory: Option<Vec<[f64; 4]>>,
+}
+
+/// `RUN.truth.json` beside `RUN.log`, when there is one.
+pub fn truth_beside(log: &Path) -> Result<Option<Truth>> {
+    let stem = log
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let path = log.with_file_name(format!("{stem}.truth.json"));
+    if !path.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(Some(serde_json::from_str(&text).with_context(|| {
+        format!("{} is not a truth file", path.display())
+    })?))
 }
 
 /// Alarms further than this from every defect on their rail are false alarms.
@@ -308,6 +328,7 @@ mod tests {
     fn scoring_counts_found_missed_and_false() {
         let truth = Truth {
             length_m: 2000.0,
+            trajectory: None,
             defects: vec![
                 TruthDefect {
                     tss: 2,

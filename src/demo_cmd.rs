@@ -7,7 +7,7 @@ use crate::daemon;
 use crate::replay_cmd::{replay, ReplayArgs};
 use anyhow::{bail, Context, Result};
 use axlewatch::alarm::{Alarm, Rail};
-use axlewatch::bus::{self, text};
+use axlewatch::bus;
 use axlewatch::image::{write_strip_png, StripAlarm, StripDefect};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -118,7 +118,6 @@ pub fn run(out: &Path, scenario: &Path) -> Result<()> {
                     a.confidence,
                     a.confirmations,
                 );
-                let _ = text(&a.id);
             }
             if done2.load(Ordering::Relaxed) {
                 return Ok(());

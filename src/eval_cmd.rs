@@ -9,13 +9,27 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Options of `axlewatch eval`.
+#[derive(clap::Args)]
 pub struct EvalArgs {
+    /// The dataset directory.
     pub dir: PathBuf,
+    /// The ONNX model.
+    #[arg(long, default_value = "models/axlewatch-compact.onnx")]
     pub model: PathBuf,
+    /// Print the figures as JSON (`accuracy`, `per_class`, `confusion`, `model`).
+    #[arg(long)]
     pub json: bool,
+    /// Also write every window's probabilities as float32 [n, 10] `.npy`.
+    #[arg(long)]
     pub probabilities: Option<PathBuf>,
+    /// Exit with status 1 when the accuracy is below this share (0..1).
+    #[arg(long)]
     pub min_accuracy: Option<f64>,
+    /// Worker threads.
+    #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    /// No progress bar.
+    #[arg(long)]
     pub quiet: bool,
 }
 

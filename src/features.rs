@@ -28,6 +28,10 @@ impl Default for VehicleGeometry {
     }
 }
 
+/// Samples further than this from any odometry reading have no trustworthy chainage: their
+/// windows are flagged `no_position` and not classified (odometry comes at 100 Hz).
+pub const MAX_ODOMETRY_GAP_S: f64 = 0.25;
+
 /// GNSS fixes reach the host this long after their epoch (receiver latency).
 pub const GNSS_LATENCY_S: f64 = 0.05;
 
@@ -115,7 +119,7 @@ impl Channel {
                     speed_mps: p.speed_mps,
                     power,
                     lost,
-                    no_position: false,
+                    no_position: fusion.odometry_gap_s(host) > MAX_ODOMETRY_GAP_S,
                 },
                 out,
             );

@@ -1,5 +1,6 @@
 //! `axlewatch features RUN.log --out DIR`.
 
+use crate::daemon::{Truth, TruthDefect};
 use anyhow::{Context, Result};
 use axlewatch::candump::LogReader;
 use axlewatch::features::{FeatureExtractor, LocatedWindow, VehicleGeometry};
@@ -7,25 +8,9 @@ use axlewatch::npy::{Dtype, Layout, NpyWriter};
 use axlewatch::window::WindowRules;
 use axlewatch::wps::FeatureConfig;
 use indicatif::{ProgressBar, ProgressStyle};
-use serde::Deserialize;
 use serde_json::json;
 use std::io::BufReader;
 use std::path::Path;
-
-#[derive(Deserialize)]
-struct TruthDefect {
-    tss: u8,
-    rail: String,
-    start_m: f64,
-    end_m: f64,
-}
-
-#[derive(Deserialize)]
-struct Truth {
-    defects: Vec<TruthDefect>,
-    #[serde(default)]
-    trajectory: Option<Vec<[f64; 4]>>,
-}
 
 /// Label of a window on `rail` (0 left, 1 right) over [a, b): the TSS of the defect whose
 /// centre lies inside, 1 where no defect touches it, `None` where one only overlaps its edge.
@@ -68,21 +53,7 @@ pub fn run(log: &Path, out: &Path, png: bool, quiet: bool) -> Result<()> {
     let file =
         std::fs::File::open(log).with_context(|| format!("cannot open {}", log.display()))?;
     let size = file.metadata().map(|m| m.len()).unwrap_or(0);
-    let stem = log
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let truth_path = log.with_file_name(format!("{stem}.truth.json"));
-    let truth: Option<Truth> = if truth_path.exists() {
-        let text = std::fs::read_to_string(&truth_path)
-            .with_context(|| format!("cannot read {}", truth_path.display()))?;
-        Some(
-            serde_json::from_str(&text)
-                .with_context(|| format!("{} is not a truth file", truth_path.display()))?,
-        )
-    } else {
-        None
-    };
+    let truth = crate::daemon::truth_beside(log)?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let png_dir = out.join("png");
     if png {

@@ -46,28 +46,7 @@ enum Command {
     },
     /// A recorded run (candump log) through the same pipeline; with RUN.truth.json beside it,
     /// recall, precision and localisation error against truth.
-    Replay {
-        /// The recorded run.
-        log: PathBuf,
-        /// The configuration; default: built-in defaults (journal RUN.journal.db).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Append the alarms as JSON lines to this file.
-        #[arg(long)]
-        alarms: Option<PathBuf>,
-        /// The journal (overrides journal.path).
-        #[arg(long)]
-        journal: Option<PathBuf>,
-        /// At the pace of the recording instead of as fast as possible.
-        #[arg(long)]
-        realtime: bool,
-        /// Write the summary, score and alarms as JSON here.
-        #[arg(long)]
-        json: Option<PathBuf>,
-        /// No progress bar or alarm lines.
-        #[arg(long)]
-        quiet: bool,
-    },
+    Replay(replay_cmd::ReplayArgs),
     /// The whole chain on the bundled simulator: render, pipeline, iceoryx2, table vs truth,
     /// alarms.geojson and strip.png.
     Demo {
@@ -127,28 +106,7 @@ enum Command {
     },
     /// Classify a labelled dataset (`axlewatch-sim dataset`): accuracy, per-class precision,
     /// recall and F1, confusion matrix.
-    Eval {
-        /// The dataset directory.
-        dir: PathBuf,
-        /// The ONNX model.
-        #[arg(long, default_value = "models/axlewatch-compact.onnx")]
-        model: PathBuf,
-        /// Print the figures as JSON (`accuracy`, `per_class`, `confusion`, `model`).
-        #[arg(long)]
-        json: bool,
-        /// Also write every window's probabilities as float32 [n, 10] `.npy`.
-        #[arg(long)]
-        probabilities: Option<PathBuf>,
-        /// Exit with status 1 when the accuracy is below this share (0..1).
-        #[arg(long)]
-        min_accuracy: Option<f64>,
-        /// Worker threads.
-        #[arg(long, default_value_t = 2)]
-        threads: usize,
-        /// No progress bar.
-        #[arg(long)]
-        quiet: bool,
-    },
+    Eval(eval_cmd::EvalArgs),
 }
 
 fn main() -> ExitCode {
@@ -178,23 +136,7 @@ fn main() -> ExitCode {
     };
     let r = match cli.command {
         Command::Run { config, max_s } => run_cmd::run(&config, max_s),
-        Command::Replay {
-            log,
-            config,
-            alarms,
-            journal,
-            realtime,
-            json,
-            quiet,
-        } => replay_cmd::run(replay_cmd::ReplayArgs {
-            log,
-            config,
-            alarms,
-            journal,
-            realtime,
-            json,
-            quiet,
-        }),
+        Command::Replay(a) => replay_cmd::run(a),
         Command::Demo { out, scenario } => demo_cmd::run(&out, &scenario),
         Command::Alarms {
             db,
@@ -221,23 +163,7 @@ fn main() -> ExitCode {
             png,
             quiet,
         } => features_cmd::run(&log, &out, png, quiet),
-        Command::Eval {
-            dir,
-            model,
-            json,
-            probabilities,
-            min_accuracy,
-            threads,
-            quiet,
-        } => match eval_cmd::run(eval_cmd::EvalArgs {
-            dir,
-            model,
-            json,
-            probabilities,
-            min_accuracy,
-            threads,
-            quiet,
-        }) {
+        Command::Eval(a) => match eval_cmd::run(a) {
             Ok(true) => Ok(()),
             Ok(false) => return ExitCode::from(1),
             Err(e) => Err(e),

@@ -37,6 +37,12 @@ pub struct Counters {
     pub lost_blocks: AtomicU64,
     /// Frames that did not decode.
     pub decode_errors: AtomicU64,
+    /// Accelerometer/odometry frames with inconsistent headers, dropped.
+    pub corrupt_blocks: AtomicU64,
+    /// Corrupted samples repaired.
+    pub repaired_samples: AtomicU64,
+    /// Odometry readings and GNSS fixes refused as implausible.
+    pub rejected_position: AtomicU64,
     /// Frames dropped before the pipeline (sockets, queues); set by the source.
     pub dropped_frames: AtomicU64,
     /// Alarms delivered (committed and published).
@@ -66,6 +72,12 @@ pub struct Summary {
     pub lost_blocks: u64,
     /// Undecodable frames.
     pub decode_errors: u64,
+    /// Frames with inconsistent headers, dropped.
+    pub corrupt_blocks: u64,
+    /// Corrupted samples repaired.
+    pub repaired_samples: u64,
+    /// Position readings refused.
+    pub rejected_position: u64,
     /// Alarms delivered.
     pub alarms: u64,
     /// Alarms already journalled.
@@ -151,12 +163,12 @@ pub fn run(
                     return;
                 }
                 if n.is_multiple_of(256) {
-                    publish_counts(&c, &ex, n, rec.time_s());
+                    publish_counts(&c, &ex, rec.time_s());
                 }
             }
             let last = ex.finish();
             send(&ex, last);
-            publish_counts(&c, &ex, n, f64::NAN);
+            publish_counts(&c, &ex, f64::NAN);
         });
         let c = counters.clone();
         let settings_c = settings.clone();
@@ -220,12 +232,17 @@ pub fn run(
             deliver(&mut out);
         });
         let c = counters.clone();
-        let sink = s.spawn(move || sink_loop(sinks, alarm_rx, &c));
-        // The source runs on the caller's thread: a blocking iterator (file or CAN queue).
-        for rec in frames {
-            counters.frames.fetch_add(1, Ordering::Relaxed);
-            if frame_tx.send(rec).is_err() {
-                break;
+        let (ready_tx, ready_rx) = sync_channel::<bool>(1);
+        let sink = s.spawn(move || sink_loop(sinks, alarm_rx, &c, ready_tx));
+        // Nothing is read before the sinks are open: a bus that cannot be opened stops the
+        // run at once instead of at its first alarm.
+        if ready_rx.recv().unwrap_or(false) {
+            // The source runs on the caller's thread: a blocking iterator (file or CAN queue).
+            for rec in frames {
+                counters.frames.fetch_add(1, Ordering::Relaxed);
+                if frame_tx.send(rec).is_err() {
+                    break;
+                }
             }
         }
         drop(frame_tx);
@@ -245,6 +262,9 @@ pub fn run(
         classified: g(&counters.classified),
         lost_blocks: g(&counters.lost_blocks),
         decode_errors: g(&counters.decode_errors),
+        corrupt_blocks: g(&counters.corrupt_blocks),
+        repaired_samples: g(&counters.repaired_samples),
+        rejected_position: g(&counters.rejected_position),
         alarms: g(&counters.alarms),
         duplicate_alarms: g(&counters.duplicate_alarms),
         model_errors: g(&counters.model_errors),
@@ -278,13 +298,18 @@ fn locate(ex: &FeatureExtractor, w: LocatedWindow, cfg: &crate::wps::FeatureConf
     }
 }
 
-fn publish_counts(c: &Counters, ex: &FeatureExtractor, _frames: u64, host_s: f64) {
+fn publish_counts(c: &Counters, ex: &FeatureExtractor, host_s: f64) {
     let s = ex.stats();
     c.windows.store(s.windows, Ordering::Relaxed);
     c.flagged_windows
         .store(s.flagged_windows, Ordering::Relaxed);
     c.lost_blocks.store(s.lost_blocks, Ordering::Relaxed);
     c.decode_errors.store(s.decode_errors, Ordering::Relaxed);
+    c.corrupt_blocks.store(s.corrupt_blocks, Ordering::Relaxed);
+    c.repaired_samples
+        .store(s.repaired_samples, Ordering::Relaxed);
+    c.rejected_position
+        .store(s.rejected_position, Ordering::Relaxed);
     if host_s.is_finite() {
         let p = ex.position_at(host_s);
         if let Ok(mut l) = c.last_position.lock() {
@@ -326,7 +351,12 @@ fn deliver(
     Ok(())
 }
 
-fn sink_loop(sinks: Sinks, rx: Receiver<Alarm>, c: &Counters) -> Result<(), PipelineError> {
+fn sink_loop(
+    sinks: Sinks,
+    rx: Receiver<Alarm>,
+    c: &Counters,
+    ready: std::sync::mpsc::SyncSender<bool>,
+) -> Result<(), PipelineError> {
     let _span = tracing::info_span!("sink").entered();
     let Sinks {
         mut journal,
@@ -336,21 +366,26 @@ fn sink_loop(sinks: Sinks, rx: Receiver<Alarm>, c: &Counters) -> Result<(), Pipe
         status_period_s,
     } = sinks;
     // iceoryx2 ports stay on the thread that made them.
-    let bus = match bus {
-        Some(s) => Some(AlarmBus::open(&s)?),
-        None => None,
-    };
-    for a in journal.unpublished()? {
-        tracing::info!(id = %a.id, "publishing an alarm journalled before a restart");
-        deliver(
-            &a,
-            &mut journal,
-            bus.as_ref(),
-            &mut jsonl,
-            &mut *on_alarm,
-            c,
-        )?;
-    }
+    let opened = (|| {
+        let bus = match bus {
+            Some(s) => Some(AlarmBus::open(&s)?),
+            None => None,
+        };
+        for a in journal.unpublished()? {
+            tracing::info!(id = %a.id, "publishing an alarm journalled before a restart");
+            deliver(
+                &a,
+                &mut journal,
+                bus.as_ref(),
+                &mut jsonl,
+                &mut *on_alarm,
+                c,
+            )?;
+        }
+        Ok::<_, PipelineError>(bus)
+    })();
+    let _ = ready.send(opened.is_ok());
+    let bus = opened?;
     let period = Duration::from_secs_f64(status_period_s.max(0.01));
     let mut next = Instant::now() + period;
     let (mut last_frames, mut last_windows, mut last_lost) = (0u64, 0u64, 0u64);
@@ -394,6 +429,9 @@ fn sink_loop(sinks: Sinks, rx: Receiver<Alarm>, c: &Counters) -> Result<(), Pipe
                     dropped_frames: g(&c.dropped_frames),
                     alarms: g(&c.alarms),
                     undelivered: g(&c.undelivered),
+                    corrupt_blocks: g(&c.corrupt_blocks),
+                    repaired_samples: g(&c.repaired_samples),
+                    rejected_position: g(&c.rejected_position),
                     healthy: u8::from(frames > last_frames && lost == last_lost),
                     position_valid: u8::from(pos.5),
                     reserved: [0; 6],

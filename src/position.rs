@@ -285,6 +285,18 @@ impl PositionFusion {
 
     /// Corrected odometer distance and speed at a host time (interpolated; extrapolated past the
     /// last reading by its speed).
+    /// Seconds from `t_s` to the nearest odometry reading (infinite before the first): a
+    /// position far from any reading is dead-reckoned and not to be trusted.
+    pub fn odometry_gap_s(&self, t_s: f64) -> f64 {
+        let k = self.odo.partition_point(|o| o.0 <= t_s);
+        let after = self.odo.get(k).map_or(f64::INFINITY, |o| o.0 - t_s);
+        let before = k
+            .checked_sub(1)
+            .and_then(|i| self.odo.get(i))
+            .map_or(f64::INFINITY, |o| t_s - o.0);
+        after.min(before)
+    }
+
     fn distance_at(&self, t_s: f64) -> (f64, f64) {
         let n = self.odo.len();
         if n == 0 {

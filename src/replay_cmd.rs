@@ -15,13 +15,27 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Options of `axlewatch replay`.
+#[derive(clap::Args)]
 pub struct ReplayArgs {
+    /// The recorded run.
     pub log: PathBuf,
+    /// The configuration; default: built-in defaults (journal RUN.journal.db).
+    #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Append the alarms as JSON lines to this file.
+    #[arg(long)]
     pub alarms: Option<PathBuf>,
+    /// The journal (overrides journal.path).
+    #[arg(long)]
     pub journal: Option<PathBuf>,
+    /// At the pace of the recording instead of as fast as possible.
+    #[arg(long)]
     pub realtime: bool,
+    /// Write the summary, score and alarms as JSON here.
+    #[arg(long)]
     pub json: Option<PathBuf>,
+    /// No progress bar or alarm lines.
+    #[arg(long)]
     pub quiet: bool,
 }
 
@@ -196,8 +210,9 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     )?;
     let s = &r.summary;
     println!(
-        "{} frames, {} windows ({} flagged, {} classified), {} lost blocks, {} undecodable frames → {} alarms ({} already journalled) in {:.1} s",
+        "{} frames, {} windows ({} flagged, {} classified), {} lost blocks, {} undecodable frames, {} corrupt blocks, {} repaired samples, {} refused positions → {} alarms ({} already journalled) in {:.1} s",
         s.frames, s.windows, s.flagged_windows, s.classified, s.lost_blocks, s.decode_errors,
+        s.corrupt_blocks, s.repaired_samples, s.rejected_position,
         s.alarms, s.duplicate_alarms, s.seconds
     );
     if let Some(score) = &r.score {

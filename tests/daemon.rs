@@ -104,6 +104,26 @@ fn every_alarm_reaches_journal_log_and_python_subscriber_exactly_once() {
     let svc = service("once");
     let py_out = dir.path().join("python.jsonl");
     let mut sub = python_subscriber(&svc, &py_out, 4.0);
+    // The Rust example subscriber (examples/subscriber.rs, built by `cargo test`) alongside.
+    let rust_example = bin("examples/subscriber");
+    let rs_out = dir.path().join("rust.jsonl");
+    let mut rs_sub = Command::new(&rust_example)
+        .args([svc.as_str(), "1024", "4"])
+        .stdout(std::fs::File::create(&rs_out).unwrap())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // It says "subscribed" on stderr once its port exists; the rest of stderr is drained.
+    let (tx, rx) = std::sync::mpsc::channel();
+    let err = rs_sub.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let first = rx.recv_timeout(Duration::from_secs(60)).unwrap();
+    assert!(first.starts_with("subscribed"), "{first}");
     let db = dir.path().join("j.db");
     let jsonl = dir.path().join("alarms.jsonl");
     let st = replay(&log, &svc, &db, &["--alarms", jsonl.to_str().unwrap()])
@@ -119,8 +139,14 @@ fn every_alarm_reaches_journal_log_and_python_subscriber_exactly_once() {
     let unique: BTreeSet<&String> = journal.iter().collect();
     assert_eq!(unique.len(), journal.len(), "duplicate ids in the journal");
     assert_eq!(jsonl_ids(&jsonl), journal, "JSON-lines log vs journal");
-    // The subscriber got every alarm the journal holds, and nothing else.
+    // The subscribers got every alarm the journal holds, and nothing else.
     assert_eq!(jsonl_ids(&py_out), journal, "Python subscriber vs journal");
+    assert!(rs_sub.wait().unwrap().success());
+    assert_eq!(
+        jsonl_ids(&rs_out),
+        journal,
+        "Rust example subscriber vs journal"
+    );
 
     // Replaying the same run again adds nothing: the ids are the run's.
     let out = replay(&log, &svc, &db, &[]).output().unwrap();
@@ -467,4 +493,108 @@ fn replay_meets_the_detection_targets() {
         recall >= 0.95 && fa <= 1.0 && loc <= 1.0,
         "recall {recall:.3}, false alarms {fa:.2}/km, localisation p95 {loc:.2} m"
     );
+}
+
+/// Power cuts: kill -9 at pseudo-random points of a replay writing the journal, many times;
+/// after each, the journal opens and passes SQLite's integrity check, and a final complete
+/// run leaves exactly the uninterrupted run's alarms, each once.
+#[test]
+fn repeated_kill_9_leaves_a_consistent_journal() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = rendered(dir.path(), "simulator/scenarios/short.toml");
+    let svc = service("powercut");
+    let reference_db = dir.path().join("reference.db");
+    assert!(replay(&log, &svc, &reference_db, &[])
+        .status()
+        .unwrap()
+        .success());
+    let reference: BTreeSet<String> = journal_ids(&reference_db).into_iter().collect();
+    let db = dir.path().join("j.db");
+    let mut lcg = 0x5eed_u64;
+    for _ in 0..6 {
+        lcg = lcg
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let delay_ms = 500 + (lcg >> 33) % 3500;
+        let mut child = replay(&log, &svc, &db, &[])
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(delay_ms));
+        let _ = child.kill();
+        child.wait().unwrap();
+        if db.exists() {
+            let c = rusqlite::Connection::open(&db).unwrap();
+            let ok: String = c
+                .query_row("PRAGMA integrity_check", [], |r| r.get(0))
+                .unwrap();
+            assert_eq!(ok, "ok", "after a kill at {delay_ms} ms");
+            let ids = journal_ids(&db);
+            let unique: BTreeSet<String> = ids.iter().cloned().collect();
+            assert_eq!(
+                unique.len(),
+                ids.len(),
+                "duplicates after a kill at {delay_ms} ms"
+            );
+            assert!(unique.is_subset(&reference), "alarms no clean run makes");
+        }
+    }
+    assert!(replay(&log, &svc, &db, &[]).status().unwrap().success());
+    let after = journal_ids(&db);
+    assert_eq!(after.len(), reference.len());
+    assert_eq!(after.into_iter().collect::<BTreeSet<_>>(), reference);
+}
+
+#[test]
+fn status_is_published_with_the_runs_counts() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = rendered(dir.path(), "simulator/scenarios/short.toml");
+    let svc = service("status");
+    let ready = dir.path().join("status.ready");
+    let out = dir.path().join("status.jsonl");
+    let mut sub = Command::new(python())
+        .arg(repo().join("tests/status_check.py"))
+        .arg(format!("{svc}-status"))
+        .arg("--ready")
+        .arg(&ready)
+        .arg("--out")
+        .arg(&out)
+        .args(["--max-s", "20"])
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while !ready.exists() {
+        assert!(
+            sub.try_wait().unwrap().is_none(),
+            "status subscriber exited"
+        );
+        assert!(t0.elapsed() < Duration::from_secs(60));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let st = replay(&log, &svc, &dir.path().join("j.db"), &["--realtime"])
+        .env("AXLEWATCH__ICEORYX2__STATUS_PERIOD_S", "0.5")
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let _ = sub.kill();
+    sub.wait().unwrap();
+    let samples: Vec<serde_json::Value> = std::fs::read_to_string(&out)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    // A ~16 s run at the recording's pace, a sample every 0.5 s.
+    assert!(samples.len() >= 10, "{} status samples", samples.len());
+    let last = samples.last().unwrap();
+    assert!(last["frames"].as_u64().unwrap() > 40_000, "{last}");
+    assert!(last["windows"].as_u64().unwrap() > 500, "{last}");
+    assert!(last["alarms"].as_u64().unwrap() > 0, "{last}");
+    assert!(
+        samples
+            .iter()
+            .any(|s| s["healthy"] == 1 && s["frames_per_s"].as_f64().unwrap() > 1000.0),
+        "no healthy sample with the frame rate of a running train"
+    );
+    assert!(samples.iter().any(|s| s["position_valid"] == 1));
 }

@@ -129,6 +129,12 @@ fn every_fault_is_survived_detected_and_counted() {
         &["--gnss-outage", "3:6", "--odometry-dropout", "8:0.5"],
     );
     assert!(u(&f.counts["gnss_dropped"]) > 0 && u(&f.counts["odometry_dropped"]) > 0);
+    // The half second without odometry: those windows have no trustworthy chainage.
+    assert!(
+        u(&f.replay["summary"]["flagged_windows"]) > 0,
+        "{}",
+        f.replay["summary"]
+    );
     for a in f.replay["alarms"].as_array().unwrap() {
         assert!(a["lat"].as_f64().unwrap().is_finite(), "{a}");
     }
@@ -158,6 +164,12 @@ fn detection_survives_loss_duplicates_and_corruption() {
             "--seed",
             "7",
         ],
+    );
+    let s = &f.replay["summary"];
+    // Corruption is seen: inconsistent headers dropped, spikes repaired, positions refused.
+    assert!(
+        u(&s["corrupt_blocks"]) + u(&s["repaired_samples"]) + u(&s["rejected_position"]) > 0,
+        "{s}"
     );
     let (c, m) = (&clean["score"], &f.replay["score"]);
     let found = |s: &serde_json::Value| {
