@@ -193,3 +193,25 @@ fn detection_survives_loss_duplicates_and_corruption() {
         "clean {c}\nfaulted {m}"
     );
 }
+
+#[test]
+fn bad_fault_options_are_refused_naming_the_option() {
+    let run = |args: &[&str]| {
+        let o = Command::new(bin("axlewatch-sim"))
+            .args([
+                "faults",
+                "/nonexistent/run.log",
+                "--out",
+                "/nonexistent/out.log",
+            ])
+            .args(args)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    assert!(run(&["--loss", "2"]).contains("--loss 2"));
+    assert!(run(&["--silent", "1:2"]).contains("--silent \"1:2\""));
+    assert!(run(&["--clock-jump", "a:b:c"]).contains("--clock-jump"));
+    assert!(run(&[]).contains("/nonexistent/run.log"));
+}

@@ -2,7 +2,6 @@
 
 use anyhow::{bail, Context, Result};
 use axlewatch::npy::{Dtype, Layout, NpyWriter};
-use axlewatch_sim::faults::{self, FaultSpec, Injector, Span};
 use axlewatch_sim::geo::Route;
 use axlewatch_sim::scenario::Scenario;
 use axlewatch_sim::sim::{SimOptions, Simulation, CHANNELS, CHANNEL_NAMES};
@@ -15,6 +14,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 mod dataset_cmd;
+mod faults_cmd;
 mod play;
 
 #[derive(Parser)]
@@ -69,49 +69,7 @@ enum Command {
     /// Rewrite a recorded run with faults: loss, duplicates, reordering, corruption,
     /// truncation, unknown ids, silent sensors, odometry dropout, GNSS outage and jumps,
     /// sensor clock jumps. Deterministic for a seed; prints what it did as JSON.
-    Faults {
-        /// The recorded run.
-        log: PathBuf,
-        /// Output log (RUN.truth.json is copied beside it).
-        #[arg(long)]
-        out: PathBuf,
-        /// Seed.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Probability per frame of losing it.
-        #[arg(long, default_value_t = 0.0)]
-        loss: f64,
-        /// ... of sending it twice.
-        #[arg(long, default_value_t = 0.0)]
-        duplicate: f64,
-        /// ... of swapping it with the next frame.
-        #[arg(long, default_value_t = 0.0)]
-        reorder: f64,
-        /// ... of changing one payload byte.
-        #[arg(long, default_value_t = 0.0)]
-        corrupt: f64,
-        /// ... of cutting it to a shorter CAN FD length.
-        #[arg(long, default_value_t = 0.0)]
-        truncate: f64,
-        /// ... of giving it an identifier the protocol does not use.
-        #[arg(long, default_value_t = 0.0)]
-        unknown_id: f64,
-        /// A silent accelerometer, `CH:START_S:LEN_S` (seconds from the first frame; repeatable).
-        #[arg(long)]
-        silent: Vec<String>,
-        /// Odometry missing, `START_S:LEN_S` (repeatable).
-        #[arg(long)]
-        odometry_dropout: Vec<String>,
-        /// GNSS missing, `START_S:LEN_S` (repeatable).
-        #[arg(long)]
-        gnss_outage: Vec<String>,
-        /// GNSS displaced north, `START_S:LEN_S:METRES` (repeatable).
-        #[arg(long)]
-        gnss_jump: Vec<String>,
-        /// A sensor clock jump, `CH:AT_S:JUMP_S` (repeatable).
-        #[arg(long)]
-        clock_jump: Vec<String>,
-    },
+    Faults(faults_cmd::FaultArgs),
     /// Simulate a scenario and send its frames in real time.
     Live {
         /// Scenario TOML file.
@@ -167,48 +125,6 @@ enum Command {
     MemoryProbe { length_m: f64 },
 }
 
-/// Rewrites `log` into `out` with the faults of `spec` (atomically), copying its truth.
-fn inject_faults(log: &std::path::Path, out: &std::path::Path, spec: FaultSpec) -> Result<()> {
-    use axlewatch::candump::{write_record, LogReader};
-    use std::io::Write;
-    let input =
-        std::fs::File::open(log).with_context(|| format!("cannot open {}", log.display()))?;
-    let tmp = out.with_extension("log.partial");
-    let mut w = std::io::BufWriter::new(
-        std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?,
-    );
-    let mut inj = Injector::new(spec);
-    let mut buf = Vec::new();
-    let write_all = |buf: &mut Vec<_>, w: &mut std::io::BufWriter<std::fs::File>| -> Result<()> {
-        for r in buf.drain(..) {
-            write_record(w, &r).with_context(|| format!("cannot write {}", tmp.display()))?;
-        }
-        Ok(())
-    };
-    for r in LogReader::new(std::io::BufReader::new(input), log.display().to_string()) {
-        inj.push(r?, &mut buf);
-        write_all(&mut buf, &mut w)?;
-    }
-    inj.finish(&mut buf);
-    write_all(&mut buf, &mut w)?;
-    w.flush()
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    drop(w);
-    std::fs::rename(&tmp, out).with_context(|| format!("cannot write {}", out.display()))?;
-    let stem = |p: &std::path::Path| {
-        p.file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default()
-    };
-    let truth = log.with_file_name(format!("{}.truth.json", stem(log)));
-    if truth.exists() {
-        let dst = out.with_file_name(format!("{}.truth.json", stem(out)));
-        std::fs::copy(&truth, &dst).with_context(|| format!("cannot write {}", dst.display()))?;
-    }
-    println!("{}", serde_json::to_string(&inj.counts)?);
-    Ok(())
-}
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -224,97 +140,7 @@ fn main() -> ExitCode {
             quiet,
         } => render(&scenario, &out, &iface, quiet).map(|_| true),
         Command::Play { log, iface, rate } => play::play(&log, &iface, rate).map(|_| true),
-        Command::Faults {
-            log,
-            out,
-            seed,
-            loss,
-            duplicate,
-            reorder,
-            corrupt,
-            truncate,
-            unknown_id,
-            silent,
-            odometry_dropout,
-            gnss_outage,
-            gnss_jump,
-            clock_jump,
-        } => (|| {
-            let nums = |what: &str, s: &String, n: usize| -> Result<Vec<f64>> {
-                faults::parse_numbers(what, s, n).map_err(anyhow::Error::msg)
-            };
-            let span = |what: &str, s: &String| -> Result<Span> {
-                let v = nums(what, s, 2)?;
-                Ok(Span {
-                    start_s: v[0],
-                    len_s: v[1],
-                })
-            };
-            for (what, p) in [
-                ("loss", loss),
-                ("duplicate", duplicate),
-                ("reorder", reorder),
-                ("corrupt", corrupt),
-                ("truncate", truncate),
-                ("unknown-id", unknown_id),
-            ] {
-                if !(0.0..=1.0).contains(&p) {
-                    anyhow::bail!("--{what} {p}: a probability in [0, 1]");
-                }
-            }
-            let spec = FaultSpec {
-                seed,
-                loss,
-                duplicate,
-                reorder,
-                corrupt,
-                truncate,
-                unknown_id,
-                silent: silent
-                    .iter()
-                    .map(|s| {
-                        let v = nums("silent", s, 3)?;
-                        Ok((
-                            v[0] as u8,
-                            Span {
-                                start_s: v[1],
-                                len_s: v[2],
-                            },
-                        ))
-                    })
-                    .collect::<Result<_>>()?,
-                odometry_dropout: odometry_dropout
-                    .iter()
-                    .map(|s| span("odometry-dropout", s))
-                    .collect::<Result<_>>()?,
-                gnss_outage: gnss_outage
-                    .iter()
-                    .map(|s| span("gnss-outage", s))
-                    .collect::<Result<_>>()?,
-                gnss_jump: gnss_jump
-                    .iter()
-                    .map(|s| {
-                        let v = nums("gnss-jump", s, 3)?;
-                        Ok((
-                            Span {
-                                start_s: v[0],
-                                len_s: v[1],
-                            },
-                            v[2],
-                        ))
-                    })
-                    .collect::<Result<_>>()?,
-                clock_jump: clock_jump
-                    .iter()
-                    .map(|s| {
-                        let v = nums("clock-jump", s, 3)?;
-                        Ok((v[0] as u8, v[1], v[2]))
-                    })
-                    .collect::<Result<_>>()?,
-            };
-            inject_faults(&log, &out, spec)
-        })()
-        .map(|_| true),
+        Command::Faults(a) => faults_cmd::run(&a).map(|_| true),
         Command::Live { scenario, iface } => play::live(&scenario, &iface).map(|_| true),
         Command::Dataset {
             out,
