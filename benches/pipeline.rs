@@ -1,0 +1,55 @@
+//! End-to-end load: the whole pipeline (decode, fusion, streaming WPS, windows, DCNN, alarm
+//! logic, journal) over a rendered run of 8 channels × 10240 Hz at 33 m/s, pinned to ONE core
+//! (`taskset -c 0`), as a real-time factor (run duration ÷ processing time). Target ≥ 4.
+//!
+//!     cargo bench --bench pipeline        (needs `taskset`, util-linux)
+
+use std::path::Path;
+use std::process::Command;
+
+fn main() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let bin = root.join("target/release");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let log = dir.path().join("load.log");
+    let st = Command::new(bin.join("axlewatch-sim"))
+        .args([
+            "render",
+            "simulator/scenarios/load.toml",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&log)
+        .current_dir(root)
+        .status()
+        .expect("axlewatch-sim (cargo build --release --workspace first)");
+    assert!(st.success());
+    let text = std::fs::read_to_string(&log).unwrap();
+    let t = |l: &str| -> f64 { l[1..l.find(')').unwrap()].parse().unwrap() };
+    let lines: Vec<&str> = text.lines().collect();
+    let duration_s = t(lines[lines.len() - 1]) - t(lines[0]);
+    let json = dir.path().join("replay.json");
+    for cores in ["0", "0,1"] {
+        let o = Command::new("taskset")
+            .args(["-c", cores])
+            .arg(bin.join("axlewatch"))
+            .args(["replay", "--quiet", "--json"])
+            .arg(&json)
+            .arg("--journal")
+            .arg(dir.path().join(format!("j{}.db", cores.len())))
+            .arg(&log)
+            .current_dir(root)
+            .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+            .output()
+            .expect("taskset (util-linux)");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let s = &doc["summary"];
+        let secs = s["seconds"].as_f64().unwrap();
+        println!(
+            "cores {cores:<4} {} frames, {} windows classified, run {duration_s:.1} s processed in {secs:.1} s: real-time factor {:.2}",
+            s["frames"], s["classified"], duration_s / secs
+        );
+    }
+}
