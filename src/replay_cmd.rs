@@ -1,7 +1,7 @@
 //! `axlewatch replay RUN.log`: a recorded run through the daemon's pipeline.
 
 use crate::daemon::{self, Score, Truth};
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use axlewatch::alarm::Alarm;
 use axlewatch::candump::{LogReader, LogRecord};
 use axlewatch::config::Settings;
@@ -107,6 +107,13 @@ pub fn replay(
     let size = file.metadata().map(|m| m.len()).unwrap_or(0);
     let collected = Arc::new(Mutex::new(Vec::new()));
     let c2 = collected.clone();
+    // The first record is read before anything is written: an empty or garbage file is
+    // refused without leaving a journal behind.
+    let mut reader = LogReader::new(BufReader::new(file), a.log.display().to_string());
+    let mut head = Some(match reader.next() {
+        None => bail!("{}: no frames (an empty log)", a.log.display()),
+        Some(r) => r.map_err(anyhow::Error::from)?,
+    });
     let sinks = daemon::sinks(
         &settings,
         Box::new(move |al: &Alarm| {
@@ -129,7 +136,6 @@ pub fn replay(
     let stop = daemon::shutdown_flag();
     let read_error: Arc<Mutex<Option<anyhow::Error>>> = Arc::new(Mutex::new(None));
     let counters = Arc::new(Counters::default());
-    let mut reader = LogReader::new(BufReader::new(file), a.log.display().to_string());
     let (mut bytes, mut first) = (0u64, None::<(f64, Instant)>);
     let realtime = a.realtime;
     let (err_slot, bar2, counters2) = (read_error.clone(), bar.clone(), counters.clone());
@@ -137,7 +143,11 @@ pub fn replay(
         if stop.load(Ordering::Relaxed) {
             return None;
         }
-        let rec: LogRecord = match reader.next()? {
+        let next = match head.take() {
+            Some(r) => Ok(r),
+            None => reader.next()?,
+        };
+        let rec: LogRecord = match next {
             Ok(r) => r,
             Err(e) => {
                 if let Ok(mut s) = err_slot.lock() {

@@ -400,7 +400,23 @@ fn bad_config_missing_or_mismatched_model_and_unknown_interface_are_refused() {
         &[],
         &["nosuchcan7", "iface.toml"],
     );
-    // Replay refuses the same way, before touching its journal.
+    // Replay refuses the same way, before touching its journal: missing, binary, empty logs.
+    let garbage = d.join("garbage.log");
+    std::fs::write(&garbage, [0x93u8, 0, 0xff, 0x13, b'\n', 7, 7]).unwrap();
+    refused(
+        d,
+        &["replay", garbage.to_str().unwrap(), "--config", &env],
+        &[],
+        &["garbage.log:1"],
+    );
+    let empty = d.join("empty.log");
+    std::fs::write(&empty, "").unwrap();
+    refused(
+        d,
+        &["replay", empty.to_str().unwrap(), "--config", &env],
+        &[],
+        &["empty.log", "no frames"],
+    );
     let log = d.join("missing.log");
     refused(
         d,
