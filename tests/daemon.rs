@@ -56,6 +56,12 @@ fn python_subscriber(svc: &str, out: &Path, idle_s: f64) -> Child {
         .arg(&ready)
         .spawn()
         .expect("run the Python subscriber (scripts/test.sh sets AXLEWATCH_PYTHON)");
+    wait_ready(&mut child, &ready);
+    child
+}
+
+/// Waits until a Python subscriber has created its `ready` file (it is subscribed).
+fn wait_ready(child: &mut Child, ready: &Path) {
     let t0 = Instant::now();
     while !ready.exists() {
         if let Some(st) = child.try_wait().unwrap() {
@@ -71,7 +77,6 @@ fn python_subscriber(svc: &str, out: &Path, idle_s: f64) -> Child {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
-    child
 }
 
 fn replay(log: &Path, svc: &str, journal: &Path, extra: &[&str]) -> Command {
@@ -578,15 +583,7 @@ fn status_is_published_with_the_runs_counts() {
         .args(["--max-s", "20"])
         .spawn()
         .unwrap();
-    let t0 = Instant::now();
-    while !ready.exists() {
-        assert!(
-            sub.try_wait().unwrap().is_none(),
-            "status subscriber exited"
-        );
-        assert!(t0.elapsed() < Duration::from_secs(60));
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_ready(&mut sub, &ready);
     let st = replay(&log, &svc, &dir.path().join("j.db"), &["--realtime"])
         .env("AXLEWATCH__ICEORYX2__STATUS_PERIOD_S", "0.5")
         .stdout(Stdio::null())
