@@ -1,6 +1,9 @@
 //! End-to-end load: the whole pipeline (decode, fusion, streaming WPS, windows, DCNN, alarm
 //! logic, journal) over a rendered run of 8 channels × 10240 Hz at 33 m/s, pinned to ONE core
 //! (`taskset -c 0`), as a real-time factor (run duration ÷ processing time). Target ≥ 4.
+//! Then the same run at the recording's pace (`--realtime`, one core, iceoryx2 on), for the
+//! alarm latency from window close to publication: p50 and p99. Target p99 ≤ 50 ms. (As fast
+//! as possible, latency would only measure how full the queues are.)
 //!
 //!     cargo bench --bench pipeline        (needs `taskset`, util-linux)
 
@@ -29,27 +32,45 @@ fn main() {
     let lines: Vec<&str> = text.lines().collect();
     let duration_s = t(lines[lines.len() - 1]) - t(lines[0]);
     let json = dir.path().join("replay.json");
-    for cores in ["0", "0,1"] {
-        let o = Command::new("taskset")
-            .args(["-c", cores])
+    let svc = format!("axlewatch-bench/{}", std::process::id());
+    for (cores, paced) in [("0", false), ("0,1", false), ("0", true)] {
+        let mut c = Command::new("taskset");
+        c.args(["-c", cores])
             .arg(bin.join("axlewatch"))
             .args(["replay", "--quiet", "--json"])
             .arg(&json)
             .arg("--journal")
-            .arg(dir.path().join(format!("j{}.db", cores.len())))
+            .arg(dir.path().join(format!("j{}{paced}.db", cores.len())))
             .arg(&log)
-            .current_dir(root)
-            .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
-            .output()
-            .expect("taskset (util-linux)");
+            .current_dir(root);
+        if paced {
+            c.arg("--realtime")
+                .env("AXLEWATCH__ICEORYX2__ALARM_SERVICE", &svc)
+                .env(
+                    "AXLEWATCH__ICEORYX2__STATUS_SERVICE",
+                    format!("{svc}-status"),
+                );
+        } else {
+            c.env("AXLEWATCH__ICEORYX2__ENABLED", "false");
+        }
+        let o = c.output().expect("taskset (util-linux)");
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let doc: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
         let s = &doc["summary"];
         let secs = s["seconds"].as_f64().unwrap();
-        println!(
-            "cores {cores:<4} {} frames, {} windows classified, run {duration_s:.1} s processed in {secs:.1} s: real-time factor {:.2}",
-            s["frames"], s["classified"], duration_s / secs
-        );
+        if paced {
+            println!(
+                "cores {cores:<4} at the recording's pace: {} alarms, latency window close → published p50 {:.1} ms, p99 {:.1} ms",
+                s["alarms"],
+                s["alarm_latency_p50_ms"].as_f64().unwrap_or(f64::NAN),
+                s["alarm_latency_p99_ms"].as_f64().unwrap_or(f64::NAN)
+            );
+        } else {
+            println!(
+                "cores {cores:<4} {} frames, {} windows classified, run {duration_s:.1} s processed in {secs:.1} s: real-time factor {:.2}",
+                s["frames"], s["classified"], duration_s / secs
+            );
+        }
     }
 }

@@ -25,3 +25,5 @@ fi
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 cargo test --workspace --release --no-fail-fast
+# A short fuzz smoke run of the four input parsers (scripts/fuzz.sh; docs/fuzzing.md).
+scripts/fuzz.sh

@@ -181,14 +181,33 @@ fn bus_err(what: &str) -> impl Fn(&dyn std::fmt::Display) -> BusError + '_ {
 
 /// Opens a node for the daemon or a subscriber.
 pub fn node(name: &str) -> Result<Node<ipc::Service>, BusError> {
-    // Its default config is what we want; IOX2_LOG_LEVEL still raises the level.
+    node_cleaning_up(name).map(|(n, _)| n)
+}
+
+/// Opens a node, then removes the resources that dead nodes (a daemon or subscriber killed
+/// without cleaning up) left behind; returns the node and how many dead nodes were removed.
+pub fn node_cleaning_up(name: &str) -> Result<(Node<ipc::Service>, u64), BusError> {
+    // IOX2_LOG_LEVEL still raises the level.
     set_log_level_from_env_or(LogLevel::Error);
     let e = bus_err("node");
     let name: NodeName = name.try_into().map_err(|x| e(&format!("{x:?}")))?;
-    NodeBuilder::new()
+    // The library would clean up silently on creation; done here instead, so it is reported.
+    let mut config = iceoryx2::config::Config::global_config().clone();
+    config.global.node.cleanup_dead_nodes_on_creation = false;
+    let node = NodeBuilder::new()
         .name(&name)
+        .config(&config)
         .create::<ipc::Service>()
-        .map_err(|x| e(&x))
+        .map_err(|x| e(&x))?;
+    let cleaned = node.try_cleanup_dead_nodes();
+    if cleaned.cleanups > 0 || cleaned.failed_cleanups > 0 {
+        tracing::warn!(
+            removed = cleaned.cleanups,
+            failed = cleaned.failed_cleanups,
+            "removed the stale iceoryx2 resources of dead nodes (a crashed daemon or subscriber)"
+        );
+    }
+    Ok((node, cleaned.cleanups))
 }
 
 fn service_name(name: &str) -> Result<ServiceName, BusError> {
@@ -270,7 +289,8 @@ pub struct AlarmBus {
 impl AlarmBus {
     /// Opens the services and their publishers.
     pub fn open(s: &ServiceSettings) -> Result<AlarmBus, BusError> {
-        let node = node("axlewatch")?;
+        // Named after the service: which daemon a node was is visible in `iox2 node list`.
+        let (node, _) = node_cleaning_up(&format!("axlewatch-{}", s.alarm_service))?;
         let service = alarm_service(&node, s)?;
         let alarms = service
             .publisher_builder()

@@ -92,13 +92,22 @@ pub fn parse_line(line: &str) -> Result<LogRecord, &'static str> {
     })
 }
 
+fn hex_digit(b: u8) -> Option<u8> {
+    (b as char).to_digit(16).map(|d| d as u8)
+}
+
+// On bytes, not str slices: a non-ASCII character must be an error, not a slicing panic (found
+// by fuzzing), and `from_str_radix` would also take a sign.
 fn parse_hex_bytes(s: &str) -> Result<Vec<u8>, &'static str> {
     if !s.len().is_multiple_of(2) {
         return Err("odd number of hex digits in data");
     }
-    (0..s.len())
-        .step_by(2)
-        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).map_err(|_| "bad hex digit in data"))
+    s.as_bytes()
+        .chunks_exact(2)
+        .map(|p| match (hex_digit(p[0]), hex_digit(p[1])) {
+            (Some(h), Some(l)) => Ok(h << 4 | l),
+            _ => Err("bad hex digit in data"),
+        })
         .collect()
 }
 
@@ -110,6 +119,9 @@ pub fn parse_frame(s: &str) -> Result<RawFrame, &'static str> {
         8 => true,
         _ => return Err("id must have 3 (standard) or 8 (extended) hex digits"),
     };
+    if !id_s.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return Err("bad hex digit in id");
+    }
     let id = u32::from_str_radix(id_s, 16).map_err(|_| "bad hex digit in id")?;
     if (!extended && id > 0x7FF) || id > 0x1FFF_FFFF {
         return Err("id out of range");
@@ -139,7 +151,7 @@ pub fn parse_frame(s: &str) -> Result<RawFrame, &'static str> {
         if !FD_LENGTHS.contains(&f.data.len()) {
             return Err("not a valid CAN FD payload length");
         }
-    } else if body.starts_with('R') {
+    } else if body == "R" {
         f.rtr = true;
     } else {
         f.data = parse_hex_bytes(body)?;
@@ -239,6 +251,23 @@ impl<R: BufRead> Iterator for LogReader<R> {
     }
 }
 
+/// Reads the whole log at `path` and returns how many records it holds, or the first bad
+/// line: a recorded run is checked before anything is made from it, so a truncated or
+/// corrupted log fails before any output exists.
+pub fn check_log(path: &std::path::Path) -> Result<u64, LogError> {
+    let origin = path.display().to_string();
+    let file = std::fs::File::open(path).map_err(|source| LogError::Io {
+        origin: origin.clone(),
+        source,
+    })?;
+    let mut n = 0;
+    for r in LogReader::new(std::io::BufReader::new(file), origin) {
+        r?;
+        n += 1;
+    }
+    Ok(n)
+}
+
 /// Writes records in candump format.
 pub fn write_record(out: &mut impl Write, r: &LogRecord) -> std::io::Result<()> {
     out.write_all(format_line(r).as_bytes())?;
@@ -306,6 +335,17 @@ mod tests {
             ),
             ("(1.000000) can0 800#00", Some("id out of range")),
             ("(1.000000) can0 12G#00", Some("bad hex digit in id")),
+            ("(1.000000) can0 +7F#00", Some("bad hex digit in id")),
+            // Found by fuzzing: a multi-byte character in the data used to panic.
+            (
+                "(1.000000) can0 123#0\u{43d}9",
+                Some("bad hex digit in data"),
+            ),
+            ("(1.000000) can0 123#+A", Some("bad hex digit in data")),
+            (
+                "(1.000000) can0 123#Rxy",
+                Some("odd number of hex digits in data"),
+            ),
             ("(1.000000) can0", Some("expected 'IFACE FRAME'")),
         ];
         for (line, want) in bad {

@@ -223,6 +223,9 @@ pub struct Settings {
     pub iceoryx2: BusSettings,
 }
 
+/// Largest configuration file read.
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
 impl Settings {
     /// Loads `file` (or the defaults when `None`) with the process environment's overrides.
     pub fn load(file: Option<&Path>) -> Result<Settings, SettingsError> {
@@ -235,17 +238,35 @@ impl Settings {
         file: Option<&Path>,
         env: impl IntoIterator<Item = (String, String)>,
     ) -> Result<Settings, SettingsError> {
-        let origin = file.map_or("defaults".to_string(), |f| f.display().to_string());
+        let Some(f) = file else {
+            return Settings::from_toml_str("", "defaults", Path::new(""), env);
+        };
+        let origin = f.display().to_string();
+        // Read here: the crate's "not found" does not say which file, and a mistaken path to
+        // something huge is refused unread.
+        let text =
+            crate::input::read_text(f, MAX_CONFIG_BYTES).map_err(|e| SettingsError::Load {
+                origin: origin.clone(),
+                message: e.to_string(),
+            })?;
+        let base = f.parent().unwrap_or(Path::new(""));
+        Settings::from_toml_str(&text, &origin, base, env)
+    }
+
+    /// Parses settings from TOML `text` (called `origin` in errors) with overrides from
+    /// `env`; relative paths are resolved against `base`.
+    pub fn from_toml_str(
+        text: &str,
+        origin: &str,
+        base: &Path,
+        env: impl IntoIterator<Item = (String, String)>,
+    ) -> Result<Settings, SettingsError> {
         let load = |message: String| SettingsError::Load {
-            origin: origin.clone(),
+            origin: origin.to_string(),
             message,
         };
-        let mut b = config::Config::builder();
-        if let Some(f) = file {
-            // Read it ourselves: the crate's "not found" does not say which file.
-            let text = std::fs::read_to_string(f).map_err(|e| load(format!("cannot read: {e}")))?;
-            b = b.add_source(config::File::from_str(&text, config::FileFormat::Toml));
-        }
+        let b = config::Config::builder()
+            .add_source(config::File::from_str(text, config::FileFormat::Toml));
         let overrides: std::collections::HashMap<String, String> = env
             .into_iter()
             .filter(|(k, _)| k.starts_with("AXLEWATCH__"))
@@ -264,10 +285,6 @@ impl Settings {
             .build()
             .map_err(|e| load(e.to_string()))?;
         let mut s: Settings = c.try_deserialize().map_err(|e| load(e.to_string()))?;
-        let base = file
-            .and_then(|f| f.parent())
-            .map(Path::to_path_buf)
-            .unwrap_or_default();
         for p in [
             &mut s.model.path,
             &mut s.journal.path,
@@ -277,7 +294,7 @@ impl Settings {
                 *p = base.join(&*p);
             }
         }
-        s.validate(&origin)?;
+        s.validate(origin)?;
         Ok(s)
     }
 

@@ -37,8 +37,7 @@ pub struct EvalArgs {
 fn load(dir: &Path, cfg: &FeatureConfig) -> Result<(Vec<f32>, Vec<u8>)> {
     let meta_path = dir.join("dataset.json");
     let meta: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&meta_path)
-            .with_context(|| format!("cannot read {} (not a dataset?)", meta_path.display()))?,
+        &axlewatch::input::read_text(&meta_path, 16 << 20).context("not a dataset directory")?,
     )
     .with_context(|| format!("{} is not JSON", meta_path.display()))?;
     let hash = meta["feature_hash"].as_str().unwrap_or("");

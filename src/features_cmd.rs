@@ -54,6 +54,10 @@ pub fn run(log: &Path, out: &Path, png: bool, quiet: bool) -> Result<()> {
         std::fs::File::open(log).with_context(|| format!("cannot open {}", log.display()))?;
     let size = file.metadata().map(|m| m.len()).unwrap_or(0);
     let truth = crate::daemon::truth_beside(log)?;
+    // Checked whole first: a bad log leaves no output directory behind.
+    if axlewatch::candump::check_log(log)? == 0 {
+        anyhow::bail!("{}: no frames (an empty log)", log.display());
+    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let png_dir = out.join("png");
     if png {
@@ -171,10 +175,11 @@ pub fn run(log: &Path, out: &Path, png: bool, quiet: bool) -> Result<()> {
         "windows": index,
     });
     let idx = out.join("index.json");
-    let tmp = out.join("index.json.partial");
-    std::fs::write(&tmp, serde_json::to_string_pretty(&doc)? + "\n")
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, &idx).with_context(|| format!("cannot write {}", idx.display()))?;
+    axlewatch::atomic_file::write(
+        &idx,
+        (serde_json::to_string_pretty(&doc)? + "\n").as_bytes(),
+    )
+    .with_context(|| format!("cannot write {}", idx.display()))?;
     eprintln!(
         "{} windows ({} flagged) from {} blocks ({} lost, {} dropped, {} undecodable frames) → {}",
         stats.windows,

@@ -18,6 +18,12 @@ pub enum JournalError {
         /// The cause (in the message, so not also a `source`).
         cause: rusqlite::Error,
     },
+    /// An SQLite database, but not an alarm journal.
+    #[error("{path} is not an alarm journal (no alarms table)")]
+    NotAJournal {
+        /// The database.
+        path: PathBuf,
+    },
     /// A stored record does not parse.
     #[error("alarm journal {path}: row {seq} is not an alarm record: {cause}")]
     Record {
@@ -79,10 +85,23 @@ impl Journal {
             path: path.to_path_buf(),
             cause,
         })?;
-        Ok(Journal {
+        let j = Journal {
             conn,
             path: path.to_path_buf(),
-        })
+        };
+        // SQLite reads the file lazily: this is where a non-database fails.
+        let tables: i64 = j
+            .conn
+            .query_row(
+                "SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = 'alarms'",
+                [],
+                |r| r.get(0),
+            )
+            .map_err(|c| j.err(c))?;
+        if tables == 0 {
+            return Err(JournalError::NotAJournal { path: j.path });
+        }
+        Ok(j)
     }
 
     fn err(&self, cause: rusqlite::Error) -> JournalError {

@@ -7,16 +7,20 @@
 //! GNSS fusion), [`wps`] (streaming wavelet power spectrum), [`window`] (distance windows),
 //! [`features`] (frames to windows), [`model`] (the ONNX classifier), [`alarm`] (alarm
 //! logic), [`journal`] (SQLite alarm journal), [`bus`] (iceoryx2 publication), [`config`]
-//! (the daemon's settings) and [`pipeline`] (all of them in a row).
+//! (the daemon's settings) and [`pipeline`] (all of them in a row); [`atomic_file`] makes
+//! every output file appear whole or not at all, [`input`] reads the text files users hand
+//! over with a size limit.
 #![deny(missing_docs)]
 
 pub mod alarm;
+pub mod atomic_file;
 pub mod bus;
 pub mod can_bus;
 pub mod candump;
 pub mod config;
 pub mod features;
 pub mod image;
+pub mod input;
 pub mod journal;
 pub mod model;
 pub mod npy;

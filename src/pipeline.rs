@@ -55,6 +55,62 @@ pub struct Counters {
     pub model_errors: AtomicU64,
     /// Last fused position of axle 1: (host time, chainage, lat, lon, speed, valid).
     pub last_position: Mutex<(f64, f64, f64, f64, f64, bool)>,
+    /// Alarm latency: from the close of the window that completed the alarm to its
+    /// publication (journal committed, iceoryx2 sent).
+    pub alarm_latency: LatencyHistogram,
+}
+
+/// A latency histogram with log-spaced bins (2.5% wide, 10 µs..100 s): constant memory on a
+/// run of any length, quantiles to within a bin.
+#[derive(Debug)]
+pub struct LatencyHistogram {
+    bins: Mutex<Vec<u64>>,
+}
+
+const LATENCY_MIN_S: f64 = 1e-5;
+const LATENCY_BIN_RATIO: f64 = 1.025;
+const LATENCY_BINS: usize = 653; // 1.025^653 ≈ 1e7: up to 100 s
+
+impl Default for LatencyHistogram {
+    fn default() -> Self {
+        LatencyHistogram {
+            bins: Mutex::new(vec![0; LATENCY_BINS]),
+        }
+    }
+}
+
+impl LatencyHistogram {
+    /// Records one latency.
+    pub fn record(&self, d: Duration) {
+        let s = d.as_secs_f64().max(LATENCY_MIN_S);
+        let i = ((s / LATENCY_MIN_S).ln() / LATENCY_BIN_RATIO.ln()) as usize;
+        if let Ok(mut b) = self.bins.lock() {
+            b[i.min(LATENCY_BINS - 1)] += 1;
+        }
+    }
+
+    /// Latencies recorded.
+    pub fn count(&self) -> u64 {
+        self.bins.lock().map(|b| b.iter().sum()).unwrap_or(0)
+    }
+
+    /// The `q`-quantile in seconds (upper edge of its bin); `None` before any record.
+    pub fn quantile_s(&self, q: f64) -> Option<f64> {
+        let b = self.bins.lock().ok()?;
+        let n: u64 = b.iter().sum();
+        if n == 0 {
+            return None;
+        }
+        let rank = ((q.clamp(0.0, 1.0) * n as f64).ceil() as u64).max(1);
+        let mut seen = 0;
+        for (i, &k) in b.iter().enumerate() {
+            seen += k;
+            if seen >= rank {
+                return Some(LATENCY_MIN_S * LATENCY_BIN_RATIO.powi(i as i32 + 1));
+            }
+        }
+        None
+    }
 }
 
 /// Summary of a finished run.
@@ -84,6 +140,10 @@ pub struct Summary {
     pub duplicate_alarms: u64,
     /// Failed classifications.
     pub model_errors: u64,
+    /// Alarm latency (window close → published), median, ms.
+    pub alarm_latency_p50_ms: Option<f64>,
+    /// Alarm latency, 99th percentile, ms.
+    pub alarm_latency_p99_ms: Option<f64>,
     /// Wall-clock seconds.
     pub seconds: f64,
 }
@@ -138,7 +198,7 @@ pub fn run(
     let cfg = settings.features.clone();
     let (frame_tx, frame_rx) = sync_channel::<LogRecord>(FRAME_QUEUE);
     let (win_tx, win_rx) = sync_channel::<Located>(WINDOW_QUEUE);
-    let (alarm_tx, alarm_rx) = sync_channel::<Alarm>(1024);
+    let (alarm_tx, alarm_rx) = sync_channel::<(Alarm, Instant)>(1024);
     let model_label = classifier.info().label();
     let result = std::thread::scope(|s| {
         let c = counters.clone();
@@ -181,9 +241,10 @@ pub fn run(
                 &model_label,
             );
             let mut out = Vec::new();
-            let deliver = |out: &mut Vec<Alarm>| {
+            // Alarms carry the close of the window that completed them, for the latency.
+            let deliver = |out: &mut Vec<Alarm>, closed_at: Instant| {
                 for a in out.drain(..) {
-                    if alarm_tx.send(a).is_err() {
+                    if alarm_tx.send((a, closed_at)).is_err() {
                         return false;
                     }
                 }
@@ -194,6 +255,7 @@ pub fn run(
                 peak_m,
                 lat,
                 lon,
+                closed_at,
             } in win_rx
             {
                 let w = &lw.window;
@@ -224,12 +286,12 @@ pub fn run(
                     },
                     &mut out,
                 );
-                if !deliver(&mut out) {
+                if !deliver(&mut out, closed_at) {
                     return;
                 }
             }
             logic.finish(&mut out);
-            deliver(&mut out);
+            deliver(&mut out, Instant::now());
         });
         let c = counters.clone();
         let (ready_tx, ready_rx) = sync_channel::<bool>(1);
@@ -268,6 +330,8 @@ pub fn run(
         alarms: g(&counters.alarms),
         duplicate_alarms: g(&counters.duplicate_alarms),
         model_errors: g(&counters.model_errors),
+        alarm_latency_p50_ms: counters.alarm_latency.quantile_s(0.5).map(|s| s * 1e3),
+        alarm_latency_p99_ms: counters.alarm_latency.quantile_s(0.99).map(|s| s * 1e3),
         seconds: t0.elapsed().as_secs_f64(),
     })
 }
@@ -278,6 +342,8 @@ struct Located {
     peak_m: f64,
     lat: f64,
     lon: f64,
+    /// When the feature stage closed the window.
+    closed_at: Instant,
 }
 
 fn locate(ex: &FeatureExtractor, w: LocatedWindow, cfg: &crate::wps::FeatureConfig) -> Located {
@@ -295,6 +361,7 @@ fn locate(ex: &FeatureExtractor, w: LocatedWindow, cfg: &crate::wps::FeatureConf
         peak_m,
         lat,
         lon,
+        closed_at: Instant::now(),
     }
 }
 
@@ -353,7 +420,7 @@ fn deliver(
 
 fn sink_loop(
     sinks: Sinks,
-    rx: Receiver<Alarm>,
+    rx: Receiver<(Alarm, Instant)>,
     c: &Counters,
     ready: std::sync::mpsc::SyncSender<bool>,
 ) -> Result<(), PipelineError> {
@@ -392,14 +459,17 @@ fn sink_loop(
     loop {
         let wait = next.saturating_duration_since(Instant::now());
         match rx.recv_timeout(wait) {
-            Ok(a) => deliver(
-                &a,
-                &mut journal,
-                bus.as_ref(),
-                &mut jsonl,
-                &mut *on_alarm,
-                c,
-            )?,
+            Ok((a, closed_at)) => {
+                deliver(
+                    &a,
+                    &mut journal,
+                    bus.as_ref(),
+                    &mut jsonl,
+                    &mut *on_alarm,
+                    c,
+                )?;
+                c.alarm_latency.record(closed_at.elapsed());
+            }
             Err(RecvTimeoutError::Disconnected) => break,
             Err(RecvTimeoutError::Timeout) => {}
         }
@@ -444,4 +514,28 @@ fn sink_loop(
         f.sync_all().map_err(PipelineError::Log)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latency_quantiles_are_within_a_bin_of_the_exact_ones() {
+        let h = LatencyHistogram::default();
+        assert_eq!(h.quantile_s(0.5), None);
+        // 1..=1000 ms: exact median 500 ms, p99 990 ms.
+        for ms in 1..=1000u64 {
+            h.record(Duration::from_millis(ms));
+        }
+        assert_eq!(h.count(), 1000);
+        let p50 = h.quantile_s(0.5).unwrap();
+        let p99 = h.quantile_s(0.99).unwrap();
+        assert!((0.5..0.5 * 1.026).contains(&p50), "{p50}");
+        assert!((0.99..0.99 * 1.026).contains(&p99), "{p99}");
+        // Out of range values land in the end bins instead of being lost.
+        h.record(Duration::from_secs(1000));
+        h.record(Duration::ZERO);
+        assert_eq!(h.count(), 1002);
+    }
 }

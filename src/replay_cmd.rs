@@ -3,7 +3,7 @@
 use crate::daemon::{self, Score, Truth};
 use anyhow::{bail, Context, Result};
 use axlewatch::alarm::Alarm;
-use axlewatch::candump::{LogReader, LogRecord};
+use axlewatch::candump::{check_log, LogReader, LogRecord};
 use axlewatch::config::Settings;
 use axlewatch::pipeline::{self, Counters, Summary};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -102,18 +102,17 @@ pub fn replay(
     } else {
         None
     };
+    // The whole log is checked before anything is written: an empty, truncated or garbage
+    // file is refused without leaving a journal behind.
+    if check_log(&a.log)? == 0 {
+        bail!("{}: no frames (an empty log)", a.log.display());
+    }
     let file =
         std::fs::File::open(&a.log).with_context(|| format!("cannot open {}", a.log.display()))?;
     let size = file.metadata().map(|m| m.len()).unwrap_or(0);
     let collected = Arc::new(Mutex::new(Vec::new()));
     let c2 = collected.clone();
-    // The first record is read before anything is written: an empty or garbage file is
-    // refused without leaving a journal behind.
     let mut reader = LogReader::new(BufReader::new(file), a.log.display().to_string());
-    let mut head = Some(match reader.next() {
-        None => bail!("{}: no frames (an empty log)", a.log.display()),
-        Some(r) => r.map_err(anyhow::Error::from)?,
-    });
     let sinks = daemon::sinks(
         &settings,
         Box::new(move |al: &Alarm| {
@@ -143,11 +142,8 @@ pub fn replay(
         if stop.load(Ordering::Relaxed) {
             return None;
         }
-        let next = match head.take() {
-            Some(r) => Ok(r),
-            None => reader.next()?,
-        };
-        let rec: LogRecord = match next {
+        // A log that changes after the check still stops at its first bad record.
+        let rec: LogRecord = match reader.next()? {
             Ok(r) => r,
             Err(e) => {
                 if let Ok(mut s) = err_slot.lock() {
@@ -225,12 +221,15 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         s.corrupt_blocks, s.repaired_samples, s.rejected_position,
         s.alarms, s.duplicate_alarms, s.seconds
     );
+    if let (Some(p50), Some(p99)) = (s.alarm_latency_p50_ms, s.alarm_latency_p99_ms) {
+        println!("alarm latency (window close → published): p50 {p50:.1} ms, p99 {p99:.1} ms");
+    }
     if let Some(score) = &r.score {
         daemon::print_score(score);
     }
     if let Some(p) = &a.json {
         let doc = serde_json::json!({"summary": s, "score": r.score, "alarms": r.alarms});
-        std::fs::write(p, serde_json::to_string_pretty(&doc)? + "\n")
+        axlewatch::atomic_file::write(p, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())
             .with_context(|| format!("cannot write {}", p.display()))?;
     }
     Ok(())

@@ -230,6 +230,64 @@ fn kill_9_mid_run_then_restart_loses_and_duplicates_nothing() {
     }
 }
 
+/// The states ("alive", "dead") of the iceoryx2 nodes called `name`.
+fn node_states(name: &str) -> Vec<&'static str> {
+    use iceoryx2::node::NodeView;
+    use iceoryx2::prelude::*;
+    let mut v = Vec::new();
+    let named = |d: &Option<iceoryx2::node::NodeDetails>| {
+        d.as_ref().is_some_and(|d| d.name().as_str() == name)
+    };
+    Node::<ipc::Service>::list(Config::global_config(), |state| {
+        match &state {
+            NodeState::Alive(n) if named(n.details()) => v.push("alive"),
+            NodeState::Dead(n) if named(n.details()) => v.push("dead"),
+            _ => {}
+        }
+        CallbackProgression::Continue
+    })
+    .unwrap();
+    v
+}
+
+#[test]
+fn stale_iceoryx2_resources_of_a_killed_daemon_are_removed_at_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = rendered(dir.path(), "simulator/scenarios/short.toml");
+    let svc = service("stale");
+    let node = format!("axlewatch-{svc}");
+    let db = dir.path().join("j.db");
+    let mut first = replay(&log, &svc, &db, &["--realtime"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while node_states(&node) != ["alive"] {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the daemon's node never appeared"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    first.kill().unwrap(); // SIGKILL: no chance to clean up
+    first.wait().unwrap();
+    assert_eq!(
+        node_states(&node),
+        ["dead"],
+        "kill -9 left no stale node to test with"
+    );
+    let o = replay(&log, &svc, &db, &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("removed the stale iceoryx2 resources of dead nodes"),
+        "{err}"
+    );
+    // The dead node is gone, and the restarted daemon removed its own node on exit.
+    assert!(node_states(&node).is_empty(), "{:?}", node_states(&node));
+}
+
 #[test]
 fn alarms_command_prints_table_json_and_geojson() {
     let dir = tempfile::tempdir().unwrap();

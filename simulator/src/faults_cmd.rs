@@ -1,9 +1,9 @@
 //! `axlewatch-sim faults`: a recorded run rewritten with faults.
 
 use anyhow::{bail, Context, Result};
+use axlewatch::atomic_file::AtomicFile;
 use axlewatch::candump::{write_record, LogReader};
 use axlewatch_sim::faults::{parse_numbers, FaultSpec, Injector, Span};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Options of `axlewatch-sim faults`.
@@ -140,15 +140,13 @@ pub fn run(a: &FaultArgs) -> Result<()> {
 fn inject_faults(log: &Path, out: &Path, spec: FaultSpec) -> Result<()> {
     let input =
         std::fs::File::open(log).with_context(|| format!("cannot open {}", log.display()))?;
-    let tmp = out.with_extension("log.partial");
-    let mut w = std::io::BufWriter::new(
-        std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?,
-    );
+    let mut w =
+        AtomicFile::create(out).with_context(|| format!("cannot write {}", out.display()))?;
     let mut inj = Injector::new(spec);
     let mut buf = Vec::new();
-    let write_all = |buf: &mut Vec<_>, w: &mut std::io::BufWriter<std::fs::File>| -> Result<()> {
+    let write_all = |buf: &mut Vec<_>, w: &mut AtomicFile| -> Result<()> {
         for r in buf.drain(..) {
-            write_record(w, &r).with_context(|| format!("cannot write {}", tmp.display()))?;
+            write_record(w, &r).with_context(|| format!("cannot write {}", out.display()))?;
         }
         Ok(())
     };
@@ -158,10 +156,8 @@ fn inject_faults(log: &Path, out: &Path, spec: FaultSpec) -> Result<()> {
     }
     inj.finish(&mut buf);
     write_all(&mut buf, &mut w)?;
-    w.flush()
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    drop(w);
-    std::fs::rename(&tmp, out).with_context(|| format!("cannot write {}", out.display()))?;
+    w.commit()
+        .with_context(|| format!("cannot write {}", out.display()))?;
     let stem = |p: &Path| {
         p.file_stem()
             .map(|s| s.to_string_lossy().into_owned())

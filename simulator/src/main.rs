@@ -1,6 +1,7 @@
 //! `axlewatch-sim`: simulate runs, validate the physics, measure speed.
 
 use anyhow::{bail, Context, Result};
+use axlewatch::atomic_file::AtomicFile;
 use axlewatch::npy::{Dtype, Layout, NpyWriter};
 use axlewatch_sim::geo::Route;
 use axlewatch_sim::scenario::Scenario;
@@ -266,32 +267,27 @@ fn signals(path: &Path, out: &Path, quiet: bool) -> Result<()> {
 
 fn render(path: &Path, out: &Path, iface: &str, quiet: bool) -> Result<()> {
     use axlewatch_sim::render::{Renderer, SensorErrors};
-    use std::io::Write;
     let scenario = Scenario::from_file(path)?;
     let route = Route::from_track(&scenario.track)?;
     let mut truth = Truth::of(&scenario, &route);
     let mut r = Renderer::new(&scenario, route, SensorErrors::default(), iface);
-    let tmp = out.with_extension("log.partial");
-    let file =
-        std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
-    let mut w = std::io::BufWriter::new(file);
+    let mut w =
+        AtomicFile::create(out).with_context(|| format!("cannot write {}", out.display()))?;
     let bar = track_progress(quiet, scenario.track.length_m, "rendering");
     let mut n = 0u64;
     let t0 = axlewatch_sim::render::RUN_EPOCH_S as f64;
     let speed0 = scenario.speed_at(0.0);
     while let Some(rec) = r.next_record() {
         axlewatch::candump::write_record(&mut w, &rec)
-            .with_context(|| format!("cannot write {}", tmp.display()))?;
+            .with_context(|| format!("cannot write {}", out.display()))?;
         n += 1;
         if n.is_multiple_of(8192) {
             bar.set_position(((rec.time_s() - t0) * speed0).min(scenario.track.length_m) as u64);
         }
     }
     bar.finish_and_clear();
-    w.flush()
-        .and_then(|_| w.get_ref().sync_all())
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, out).with_context(|| format!("cannot write {}", out.display()))?;
+    w.commit()
+        .with_context(|| format!("cannot write {}", out.display()))?;
     truth.trajectory = Some(r.trajectory().to_vec());
     let truth_path = truth_path_of(out);
     write_json_atomic(&truth_path, &truth)?;
@@ -328,11 +324,9 @@ fn track_progress(quiet: bool, length_m: f64, what: &'static str) -> ProgressBar
 }
 
 fn write_json_atomic(path: &Path, value: &impl serde::Serialize) -> Result<()> {
-    let tmp = path.with_extension("json.partial");
-    let text = serde_json::to_string_pretty(value)?;
-    std::fs::write(&tmp, text + "\n").with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    let text = serde_json::to_string_pretty(value)? + "\n";
+    axlewatch::atomic_file::write(path, text.as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 fn validate(json: bool) -> Result<bool> {

@@ -109,6 +109,8 @@ pub fn play(log: &Path, ifaces: &[String], rate: f64) -> Result<()> {
     if !(rate >= 0.0 && rate.is_finite()) {
         bail!("--rate {rate} must be a finite number >= 0");
     }
+    // A bad log fails before anything reaches the bus.
+    axlewatch::candump::check_log(log)?;
     let file =
         std::fs::File::open(log).with_context(|| format!("cannot open {}", log.display()))?;
     let mut sender = Sender::new(ifaces)?;

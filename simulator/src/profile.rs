@@ -171,13 +171,22 @@ pub fn defect_height_m(d: &DefectSpec, u_m: f64) -> f64 {
             length_mm,
             depth_mm,
             gap_mm,
+            step_mm,
             shape,
             ..
-        } => joint(u_m, length_mm * 1e-3, depth_mm * 1e-3, gap_mm * 1e-3, shape),
+        } => joint(
+            u_m,
+            length_mm * 1e-3,
+            depth_mm * 1e-3,
+            gap_mm * 1e-3,
+            step_mm * 1e-3,
+            shape,
+        ),
         DefectSpec::JointSquat {
             length_mm,
             depth_mm,
             gap_mm,
+            step_mm,
             squat_length_mm,
             squat_depth_mm,
             ..
@@ -189,6 +198,7 @@ pub fn defect_height_m(d: &DefectSpec, u_m: f64) -> f64 {
                 length_mm * 1e-3,
                 depth_mm * 1e-3,
                 gap_mm * 1e-3,
+                step_mm * 1e-3,
                 JointShape::Cosine,
             ) + squat(
                 u_m - sq_centre,
@@ -239,7 +249,9 @@ fn squat(u: f64, len: f64, depth: f64) -> f64 {
 /// Depth of the open gap: deep enough that only the wheel's curvature decides the drop.
 const GAP_DEPTH_M: f64 = 0.01;
 
-fn joint(u: f64, len: f64, depth: f64, gap: f64, shape: JointShape) -> f64 {
+/// A dipped joint; `step` lifts the running-on rail end (u > 0) by `step` at the gap, fading
+/// out over the dip's half length, so the profile stays continuous away from the gap.
+fn joint(u: f64, len: f64, depth: f64, gap: f64, step: f64, shape: JointShape) -> f64 {
     let half = len / 2.0;
     let mut z = 0.0;
     if u.abs() <= half {
@@ -247,6 +259,9 @@ fn joint(u: f64, len: f64, depth: f64, gap: f64, shape: JointShape) -> f64 {
             JointShape::Cosine => -depth / 2.0 * (1.0 + (PI * u / half).cos()),
             JointShape::Vee => -depth * (1.0 - u.abs() / half),
         };
+        if u > 0.0 {
+            z += step * 0.5 * (1.0 + (PI * u / half).cos());
+        }
     }
     if u.abs() < gap / 2.0 {
         z -= GAP_DEPTH_M;
@@ -424,10 +439,24 @@ mod tests {
             length_mm: 400.0,
             depth_mm: 2.0,
             gap_mm: 0.0,
+            step_mm: 0.0,
             shape: JointShape::Cosine,
         };
         assert!((defect_height_m(&j, 0.0) + 2e-3).abs() < 1e-12);
         assert!(defect_height_m(&j, 0.2).abs() < 1e-12);
+        // A 0.5 mm step: the running-on end starts 0.5 mm higher and meets the rail at L.
+        let stepped = DefectSpec::Joint {
+            at_m: 0.0,
+            rail: RailSide::Left,
+            length_mm: 400.0,
+            depth_mm: 2.0,
+            gap_mm: 0.0,
+            step_mm: 0.5,
+            shape: JointShape::Cosine,
+        };
+        assert!((defect_height_m(&stepped, -1e-6) + 2e-3).abs() < 1e-9);
+        assert!((defect_height_m(&stepped, 1e-6) + 1.5e-3).abs() < 1e-9);
+        assert!(defect_height_m(&stepped, 0.2).abs() < 1e-12);
     }
 
     #[test]

@@ -11,14 +11,9 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ScenarioError {
-    /// The file could not be read.
-    #[error("cannot read scenario {path}: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The cause.
-        source: std::io::Error,
-    },
+    /// The file could not be read (missing, too large, not text).
+    #[error("cannot read scenario {0}")]
+    Io(#[from] axlewatch::input::InputError),
     /// The TOML is malformed, or has an unknown field, kind or preset.
     #[error("scenario {origin}: {message}")]
     Parse {
@@ -250,6 +245,9 @@ pub enum JointShape {
     Vee,
 }
 
+/// Largest scenario file read (thousands of defects fit in far less).
+pub const MAX_SCENARIO_BYTES: u64 = 16 << 20;
+
 /// A track defect. `at_m` is always the chainage of the defect centre.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -295,6 +293,10 @@ pub enum DefectSpec {
         /// Width of the open gap between the rail ends (0 = closed).
         #[serde(default)]
         gap_mm: f64,
+        /// Height of the running-on rail end above the running-off one (> 0: the wheel meets
+        /// a rising step, the impact case; < 0: it drops).
+        #[serde(default)]
+        step_mm: f64,
         /// Dip shape.
         #[serde(default)]
         shape: JointShape,
@@ -314,6 +316,9 @@ pub enum DefectSpec {
         /// Gap width.
         #[serde(default)]
         gap_mm: f64,
+        /// Height of the running-on rail end above the running-off one.
+        #[serde(default)]
+        step_mm: f64,
         /// Length of the squat.
         #[serde(default = "default_squat_length")]
         squat_length_mm: f64,
@@ -479,16 +484,19 @@ impl DefectSpec {
                 length_mm,
                 depth_mm,
                 gap_mm,
+                step_mm,
                 ..
             } => vec![
                 ("length_mm", length_mm, Positive(3000.0)),
                 ("depth_mm", depth_mm, Positive(10.0)),
                 ("gap_mm", gap_mm, NonNegative(30.0)),
+                ("step_mm", step_mm, AtMost(3.0)),
             ],
             DefectSpec::JointSquat {
                 length_mm,
                 depth_mm,
                 gap_mm,
+                step_mm,
                 squat_length_mm,
                 squat_depth_mm,
                 ..
@@ -496,6 +504,7 @@ impl DefectSpec {
                 ("length_mm", length_mm, Positive(3000.0)),
                 ("depth_mm", depth_mm, Positive(10.0)),
                 ("gap_mm", gap_mm, NonNegative(30.0)),
+                ("step_mm", step_mm, AtMost(3.0)),
                 ("squat_length_mm", squat_length_mm, Positive(500.0)),
                 ("squat_depth_mm", squat_depth_mm, Positive(5.0)),
             ],
@@ -529,6 +538,8 @@ enum Bound {
     NonNegative(f64),
     /// v != 0, |v| <= max
     NonZero(f64),
+    /// |v| <= max
+    AtMost(f64),
 }
 
 impl Bound {
@@ -543,7 +554,9 @@ impl Bound {
             }
             Bound::NonNegative(_) if v < 0.0 => Err("must not be negative".into()),
             Bound::NonZero(_) if v == 0.0 => Err("must not be zero".into()),
-            Bound::NonZero(max) if v.abs() > max => Err(format!("magnitude must be <= {max}")),
+            Bound::NonZero(max) | Bound::AtMost(max) if v.abs() > max => {
+                Err(format!("magnitude must be <= {max}"))
+            }
             _ => Ok(()),
         }
     }
@@ -575,10 +588,8 @@ fn default_oor_order() -> u32 {
 impl Scenario {
     /// Parses and validates a scenario file.
     pub fn from_file(path: &Path) -> Result<Scenario, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
+        // Refused unread when huge: a scenario is a few kB, a mistaken path may name a disk image.
+        let text = axlewatch::input::read_text(path, MAX_SCENARIO_BYTES)?;
         let mut s = Self::from_toml_str(&text, &path.display().to_string())?;
         if let Some(p) = &s.track.path {
             let full = path.parent().unwrap_or(Path::new(".")).join(p);

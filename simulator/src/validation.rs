@@ -341,7 +341,7 @@ pub fn jenkins_checks() -> Vec<Check> {
 // ---------------------------------------------------------------- signatures
 
 /// Axle-1 left acceleration between chainages `from_m` and `to_m`.
-fn axle1_window(sc: &Scenario, from_m: f64, to_m: f64) -> Vec<f64> {
+pub fn axle1_window(sc: &Scenario, from_m: f64, to_m: f64) -> Vec<f64> {
     let mut sim = Simulation::new(sc, &SimOptions::default());
     let mut out = Vec::new();
     while let Some(s) = sim.next_sample() {
@@ -363,7 +363,7 @@ fn axle1_window(sc: &Scenario, from_m: f64, to_m: f64) -> Vec<f64> {
 /// Oceanic Technol. 24:2093); dividing by the scale makes equal amplitudes equal — and (b)
 /// the ratio of the largest raw T&C power of the defect run to that of the healthy run, over
 /// the whole image, as the study compares the colour-scale maxima of its WPS figures.
-fn wps_signature(def: &[f64], healthy: &[f64], fs: f64) -> (f64, f64) {
+pub fn wps_signature(def: &[f64], healthy: &[f64], fs: f64) -> (f64, f64) {
     let n = def.len().min(healthy.len());
     // The daemon's own reference transform (axlewatch::wps), over 20–2500 Hz.
     let cfg = axlewatch::wps::FeatureConfig {
@@ -395,7 +395,8 @@ fn wps_signature(def: &[f64], healthy: &[f64], fs: f64) -> (f64, f64) {
     (f_best, max_d / max_h)
 }
 
-fn band_sum(x: &[f64], fs: f64, lo: f64, hi: f64) -> f64 {
+/// Energy of `x` between `lo` and `hi` Hz.
+pub fn band_sum(x: &[f64], fs: f64, lo: f64, hi: f64) -> f64 {
     crate::spectral::band_energy(x, fs, lo, hi)
 }
 
