@@ -271,6 +271,16 @@ impl Settings {
             .into_iter()
             .filter(|(k, _)| k.starts_with("AXLEWATCH__"))
             .collect();
+        // The config crate reads `.` and `[N]` in a key as a path: `AXLEWATCH__X[99999999999]`
+        // would make it allocate an array of that length and abort (found by fuzzing).
+        if let Some(k) = overrides
+            .keys()
+            .find(|k| !k.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_'))
+        {
+            return Err(load(format!(
+                "environment variable {k:?} is not a setting (AXLEWATCH__SECTION__KEY: letters, digits and '_' only)"
+            )));
+        }
         let env_source = config::Environment::with_prefix("AXLEWATCH")
             .prefix_separator("__")
             .separator("__")
@@ -474,6 +484,19 @@ mod tests {
         .unwrap();
         assert_eq!(s.alarms.min_confirmations, 1);
         assert_eq!(s.can.interfaces, vec!["vcan0", "vcan1"]);
+    }
+
+    #[test]
+    fn an_override_key_with_a_path_syntax_is_refused_not_allocated() {
+        // Found by fuzzing: the config crate would size an array by the index and abort.
+        let e = with("", &[("AXLEWATCH__CAN__INTERFACES[88888888888]", "x")])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("INTERFACES[88888888888]") && e.contains("not a setting"),
+            "{e}"
+        );
+        assert!(with("", &[("AXLEWATCH__ALARMS.MIN_CONFIRMATIONS", "2")]).is_err());
     }
 
     #[test]

@@ -37,6 +37,7 @@ pub fn run(out: &Path, scenario: &Path) -> Result<()> {
     let mut settings = daemon::settings(None)?;
     // Load the model before anything is rendered: a missing model fails in a second.
     daemon::classifier(&settings, None)?;
+    let created = !out.exists();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let log = out.join("run.log");
     println!(
@@ -52,6 +53,10 @@ pub fn run(out: &Path, scenario: &Path) -> Result<()> {
         .status()
         .context("cannot start axlewatch-sim")?;
     if !status.success() {
+        // A bad scenario leaves nothing behind (render writes its log atomically).
+        if created {
+            let _ = std::fs::remove_dir(out);
+        }
         bail!("axlewatch-sim render failed ({status})");
     }
     // A fresh journal and log per demo.

@@ -66,6 +66,9 @@ impl Journal {
         // FULL: a committed alarm survives power loss, not only a crash of the process.
         conn.pragma_update(None, "synchronous", "FULL")
             .map_err(err)?;
+        // The journal is appended to and looked up by id: a small page cache is enough, and
+        // bounds the daemon's memory below SQLite's 2 MB default (the soak's RSS target).
+        conn.pragma_update(None, "cache_size", -256).map_err(err)?;
         conn.busy_timeout(std::time::Duration::from_secs(5))
             .map_err(err)?;
         conn.execute_batch(SCHEMA).map_err(err)?;

@@ -201,12 +201,22 @@ fn every_scenario_reader_refuses_bad_scenarios_naming_the_file() {
             "binary" | "garbage" | "truncated" => needles.push("line"),
             _ => {}
         }
-        for args in [
-            vec!["signals", s(sc), "--out", s(&out), "--quiet"],
-            vec!["render", s(sc), "--out", s(&log), "--quiet"],
-            vec!["live", s(sc), "--iface", "vcan9"],
+        for (exe, args) in [
+            (
+                "axlewatch-sim",
+                vec!["signals", s(sc), "--out", s(&out), "--quiet"],
+            ),
+            (
+                "axlewatch-sim",
+                vec!["render", s(sc), "--out", s(&log), "--quiet"],
+            ),
+            ("axlewatch-sim", vec!["live", s(sc), "--iface", "vcan9"]),
+            (
+                "axlewatch",
+                vec!["demo", "--scenario", s(sc), "--out", s(&out)],
+            ),
         ] {
-            refused(d, "axlewatch-sim", &args, &needles);
+            refused(d, exe, &args, &needles);
         }
     }
 }

@@ -78,15 +78,24 @@ fn main() {
     };
     ready_rx.recv().unwrap();
 
-    // Memory samples: (simulated s, RSS kB), once per wall second.
+    // Memory samples: (simulated s, RSS kB, harness kB), once per wall second. The harness's
+    // own growth — the renderer keeps the true trajectory (32 B every 0.1 s) for truth
+    // files — is not the daemon's and is reported apart.
     let sim_s = Arc::new(AtomicU64::new(0));
-    let samples = Arc::new(std::sync::Mutex::new(Vec::<(f64, u64)>::new()));
+    let harness_b = Arc::new(AtomicU64::new(0));
+    let samples = Arc::new(std::sync::Mutex::new(Vec::<(f64, u64, u64)>::new()));
     let sampler = {
-        let (done, sim_s, samples) = (done.clone(), sim_s.clone(), samples.clone());
+        let (done, sim_s, harness_b, samples) = (
+            done.clone(),
+            sim_s.clone(),
+            harness_b.clone(),
+            samples.clone(),
+        );
         std::thread::spawn(move || {
             while !done.load(Ordering::Acquire) {
                 let t = f64::from_bits(sim_s.load(Ordering::Relaxed));
-                samples.lock().unwrap().push((t, rss_kb()));
+                let h = harness_b.load(Ordering::Relaxed) / 1024;
+                samples.lock().unwrap().push((t, rss_kb(), h));
                 std::thread::sleep(Duration::from_secs(1));
             }
         })
@@ -94,7 +103,7 @@ fn main() {
 
     let mut renderer = Renderer::new(&scenario, route, SensorErrors::default(), "can0");
     let t0_sim = axlewatch_sim::render::RUN_EPOCH_S as f64;
-    let progress = sim_s.clone();
+    let (progress, harness) = (sim_s.clone(), harness_b.clone());
     let mut n = 0u64;
     let frames = std::iter::from_fn(move || {
         let r = renderer.next_record()?;
@@ -102,6 +111,8 @@ fn main() {
         if n.is_multiple_of(4096) {
             let t = r.time_s() - t0_sim;
             progress.store(t.to_bits(), Ordering::Relaxed);
+            let traj = std::mem::size_of_val(renderer.trajectory()) as u64;
+            harness.store(traj, Ordering::Relaxed);
             if n.is_multiple_of(4096 * 256) {
                 eprintln!("  {:.0} s simulated, RSS {} kB", t, rss_kb());
             }
@@ -135,16 +146,22 @@ fn main() {
     let simulated_s = f64::from_bits(sim_s.load(Ordering::Relaxed));
     let samples = samples.lock().unwrap().clone();
     // Warm-up: the first 10 simulated minutes (model loaded, queues and journal at size).
-    let warm: Vec<u64> = samples
+    let warm: Vec<(u64, u64)> = samples
         .iter()
-        .filter(|(t, _)| *t >= 600.0)
-        .map(|s| s.1)
+        .filter(|s| s.0 >= 600.0)
+        .map(|s| (s.1, s.2))
         .collect();
-    let (rss_warm, rss_max, rss_end) = (
-        warm.first().copied().unwrap_or(0),
-        warm.iter().copied().max().unwrap_or(0),
-        warm.last().copied().unwrap_or(0),
-    );
+    let first = warm.first().copied().unwrap_or((0, 0));
+    let (rss_warm, rss_end) = (first.0, warm.last().map_or(0, |s| s.0));
+    let rss_max = warm.iter().map(|s| s.0).max().unwrap_or(0);
+    // The daemon's share: RSS less the harness's growth since warm-up, at its largest.
+    let own_growth = warm
+        .iter()
+        .map(|&(rss, h)| rss.saturating_sub(h.saturating_sub(first.1)))
+        .max()
+        .unwrap_or(0)
+        .saturating_sub(rss_warm);
+    let harness_growth = warm.last().map_or(0, |s| s.1.saturating_sub(first.1));
     let journal = Journal::open_existing(&settings.journal.path).unwrap();
     let journalled = journal.since(f64::MIN).unwrap().len() as u64;
     let unpublished = journal.unpublished().unwrap().len();
@@ -159,7 +176,8 @@ fn main() {
         summary.alarms
     );
     println!(
-        "soak: RSS after warm-up {rss_warm} kB, max {rss_max} kB, at the end {rss_end} kB: growth {} kB (target < 2048 kB)",
+        "soak: RSS after warm-up {rss_warm} kB, max {rss_max} kB, at the end {rss_end} kB: growth {} kB, \
+         of which the harness's truth trajectory {harness_growth} kB; the pipeline's own {own_growth} kB (target < 2048 kB)",
         rss_max.saturating_sub(rss_warm)
     );
     let mut failed = Vec::new();
@@ -175,8 +193,8 @@ fn main() {
     if journalled != summary.alarms || unpublished > 0 || got != summary.alarms {
         failed.push("an alarm was lost between journal, bus and subscriber".into());
     }
-    if rss_max.saturating_sub(rss_warm) >= 2048 {
-        failed.push("RSS grew by 2 MB or more".into());
+    if own_growth >= 2048 {
+        failed.push("the pipeline's RSS grew by 2 MB or more".into());
     }
     if failed.is_empty() {
         println!("soak: PASS");

@@ -85,7 +85,10 @@ pub struct Renderer {
     blocks: Vec<(AccelBlock, usize, f64)>,
     acc_seq: [u16; CHANNELS],
     heap: BinaryHeap<Reverse<(u64, u64, usize)>>,
+    /// Records waiting in `heap`, by slot; slots are reused (`free`), so this stays as large
+    /// as the records in flight (~0.1 s), not the run.
     pending: Vec<Option<LogRecord>>,
+    free: Vec<usize>,
     order: u64,
     sample_dt: f64,
     t_s: f64,
@@ -159,6 +162,7 @@ impl Renderer {
                 .collect(),
             acc_seq: [0; CHANNELS],
             heap: BinaryHeap::new(),
+            free: Vec::new(),
             pending: Vec::new(),
             order: 0,
             sample_dt,
@@ -196,8 +200,16 @@ impl Renderer {
             iface: self.ifaces[iface].clone(),
             frame: encode(frame),
         };
-        let slot = self.pending.len();
-        self.pending.push(Some(rec));
+        let slot = match self.free.pop() {
+            Some(i) => {
+                self.pending[i] = Some(rec);
+                i
+            }
+            None => {
+                self.pending.push(Some(rec));
+                self.pending.len() - 1
+            }
+        };
         self.heap.push(Reverse((t_us, self.order, slot)));
         self.order += 1;
     }
@@ -350,11 +362,8 @@ impl Renderer {
             return None;
         }
         let Reverse((_, _, slot)) = self.heap.pop().expect("peeked");
-        let r = self.pending[slot].take();
-        if self.heap.is_empty() {
-            self.pending.clear();
-        }
-        r
+        self.free.push(slot);
+        self.pending[slot].take()
     }
 
     /// The next record in time order, `None` at the end of the run.
@@ -415,7 +424,11 @@ mod tests {
         let mut per_channel = [0u64; 8];
         let mut seqs: Vec<Vec<u16>> = vec![Vec::new(); 8];
         let (mut odo, mut gnss, mut status) = (0, 0, 0);
+        let mut most_slots = 0;
         while let Some(rec) = r.next_record() {
+            // The reorder buffer holds ~0.1 s of frames (~300), however long the run: it
+            // once kept a slot per frame ever sent (230 kB per simulated second).
+            most_slots = most_slots.max(r.pending.len());
             assert!(rec.time_s() >= last, "out of order at {}", rec.time_s());
             last = rec.time_s();
             match decode(&rec.frame).unwrap() {
@@ -429,6 +442,10 @@ mod tests {
                 Frame::Status(_) => status += 1,
             }
         }
+        assert!(
+            most_slots < 600,
+            "reorder buffer grew to {most_slots} slots"
+        );
         // 40 m at 20 m/s = 2 s: 2·10240/29 ≈ 706 blocks per channel, 200 odometry, 20 GNSS.
         for c in per_channel {
             assert!((700..=712).contains(&c), "{per_channel:?}");
