@@ -4,8 +4,7 @@
 
 mod common;
 
-use common::{bin, repo};
-use std::collections::BTreeSet;
+use common::{bin, repo, walk};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -55,18 +54,6 @@ impl BadFiles {
             ("huge", &self.huge),
         ]
     }
-}
-
-fn walk(dir: &Path) -> BTreeSet<PathBuf> {
-    let mut v = BTreeSet::new();
-    for e in std::fs::read_dir(dir).unwrap().flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            v.extend(walk(&p));
-        }
-        v.insert(p);
-    }
-    v
 }
 
 /// Runs `exe args` in `dir`: exit status 2, every needle in stderr, no panic, no new file.

@@ -2,7 +2,7 @@
 //! published over iceoryx2 to the Python subscriber, a kill -9 survived, bad set-ups refused.
 
 mod common;
-use common::{bin, repo};
+use common::{bin, repo, walk};
 
 use axlewatch::journal::Journal;
 use std::collections::BTreeSet;
@@ -359,18 +359,6 @@ fn refused(dir: &Path, args: &[&str], env: &[(&str, &str)], needles: &[&str]) {
         assert!(err.contains(n), "{args:?}: {n:?} not in {err}");
     }
     assert_eq!(walk(dir), before, "{args:?} wrote files");
-}
-
-fn walk(dir: &Path) -> BTreeSet<PathBuf> {
-    let mut v = BTreeSet::new();
-    for e in std::fs::read_dir(dir).unwrap().flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            v.extend(walk(&p));
-        }
-        v.insert(p);
-    }
-    v
 }
 
 #[test]

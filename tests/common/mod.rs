@@ -1,6 +1,7 @@
 //! Helpers shared by the end-to-end tests (each test crate uses a different subset).
 #![allow(dead_code)]
 
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 /// A workspace binary (`axlewatch`, `axlewatch-sim`) next to this test's target directory.
@@ -30,4 +31,17 @@ pub fn render(scenario: &str, log: &Path) {
         .status()
         .expect("run axlewatch-sim render");
     assert!(st.success(), "axlewatch-sim render {scenario} failed");
+}
+
+/// Every file and directory under `dir` (to check that a refused command wrote nothing).
+pub fn walk(dir: &Path) -> BTreeSet<PathBuf> {
+    let mut v = BTreeSet::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            v.extend(walk(&p));
+        }
+        v.insert(p);
+    }
+    v
 }
