@@ -23,6 +23,7 @@ fn vcan_suite() {
         eprintln!("\n*** SKIPPED: vcan tests skipped because AXLEWATCH_SKIP_VCAN=1 ***\n");
         return;
     }
+    prepare();
     let exe = std::env::current_exe().unwrap();
     let status = Command::new(repo().join("tests/vcan/vm.sh"))
         .arg(&exe)
@@ -119,12 +120,36 @@ fn assert_all_received(report: &serde_json::Value, blocks: &[u64; 8], what: &str
     }
 }
 
-fn inside() {
-    let dir = repo().join("target/vcan-work");
+/// Shared with the VM through the repository.
+fn work_dir() -> std::path::PathBuf {
+    repo().join("target/vcan-work")
+}
+
+/// Before the VM boots, natively: the run to send and the offline replay to compare the live
+/// daemon with (the model runs some 400x slower under emulation).
+fn prepare() {
+    let dir = work_dir();
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let run = dir.join("run.log");
     common::render("simulator/scenarios/vcan.toml", &run);
+    let journal = tempfile::tempdir().unwrap();
+    let st = Command::new(bin("axlewatch"))
+        .args(["replay", "--quiet", "--json"])
+        .arg(dir.join("replay.json"))
+        .arg("--journal")
+        .arg(journal.path().join("replay.db"))
+        .arg(&run)
+        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .status()
+        .unwrap();
+    assert!(st.success(), "axlewatch replay");
+}
+
+fn inside() {
+    let dir = work_dir();
+    let run = dir.join("run.log");
+    assert!(run.exists(), "{} not prepared", run.display());
     let (frames, blocks, last0) = can0_frames(&run);
     let duration_s = {
         let lines: Vec<String> = std::fs::read_to_string(&run)
@@ -253,4 +278,183 @@ fn inside() {
         .map(|c| c["gaps"].as_u64().unwrap())
         .sum();
     assert!(gaps >= 1, "the outage shows as a sequence gap");
+
+    daemon_over_vcan(&run);
+}
+
+/// Step 4, the whole chain live: `axlewatch-sim play` sends the run on vcan0/vcan1 at its own
+/// pace, `axlewatch run` receives, windows, classifies, journals and publishes; after SIGTERM it has
+/// received every frame and raised the alarms an offline replay of the same log raises.
+fn daemon_over_vcan(run: &Path) {
+    let reference: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(work_dir().join("replay.json")).unwrap())
+            .unwrap();
+    // SQLite's WAL needs shared memory maps, which the VM's 9p share of the repository lacks.
+    let dir = &std::env::temp_dir().join("axlewatch-vcan-daemon");
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).unwrap();
+
+    let config = dir.join("live.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[can]\ninterfaces = [\"vcan0\", \"vcan1\"]\n\
+             # The emulated VM classifies slower than real time: room for the whole run.\n\
+             queue_frames = 65536\n\
+             [model]\npath = {:?}\n\
+             [journal]\npath = \"live.db\"\n\
+             [output]\nalarms_jsonl = \"live.jsonl\"\n\
+             [iceoryx2]\nalarm_service = \"axlewatch-vcan/alarms\"\n\
+             status_service = \"axlewatch-vcan/status\"\n",
+            repo().join("models/axlewatch-compact.onnx")
+        ),
+    )
+    .unwrap();
+    // The Rust example subscriber (built by `cargo test`) receives what the daemon publishes.
+    let sub = Command::new(bin("examples/subscriber"))
+        .args(["axlewatch-vcan/alarms", "1024", "0"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start examples/subscriber");
+    let t0 = std::time::Instant::now();
+    let mut daemon = Command::new(bin("axlewatch"))
+        .args(["run", "--max-s", "600", "--config"])
+        .arg(&config)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start axlewatch run");
+    // Ready once it says so (the model is loaded and the sockets are being opened).
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let stderr = daemon.stderr.take().unwrap();
+    let log = std::thread::spawn(move || {
+        use std::io::BufRead;
+        let mut lines = Vec::new();
+        for l in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if l.contains("axlewatch running") {
+                let _ = ready_tx.send(());
+            }
+            lines.push(l);
+        }
+        lines
+    });
+    if ready_rx.recv_timeout(Duration::from_secs(300)).is_err() {
+        let _ = daemon.kill();
+        panic!("axlewatch run not ready: {:?}", log.join().unwrap());
+    }
+    eprintln!("daemon ready after {:.1} s", t0.elapsed().as_secs_f64());
+    std::thread::sleep(Duration::from_millis(1500));
+    let t1 = std::time::Instant::now();
+    let st = Command::new(bin("axlewatch-sim"))
+        .arg("play")
+        .arg(run)
+        .args([
+            "--iface",
+            "can0=vcan0",
+            "--iface",
+            "can1=vcan1",
+            "--rate",
+            "1.0",
+        ])
+        .status()
+        .unwrap();
+    assert!(st.success(), "axlewatch-sim play");
+    eprintln!("played in {:.1} s", t1.elapsed().as_secs_f64());
+    std::thread::sleep(Duration::from_millis(2000));
+    let st = Command::new("kill")
+        .args(["-TERM", &daemon.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let out = daemon.wait_with_output().unwrap();
+    let log = log.join().unwrap();
+    assert!(out.status.success(), "axlewatch run: {log:?}");
+    eprintln!("daemon done after {:.1} s", t1.elapsed().as_secs_f64());
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("run prints its summary ({e}): {log:?}"));
+    eprintln!("live: {summary}");
+    let expected = &reference["summary"];
+    let n = |v: &serde_json::Value, k: &str| v[k].as_u64().unwrap();
+    assert_eq!(
+        n(&summary, "frames"),
+        n(expected, "frames"),
+        "every frame received"
+    );
+    // A channel's last window closes only once the odometry shows it passed; live arrival
+    // times may leave that one window per channel open when the run ends.
+    let (live_w, replay_w) = (n(&summary, "windows"), n(expected, "windows"));
+    assert!(
+        live_w <= replay_w && live_w + 8 >= replay_w,
+        "windows: live {summary}\nreplay {expected}"
+    );
+    assert_eq!(n(&summary, "classified"), live_w, "{summary}");
+    for key in ["lost_blocks", "decode_errors", "flagged_windows"] {
+        assert_eq!(summary[key], 0, "{key}: {summary}");
+    }
+
+    // The alarms: those of the replay (same rail and class, located alike), each in the journal
+    // and the JSON lines.
+    let live: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("live.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let replayed = reference["alarms"].as_array().unwrap();
+    assert!(
+        !replayed.is_empty(),
+        "the replay raises alarms: {reference}"
+    );
+    assert_eq!(
+        live.len(),
+        replayed.len(),
+        "live {live:?}\nreplay {replayed:?}"
+    );
+    for r in replayed {
+        let same = live.iter().any(|a| {
+            a["rail"] == r["rail"]
+                && a["tss"] == r["tss"]
+                && (a["chainage_m"].as_f64().unwrap() - r["chainage_m"].as_f64().unwrap()).abs()
+                    < 0.25
+        });
+        assert!(same, "replay alarm {r} not raised live: {live:?}");
+    }
+    let o = Command::new(bin("axlewatch"))
+        .args(["alarms", "--format", "json", "--db"])
+        .arg(dir.join("live.db"))
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let journalled: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let ids = |v: &[serde_json::Value]| -> std::collections::BTreeSet<String> {
+        v.iter()
+            .map(|a| a["id"].as_str().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(
+        ids(journalled.as_array().unwrap()),
+        ids(&live),
+        "journal = JSON lines"
+    );
+    // SIGTERM ends its wait; by now it has had every alarm for seconds.
+    std::thread::sleep(Duration::from_millis(1000));
+    let st = Command::new("kill")
+        .args(["-TERM", &sub.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let received: Vec<serde_json::Value> =
+        String::from_utf8(sub.wait_with_output().unwrap().stdout)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+    assert_eq!(
+        ids(&received),
+        ids(&live),
+        "the subscriber got every alarm, nothing else"
+    );
 }
