@@ -70,10 +70,12 @@ fn main() {
         let secs = s["seconds"].as_f64().unwrap();
         if paced {
             println!(
-                "cores {cores:<4} at the recording's pace: {} alarms, latency window close → published p50 {:.1} ms, p99 {:.1} ms",
+                "cores {cores:<4} at the recording's pace: {} alarms, latency window close → published p50 {:.1} ms, p99 {:.1} ms; of it the journal commit (fsync) p50 {:.1} ms, p99 {:.1} ms",
                 s["alarms"],
                 s["alarm_latency_p50_ms"].as_f64().unwrap_or(f64::NAN),
-                s["alarm_latency_p99_ms"].as_f64().unwrap_or(f64::NAN)
+                s["alarm_latency_p99_ms"].as_f64().unwrap_or(f64::NAN),
+                s["journal_commit_p50_ms"].as_f64().unwrap_or(f64::NAN),
+                s["journal_commit_p99_ms"].as_f64().unwrap_or(f64::NAN)
             );
         } else {
             println!(

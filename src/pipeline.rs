@@ -62,6 +62,9 @@ pub struct Counters {
     /// the alarm logic closes what is still open) are not counted: on a train that moment is
     /// a shutdown, not a latency a crew waits for.
     pub alarm_latency: LatencyHistogram,
+    /// Time to commit one alarm to the journal (its fsync included): the part of the alarm
+    /// latency that the disk, not the pipeline, decides.
+    pub journal_commit: LatencyHistogram,
 }
 
 /// A latency histogram with log-spaced bins (2.5% wide, 10 µs..100 s): constant memory on a
@@ -148,6 +151,10 @@ pub struct Summary {
     pub alarm_latency_p50_ms: Option<f64>,
     /// Alarm latency, 99th percentile, ms.
     pub alarm_latency_p99_ms: Option<f64>,
+    /// Journal commit time per alarm, median, ms.
+    pub journal_commit_p50_ms: Option<f64>,
+    /// Journal commit time, 99th percentile, ms.
+    pub journal_commit_p99_ms: Option<f64>,
     /// Wall-clock seconds.
     pub seconds: f64,
 }
@@ -224,6 +231,7 @@ pub fn run(
         let cfg_f = cfg.clone();
         let features = s.spawn(move || {
             let _span = tracing::info_span!("features").entered();
+            lower_priority();
             let mut ex = FeatureExtractor::new(&cfg_f, rules, geometry);
             ex.set_feature_pool(FeaturePool::filled(
                 FEATURE_BUFFERS,
@@ -260,6 +268,7 @@ pub fn run(
         let settings_c = settings.clone();
         let classify = s.spawn(move || {
             let _span = tracing::info_span!("classify").entered();
+            lower_priority();
             let mut logic = AlarmLogic::new(
                 settings_c.alarms.clone(),
                 settings_c.features.window_m,
@@ -367,6 +376,8 @@ pub fn run(
         model_errors: g(&counters.model_errors),
         alarm_latency_p50_ms: counters.alarm_latency.quantile_s(0.5).map(|s| s * 1e3),
         alarm_latency_p99_ms: counters.alarm_latency.quantile_s(0.99).map(|s| s * 1e3),
+        journal_commit_p50_ms: counters.journal_commit.quantile_s(0.5).map(|s| s * 1e3),
+        journal_commit_p99_ms: counters.journal_commit.quantile_s(0.99).map(|s| s * 1e3),
         seconds: t0.elapsed().as_secs_f64(),
     })
 }
@@ -425,10 +436,34 @@ fn publish_counts(c: &Counters, ex: &FeatureExtractor, host_s: f64) {
     }
 }
 
+/// Niceness of the compute stages (features, classifier). Sharing a core with them, the
+/// light and latency-bound threads — CAN readers (a starved socket drops frames) and the
+/// alarm sink — then run first.
+pub const COMPUTE_NICE: i32 = 10;
+
+/// Lowers the calling thread's priority to [`COMPUTE_NICE`] (on Linux niceness is per
+/// thread). Lowering needs no privilege; a failure costs only latency, so it is logged.
+fn lower_priority() {
+    // SAFETY: system calls about the calling thread; no memory is passed.
+    let rc = unsafe {
+        libc::setpriority(
+            libc::PRIO_PROCESS,
+            libc::gettid() as libc::id_t,
+            COMPUTE_NICE,
+        )
+    };
+    if rc != 0 {
+        let e = std::io::Error::last_os_error();
+        tracing::warn!(error = %e, "cannot lower the compute threads' priority");
+    }
+}
+
 /// Delivers one alarm: journal, then publication, then the log. An alarm already in the
 /// journal is published only if it was not before (a crash between commit and publication).
+/// `closed_at`: when the window that completed it closed, for the latency to publication.
 fn deliver(
     a: &Alarm,
+    closed_at: Option<Instant>,
     journal: &mut Journal,
     bus: Option<&AlarmBus>,
     jsonl: &mut Option<std::fs::File>,
@@ -436,7 +471,10 @@ fn deliver(
     c: &Counters,
 ) -> Result<(), PipelineError> {
     let _span = tracing::info_span!("deliver", id = %a.id).entered();
-    if !journal.commit(a)? && journal.is_published(&a.id)? == Some(true) {
+    let t = Instant::now();
+    let fresh = journal.commit(a)?;
+    c.journal_commit.record(t.elapsed());
+    if !fresh && journal.is_published(&a.id)? == Some(true) {
         c.duplicate_alarms.fetch_add(1, Ordering::Relaxed);
         return Ok(());
     }
@@ -447,6 +485,9 @@ fn deliver(
                 .fetch_add((connected - got) as u64, Ordering::Relaxed);
             tracing::warn!(id = %a.id, got, connected, "a subscriber's buffer is full: alarm not delivered to it (journalled)");
         }
+    }
+    if let Some(t) = closed_at {
+        c.alarm_latency.record(t.elapsed());
     }
     journal.mark_published(&a.id)?;
     if let Some(f) = jsonl.as_mut() {
@@ -482,6 +523,7 @@ fn sink_loop(
             tracing::info!(id = %a.id, "publishing an alarm journalled before a restart");
             deliver(
                 &a,
+                None,
                 &mut journal,
                 bus.as_ref(),
                 &mut jsonl,
@@ -502,15 +544,13 @@ fn sink_loop(
             Ok((a, closed_at)) => {
                 deliver(
                     &a,
+                    closed_at,
                     &mut journal,
                     bus.as_ref(),
                     &mut jsonl,
                     &mut *on_alarm,
                     c,
                 )?;
-                if let Some(t) = closed_at {
-                    c.alarm_latency.record(t.elapsed());
-                }
             }
             Err(RecvTimeoutError::Disconnected) => break,
             Err(RecvTimeoutError::Timeout) => {}
@@ -561,6 +601,25 @@ fn sink_loop(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn compute_threads_lower_only_their_own_priority() {
+        let nice_of_this_thread =
+            || unsafe { libc::getpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t) };
+        let before = nice_of_this_thread();
+        let inside = std::thread::spawn(move || {
+            lower_priority();
+            nice_of_this_thread()
+        })
+        .join()
+        .unwrap();
+        assert_eq!(inside, COMPUTE_NICE.max(before));
+        assert_eq!(
+            nice_of_this_thread(),
+            before,
+            "the spawning thread keeps its priority"
+        );
+    }
 
     #[test]
     fn latency_quantiles_are_within_a_bin_of_the_exact_ones() {

@@ -225,7 +225,11 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         s.alarms, s.duplicate_alarms, s.seconds
     );
     if let (Some(p50), Some(p99)) = (s.alarm_latency_p50_ms, s.alarm_latency_p99_ms) {
-        println!("alarm latency (window close → published): p50 {p50:.1} ms, p99 {p99:.1} ms");
+        print!("alarm latency (window close → published): p50 {p50:.1} ms, p99 {p99:.1} ms");
+        if let (Some(c50), Some(c99)) = (s.journal_commit_p50_ms, s.journal_commit_p99_ms) {
+            print!(" (journal commit p50 {c50:.1} ms, p99 {c99:.1} ms)");
+        }
+        println!();
     }
     if let Some(score) = &r.score {
         daemon::print_score(score);
