@@ -1,7 +1,10 @@
 //! From classified windows to alarms a maintenance crew can act on.
 //!
 //! A window whose most probable class is a defect (TSS2..TSS10) above that class's threshold
-//! is a *sighting*, located within the window at the column of peak high-band power. Sightings
+//! is a *sighting*, located within the window at the column of peak power in the band where
+//! that class's signature lies (the study's section 5): impacts — squats, joints,
+//! corrugation, and the combinations with a fastener defect — at or above
+//! [`LOCATE_IMPACT_MIN_HZ`]; welds and fastener defects alone in [`LOCATE_LOW_HZ`]. Sightings
 //! on one rail within `merge_radius_m` are one defect: the two overlapping windows of one axle
 //! count once, successive axles are *confirmations*. A defect closes once every axle that
 //! reports on its rail has passed it (or nothing has been seen near it for
@@ -16,9 +19,29 @@ use serde::{Deserialize, Serialize};
 /// A candidate that no axle has added to for this long (sensor lost, train stopped) closes.
 pub const STALE_AFTER_S: f64 = 30.0;
 
-/// Lowest Fourier frequency of the rows used to locate a defect in its window: impacts are
+/// Lowest Fourier frequency of the rows used to locate an impact in its window: impacts are
 /// broadband, and the high rows have the shortest wavelets along the track.
-pub const LOCATE_MIN_HZ: f64 = 200.0;
+pub const LOCATE_IMPACT_MIN_HZ: f64 = 200.0;
+
+/// The band that locates welds (30–60 Hz) and fastener defects (40–60 Hz): they barely
+/// show above 200 Hz, where a stray impact elsewhere in the window would win.
+pub const LOCATE_LOW_HZ: (f64, f64) = (30.0, 60.0);
+
+/// Whether class `k` (0-based) is located in [`LOCATE_LOW_HZ`]: TSS6 welds, TSS7 fasteners.
+pub fn located_low(k: usize) -> bool {
+    matches!(k, 5 | 6)
+}
+
+/// A place on the track: a chainage and its latitude/longitude.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Spot {
+    /// Chainage, m.
+    pub chainage_m: f64,
+    /// Latitude, degrees.
+    pub lat: f64,
+    /// Longitude, degrees.
+    pub lon: f64,
+}
 
 /// One classified window.
 #[derive(Debug, Clone, PartialEq)]
@@ -33,16 +56,25 @@ pub struct Verdict {
     pub time_s: f64,
     /// Mean speed over the window.
     pub speed_mps: f64,
-    /// Position of the window centre.
-    pub lat: f64,
-    /// Position of the window centre.
-    pub lon: f64,
     /// Chainage uncertainty.
     pub sigma_m: f64,
     /// Class probabilities TSS1..TSS10.
     pub probabilities: [f32; CLASSES],
-    /// Where in the window the defect most likely is, m.
-    pub peak_chainage_m: f64,
+    /// Where in the window the most power at or above [`LOCATE_IMPACT_MIN_HZ`] is.
+    pub impact: Spot,
+    /// Where in the window the most power in [`LOCATE_LOW_HZ`] is.
+    pub low: Spot,
+}
+
+impl Verdict {
+    /// Where a defect of class `k` (0-based) lies in this window.
+    pub fn spot(&self, k: usize) -> Spot {
+        if located_low(k) {
+            self.low
+        } else {
+            self.impact
+        }
+    }
 }
 
 /// The rail, seen in the direction of increasing chainage.
@@ -107,6 +139,8 @@ pub struct Alarm {
 #[derive(Debug, Clone)]
 struct AxleSighting {
     confidence: f32,
+    /// Where this window locates the sighting's class.
+    at: Spot,
     verdict: Verdict,
 }
 
@@ -124,7 +158,7 @@ impl Candidate {
             .axles
             .iter()
             .flatten()
-            .map(|s| s.verdict.peak_chainage_m)
+            .map(|s| s.at.chainage_m)
             .collect();
         v.iter().sum::<f64>() / v.len().max(1) as f64
     }
@@ -138,19 +172,24 @@ impl Candidate {
     }
 }
 
-/// The column (0-based) of a window `[scales × columns]` with the most power in rows at or
-/// above `min_hz`.
-pub fn peak_column(features: &[f32], cfg: &FeatureConfig, min_hz: f64) -> usize {
+/// The column (0-based) of a window `[scales × columns]` with the most power in the rows
+/// whose frequency lies in `band_hz` (inclusive).
+pub fn peak_column(features: &[f32], cfg: &FeatureConfig, band_hz: (f64, f64)) -> usize {
     let ratio = (cfg.f_max_hz / cfg.f_min_hz).ln();
-    let first_row = ((min_hz / cfg.f_min_hz).ln() / ratio * (cfg.scales - 1) as f64)
-        .ceil()
-        .clamp(0.0, (cfg.scales - 1) as f64) as usize;
+    let row = |hz: f64| (hz / cfg.f_min_hz).ln() / ratio * (cfg.scales - 1) as f64;
+    let last = (cfg.scales - 1) as f64;
+    let first_row = row(band_hz.0).ceil().clamp(0.0, last) as usize;
+    let last_row = row(band_hz.1).floor().clamp(first_row as f64, last) as usize;
     // Back from the feature to power, 10^(f·scale + offset) = e^(f·a + b): the log would let
     // quiet rows dominate. (f32 exp: several times cheaper than f64 powf, ample for an argmax.)
     let a = (cfg.log_scale * std::f64::consts::LN_10) as f32;
     let b = (cfg.log_offset * std::f64::consts::LN_10) as f32;
     let mut energy = vec![0f64; cfg.columns];
-    for row in features.chunks_exact(cfg.columns).skip(first_row) {
+    for row in features
+        .chunks_exact(cfg.columns)
+        .skip(first_row)
+        .take(last_row + 1 - first_row)
+    {
         for (e, &f) in energy.iter_mut().zip(row) {
             *e += (f * a + b).exp() as f64;
         }
@@ -227,15 +266,17 @@ impl AlarmLogic {
             let rail = Rail::of_channel(v.channel);
             let r = self.settings.merge_radius_m;
             let time_s = v.time_s;
+            let at = v.spot(k);
             let sighting = AxleSighting {
                 confidence: p,
+                at,
                 verdict: v.clone(),
             };
             match self
                 .open
                 .iter_mut()
                 .filter(|c| c.rail == rail)
-                .map(|c| ((c.chainage_m() - v.peak_chainage_m).abs(), c))
+                .map(|c| ((c.chainage_m() - at.chainage_m).abs(), c))
                 .filter(|(d, _)| *d <= r)
                 .min_by(|a, b| a.0.total_cmp(&b.0))
             {
@@ -313,10 +354,10 @@ impl AlarmLogic {
             }
         }
         let (k, confidence) = best_defect_class(&mean);
-        let first = seen
+        let (first, first_at) = seen
             .iter()
-            .map(|(_, s)| &s.verdict)
-            .min_by(|a, b| a.time_s.total_cmp(&b.time_s))
+            .map(|(_, s)| (&s.verdict, s.at))
+            .min_by(|a, b| a.0.time_s.total_cmp(&b.0.time_s))
             .expect("a candidate has a sighting");
         let chainage_m = c.chainage_m();
         Some(Alarm {
@@ -333,8 +374,8 @@ impl AlarmLogic {
             time_utc: rfc3339(first.time_s),
             time_s: first.time_s,
             chainage_m,
-            lat: first.lat,
-            lon: first.lon,
+            lat: first_at.lat,
+            lon: first_at.lon,
             position_sigma_m: first.sigma_m,
             speed_mps: first.speed_mps,
             rail: c.rail,
@@ -367,11 +408,18 @@ mod tests {
             end_m: start_m + 6.4,
             time_s: t,
             speed_mps: 10.0,
-            lat: 31.2,
-            lon: 121.4,
             sigma_m: 0.3,
             probabilities,
-            peak_chainage_m: peak_m,
+            impact: Spot {
+                chainage_m: peak_m,
+                lat: 31.2,
+                lon: 121.4,
+            },
+            low: Spot {
+                chainage_m: peak_m,
+                lat: 31.2,
+                lon: 121.4,
+            },
         }
     }
 
@@ -513,7 +561,40 @@ mod tests {
         for row in 0..20 {
             f[row * cfg.columns + 10] = 3.0;
         }
-        assert_eq!(peak_column(&f, &cfg, LOCATE_MIN_HZ), 77);
+        assert_eq!(
+            peak_column(&f, &cfg, (LOCATE_IMPACT_MIN_HZ, f64::INFINITY)),
+            77
+        );
+        // A weld or fastener defect is where its band is loudest, whatever the high rows say.
+        let row_hz = |r: usize| {
+            cfg.f_min_hz * (cfg.f_max_hz / cfg.f_min_hz).powf(r as f64 / (cfg.scales - 1) as f64)
+        };
+        for row in (0..cfg.scales).filter(|&r| (35.0..55.0).contains(&row_hz(r))) {
+            f[row * cfg.columns + 200] = 4.0;
+        }
+        assert_eq!(peak_column(&f, &cfg, LOCATE_LOW_HZ), 200);
+        assert_eq!(
+            peak_column(&f, &cfg, (LOCATE_IMPACT_MIN_HZ, f64::INFINITY)),
+            77
+        );
+    }
+
+    #[test]
+    fn welds_and_fasteners_are_located_in_their_band_impacts_in_theirs() {
+        let mut v = verdict(0, 100.0, 103.0, 6, 0.9, 1.0);
+        v.low.chainage_m = 104.5;
+        assert_eq!(v.spot(5).chainage_m, 104.5, "TSS6 weld");
+        assert_eq!(v.spot(6).chainage_m, 104.5, "TSS7 fastener");
+        for k in [1, 2, 3, 4, 7, 8, 9] {
+            assert_eq!(v.spot(k).chainage_m, 103.0, "TSS{}", k + 1);
+        }
+        // And the alarm is where the class says.
+        let mut l = logic(1);
+        let mut out = Vec::new();
+        l.push(v, &mut out);
+        l.finish(&mut out);
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].chainage_m, 104.5);
     }
 
     #[test]

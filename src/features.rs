@@ -2,6 +2,7 @@
 //! (training data, inspection) and the daemon. Frames → decode → sensor clocks → sequence
 //! gaps filled and marked → streaming WPS per channel → position fusion → distance windows.
 
+use crate::axle_lag::AxleLagScale;
 use crate::candump::LogRecord;
 use crate::position::{ClockSync, Position, PositionFusion};
 use crate::protocol::{
@@ -90,8 +91,8 @@ struct Channel {
     last_sensor_s: f64,
     wps: StreamingWps,
     /// Host time (mapped at intake, so a sensor clock jump cannot misplace samples already
-    /// in the transform) and lost flag of every sample pushed and not yet output.
-    pending: VecDeque<(f64, bool)>,
+    /// in the transform), lost flag and value of every sample pushed and not yet output.
+    pending: VecDeque<(f64, bool, f32)>,
     windower: Windower,
     buf: Vec<f64>,
 }
@@ -99,9 +100,13 @@ struct Channel {
 impl Channel {
     /// The channel's transform and the sink that places each of its outputs on the track
     /// (host time from the sensor clock, chainage from the fusion) and windows it.
+    /// Each placed sample also goes, with its odometer distance, to the axle-lag scale
+    /// estimate (as channel `ch`).
     fn placer<'a>(
         &'a mut self,
+        ch: usize,
         fusion: &'a PositionFusion,
+        axle_lag: &'a mut AxleLagScale,
         axle_offset_m: f64,
         pool: &'a mut FeaturePool,
         out: &'a mut Vec<Window>,
@@ -109,10 +114,13 @@ impl Channel {
         let (pending, windower) = (&mut self.pending, &mut self.windower);
         let place = move |_: u64, power: &[f32]| {
             // Flush pads past the last sample: nothing is pending for the padding.
-            let Some((host, lost)) = pending.pop_front() else {
+            let Some((host, lost, value)) = pending.pop_front() else {
                 return;
             };
             let p = fusion.along(host);
+            if !lost && p.odometry_gap_s <= MAX_ODOMETRY_GAP_S {
+                axle_lag.push(ch, p.odometer_m, value as f64);
+            }
             windower.push(
                 PlacedSample {
                     chainage_m: p.chainage_m - axle_offset_m,
@@ -172,6 +180,7 @@ pub struct FeatureExtractor {
     stats: ExtractStats,
     pool: FeaturePool,
     out: Vec<Window>,
+    axle_lag: AxleLagScale,
 }
 
 impl FeatureExtractor {
@@ -183,6 +192,7 @@ impl FeatureExtractor {
     ) -> FeatureExtractor {
         FeatureExtractor {
             cfg: cfg.clone(),
+            axle_lag: AxleLagScale::new(geometry.axle_offsets_m),
             geometry,
             fusion: PositionFusion::default(),
             odo_clock: ClockSync::new(1 << 32),
@@ -349,13 +359,13 @@ impl FeatureExtractor {
         let lost_samples = (lost as usize * n).min(fs as usize * 10);
         for i in 0..lost_samples {
             let t = t_first - (lost_samples - i) as f64 / fs;
-            c.pending.push_back((c.clock.host_s(t), true));
+            c.pending.push_back((c.clock.host_s(t), true, 0.0));
             let w = (i + 1) as f64 / (lost_samples + 1) as f64;
             c.buf.push(c.last_sample + w * (block[0] - c.last_sample));
         }
         for (i, v) in block.iter().enumerate() {
             c.pending
-                .push_back((c.clock.host_s(t_first + i as f64 / fs), false));
+                .push_back((c.clock.host_s(t_first + i as f64 / fs), false, *v as f32));
             c.buf.push(*v);
         }
         c.last_sample = block[n - 1];
@@ -363,11 +373,22 @@ impl FeatureExtractor {
         let buf = std::mem::take(&mut c.buf);
         let axle_offset = self.geometry.axle_offsets_m[ch / 2];
         {
-            let (wps, mut place) =
-                c.placer(&self.fusion, axle_offset, &mut self.pool, &mut self.out);
+            let (wps, mut place) = c.placer(
+                ch,
+                &self.fusion,
+                &mut self.axle_lag,
+                axle_offset,
+                &mut self.pool,
+                &mut self.out,
+            );
             wps.push(&buf, &mut place);
         }
         c.buf = buf;
+        if let Some((scale, sigma)) = self.axle_lag.estimate() {
+            if scale != self.fusion.scale() {
+                self.fusion.set_axle_scale(scale, sigma);
+            }
+        }
     }
 
     fn locate(&mut self) -> Vec<LocatedWindow> {
@@ -405,8 +426,14 @@ impl FeatureExtractor {
             let Some(c) = self.channels[ch].as_mut() else {
                 continue;
             };
-            let (wps, mut place) =
-                c.placer(&self.fusion, axle_offset, &mut self.pool, &mut self.out);
+            let (wps, mut place) = c.placer(
+                ch,
+                &self.fusion,
+                &mut self.axle_lag,
+                axle_offset,
+                &mut self.pool,
+                &mut self.out,
+            );
             wps.flush(&mut place);
         }
         self.locate()

@@ -14,6 +14,7 @@
 
 pub mod alarm;
 pub mod atomic_file;
+pub mod axle_lag;
 pub mod bus;
 pub mod can_bus;
 pub mod candump;

@@ -8,7 +8,9 @@
 //! the caller's: an iterator that ends when the run ends or a shutdown is asked for; the
 //! pipeline then drains every window in flight before it returns.
 
-use crate::alarm::{peak_column, Alarm, AlarmLogic, Verdict, LOCATE_MIN_HZ};
+use crate::alarm::{
+    peak_column, Alarm, AlarmLogic, Spot, Verdict, LOCATE_IMPACT_MIN_HZ, LOCATE_LOW_HZ,
+};
 use crate::bus::{AlarmBus, ServiceSettings, StatusPayload};
 use crate::candump::LogRecord;
 use crate::config::Settings;
@@ -287,9 +289,8 @@ pub fn run(
             };
             for Located {
                 window: mut lw,
-                peak_m,
-                lat,
-                lon,
+                impact,
+                low,
                 closed_at,
             } in win_rx
             {
@@ -318,11 +319,10 @@ pub fn run(
                         end_m: w.end_m,
                         time_s: w.time_s.1,
                         speed_mps: w.speed_mps,
-                        lat,
-                        lon,
                         sigma_m: lw.sigma_m,
                         probabilities: p,
-                        peak_chainage_m: peak_m,
+                        impact,
+                        low,
                     },
                     &mut out,
                 );
@@ -382,12 +382,11 @@ pub fn run(
     })
 }
 
-/// A window with the chainage and position of its peak (where a defect in it most likely is).
+/// A window with where a defect in it most likely is: by the impact band and by the low band.
 struct Located {
     window: LocatedWindow,
-    peak_m: f64,
-    lat: f64,
-    lon: f64,
+    impact: Spot,
+    low: Spot,
     /// When the feature stage closed the window; None when the end of the stream closed it.
     closed_at: Option<Instant>,
 }
@@ -398,20 +397,28 @@ fn locate(
     cfg: &crate::wps::FeatureConfig,
     closed_at: Option<Instant>,
 ) -> Located {
-    let (peak_m, lat, lon) = if w.window.flags.usable() {
-        let col = peak_column(&w.window.features, cfg, LOCATE_MIN_HZ);
+    let spot = |band_hz: (f64, f64)| {
+        if !w.window.flags.usable() {
+            return Spot {
+                chainage_m: 0.5 * (w.window.start_m + w.window.end_m),
+                lat: w.lat,
+                lon: w.lon,
+            };
+        }
+        let col = peak_column(&w.window.features, cfg, band_hz);
         let span = w.window.end_m - w.window.start_m;
-        let peak = w.window.start_m + (col as f64 + 0.5) * span / cfg.columns as f64;
-        let (lat, lon) = ex.latlon_of(peak);
-        (peak, lat, lon)
-    } else {
-        (0.5 * (w.window.start_m + w.window.end_m), w.lat, w.lon)
+        let chainage_m = w.window.start_m + (col as f64 + 0.5) * span / cfg.columns as f64;
+        let (lat, lon) = ex.latlon_of(chainage_m);
+        Spot {
+            chainage_m,
+            lat,
+            lon,
+        }
     };
     Located {
+        impact: spot((LOCATE_IMPACT_MIN_HZ, f64::INFINITY)),
+        low: spot(LOCATE_LOW_HZ),
         window: w,
-        peak_m,
-        lat,
-        lon,
         closed_at,
     }
 }

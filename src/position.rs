@@ -8,7 +8,8 @@
 //! - Chainage: the tachometer's distance, held at the last good speed while it reports slip or
 //!   slide, and divided by its scale factor. The scale factor is estimated by least squares of
 //!   the GNSS path length (a polyline of fixes at least 50 m apart) against odometer distance,
-//!   anchored at the start of the run, once 200 m have been run.
+//!   anchored at the start of the run, once 200 m have been run — until the axle spacing
+//!   gives a better one ([`crate::axle_lag`], after ~20 m), which then replaces it.
 //! - Latitude/longitude: the GNSS fixes interpolated by chainage; through an outage they are
 //!   extrapolated along the last heading.
 
@@ -134,6 +135,9 @@ pub struct Along {
     pub speed_mps: f64,
     /// Seconds to the nearest odometry reading.
     pub odometry_gap_s: f64,
+    /// The odometer's distance (slip-corrected, not scaled): what the axle-lag scale
+    /// estimate ([`crate::axle_lag`]) measures in.
+    pub odometer_m: f64,
 }
 
 const EARTH_M_PER_DEG: f64 = 111_320.0;
@@ -152,6 +156,9 @@ pub struct PositionFusion {
     sum_dg: f64,
     sum_dd: f64,
     scale: f64,
+    /// The scale and its relative standard error from the axle spacing, once known: it
+    /// replaces the GNSS estimate.
+    axle_scale: Option<(f64, f64)>,
     /// (odometer-corrected distance, lat, lon) of recent fixes, to interpolate positions by distance.
     track: VecDeque<(f64, f64, f64)>,
     /// Implausible readings in a row (and the last of them): a run of mutually consistent ones
@@ -179,6 +186,7 @@ impl Default for PositionFusion {
             sum_dg: 0.0,
             sum_dd: 0.0,
             scale: 1.0,
+            axle_scale: None,
             track: VecDeque::new(),
             odo_suspects: 0,
             gnss_suspect: None,
@@ -279,7 +287,9 @@ impl PositionFusion {
             if dd > 200.0 {
                 self.sum_dg += dd * g;
                 self.sum_dd += dd * dd;
-                self.scale = (self.sum_dg / self.sum_dd).recip().clamp(0.95, 1.05);
+                if self.axle_scale.is_none() {
+                    self.scale = (self.sum_dg / self.sum_dd).recip().clamp(0.95, 1.05);
+                }
                 // Keep the polyline short: only its last point is needed for the next length.
                 if self.poly.len() > 2 {
                     let last = *self.poly.last().expect("non-empty");
@@ -310,6 +320,7 @@ impl PositionFusion {
             chainage_m: d / self.scale,
             speed_mps: v,
             odometry_gap_s: self.gap_after(t_s, k),
+            odometer_m: d,
         }
     }
 
@@ -353,7 +364,9 @@ impl PositionFusion {
         let chainage_m = d / self.scale;
         let (lat, lon, valid) = self.latlon_at(d);
         // Uncertainty: residual scale error over the distance run, plus the slip dead-reckoning.
-        let scale_sigma = if self.sum_dd > 0.0 {
+        let scale_sigma = if let Some((_, rel)) = self.axle_scale {
+            rel
+        } else if self.sum_dd > 0.0 {
             3.0 / self.sum_dd.sqrt()
         } else {
             0.01
@@ -401,6 +414,16 @@ impl PositionFusion {
     /// Current odometer scale estimate (odometer distance per true distance).
     pub fn scale(&self) -> f64 {
         self.scale
+    }
+
+    /// Sets the scale measured from the axle spacing (with its relative standard error); from
+    /// now on it, not GNSS, scales the odometer. Values outside the GNSS estimate's clamp are
+    /// refused.
+    pub fn set_axle_scale(&mut self, scale: f64, sigma_rel: f64) {
+        if (0.95..=1.05).contains(&scale) && sigma_rel.is_finite() {
+            self.scale = scale;
+            self.axle_scale = Some((scale, sigma_rel));
+        }
     }
 }
 
