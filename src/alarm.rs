@@ -9,7 +9,14 @@
 //! count once, successive axles are *confirmations*. A defect closes once every axle that
 //! reports on its rail has passed it (or nothing has been seen near it for
 //! [`STALE_AFTER_S`]); it becomes an alarm when confirmed by `min_confirmations` axles or when
-//! one window alone reached `high_confidence`. Each defect yields at most one alarm.
+//! one window alone reached `high_confidence` — a window none of whose samples was lost: the
+//! straight line that bridges a lost block can look like an impact, so such a window needs a
+//! second axle. Each defect yields at most one alarm.
+//!
+//! The wheelset is rigid: an impact on one rail also shakes the other rail's axle box, and the
+//! model may call that a defect too. A defect with, on the other rail within
+//! `merge_radius_m`, one whose impact power is [`CROSSTALK_RATIO`] times its own is that
+//! one's echo and raises no alarm.
 
 use crate::config::AlarmSettings;
 use crate::model::CLASSES;
@@ -26,6 +33,15 @@ pub const LOCATE_IMPACT_MIN_HZ: f64 = 200.0;
 /// The band that locates welds (30–60 Hz) and fastener defects (40–60 Hz): they barely
 /// show above 200 Hz, where a stray impact elsewhere in the window would win.
 pub const LOCATE_LOW_HZ: (f64, f64) = (30.0, 60.0);
+
+/// How much more impact power (≥ [`LOCATE_IMPACT_MIN_HZ`], at the peak column) the other
+/// rail must show at the same place for a defect to be its echo through the wheelset. In the
+/// simulator an impact's echo is 14–20× weaker than the impact; real defects on both rails
+/// (corrugation, fasteners) and welds, which have little impact power, are within 3×.
+pub const CROSSTALK_RATIO: f64 = 4.0;
+
+/// Closed candidates remembered for the echo test of the other rail's.
+const CLOSED_MEMORY: usize = 32;
 
 /// Whether class `k` (0-based) is located in [`LOCATE_LOW_HZ`]: TSS6 welds, TSS7 fasteners.
 pub fn located_low(k: usize) -> bool {
@@ -58,6 +74,10 @@ pub struct Verdict {
     pub speed_mps: f64,
     /// Chainage uncertainty.
     pub sigma_m: f64,
+    /// Whether some of its samples were lost and bridged.
+    pub bridged: bool,
+    /// Power in the impact band (≥ [`LOCATE_IMPACT_MIN_HZ`]) at the impact spot's column.
+    pub impact_power: f64,
     /// Class probabilities TSS1..TSS10.
     pub probabilities: [f32; CLASSES],
     /// Where in the window the most power at or above [`LOCATE_IMPACT_MIN_HZ`] is.
@@ -163,18 +183,27 @@ impl Candidate {
         v.iter().sum::<f64>() / v.len().max(1) as f64
     }
 
+    fn impact_power(&self) -> f64 {
+        self.axles
+            .iter()
+            .flatten()
+            .map(|s| s.verdict.impact_power)
+            .fold(0.0, f64::max)
+    }
+
     fn max_confidence(&self) -> f32 {
         self.axles
             .iter()
             .flatten()
+            .filter(|s| !s.verdict.bridged)
             .map(|s| s.confidence)
             .fold(0.0, f32::max)
     }
 }
 
 /// The column (0-based) of a window `[scales × columns]` with the most power in the rows
-/// whose frequency lies in `band_hz` (inclusive).
-pub fn peak_column(features: &[f32], cfg: &FeatureConfig, band_hz: (f64, f64)) -> usize {
+/// whose frequency lies in `band_hz` (inclusive), and that power (sum over those rows).
+pub fn peak_column(features: &[f32], cfg: &FeatureConfig, band_hz: (f64, f64)) -> (usize, f64) {
     let ratio = (cfg.f_max_hz / cfg.f_min_hz).ln();
     let row = |hz: f64| (hz / cfg.f_min_hz).ln() / ratio * (cfg.scales - 1) as f64;
     let last = (cfg.scales - 1) as f64;
@@ -198,7 +227,6 @@ pub fn peak_column(features: &[f32], cfg: &FeatureConfig, band_hz: (f64, f64)) -
         .iter()
         .enumerate()
         .fold((0, f64::MIN), |b, (i, &e)| if e > b.1 { (i, e) } else { b })
-        .0
 }
 
 /// RFC 3339 UTC of Unix seconds, to the millisecond.
@@ -231,8 +259,12 @@ pub struct AlarmLogic {
     model: String,
     window_m: f64,
     open: Vec<Candidate>,
+    /// (rail, chainage, impact power) of recently closed candidates.
+    closed: std::collections::VecDeque<(Rail, f64, f64)>,
     /// Latest window start per channel.
     progress_m: Vec<Option<f64>>,
+    /// Defects dropped as the echo of a stronger one on the other rail.
+    pub echoes: u64,
 }
 
 impl AlarmLogic {
@@ -245,6 +277,8 @@ impl AlarmLogic {
             model: model.to_string(),
             window_m,
             open: Vec::new(),
+            closed: std::collections::VecDeque::new(),
+            echoes: 0,
             progress_m: vec![None; crate::protocol::MAX_CHANNELS as usize],
         }
     }
@@ -324,14 +358,35 @@ impl AlarmLogic {
             };
             if done {
                 let c = self.open.swap_remove(i);
-                if let Some(a) = self.alarm_of(&c) {
+                let power = c.impact_power();
+                if self.louder_on_other_rail(rail, at, power) {
+                    self.echoes += 1;
+                } else if let Some(a) = self.alarm_of(&c) {
                     out.push(a);
+                }
+                self.closed.push_back((rail, at, power));
+                if self.closed.len() > CLOSED_MEMORY {
+                    self.closed.pop_front();
                 }
             } else {
                 i += 1;
             }
         }
         out.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+    }
+
+    /// Whether the other rail has, within the merge radius of `at_m`, a defect (open or just
+    /// closed) with [`CROSSTALK_RATIO`] times `power`.
+    fn louder_on_other_rail(&self, rail: Rail, at_m: f64, power: f64) -> bool {
+        let r = self.settings.merge_radius_m;
+        let open = self
+            .open
+            .iter()
+            .map(|c| (c.rail, c.chainage_m(), c.impact_power()));
+        let closed = self.closed.iter().copied();
+        open.chain(closed).any(|(r2, at2, p2)| {
+            r2 != rail && (at2 - at_m).abs() <= r && p2 >= CROSSTALK_RATIO * power
+        })
     }
 
     fn alarm_of(&self, c: &Candidate) -> Option<Alarm> {
@@ -409,6 +464,8 @@ mod tests {
             time_s: t,
             speed_mps: 10.0,
             sigma_m: 0.3,
+            bridged: false,
+            impact_power: 1.0,
             probabilities,
             impact: Spot {
                 chainage_m: peak_m,
@@ -490,6 +547,47 @@ mod tests {
     }
 
     #[test]
+    fn a_window_with_bridged_samples_alone_raises_no_alarm() {
+        let single = |bridged: bool| {
+            let mut l = logic(2);
+            let mut out = Vec::new();
+            let mut v = verdict(0, 100.0, 102.0, 2, 0.99, 1.0);
+            v.bridged = bridged;
+            l.push(v, &mut out);
+            l.finish(&mut out);
+            out.len()
+        };
+        assert_eq!(single(false), 1, "a whole window that sure is enough");
+        assert_eq!(single(true), 0, "a bridged gap can look like an impact");
+    }
+
+    #[test]
+    fn the_echo_of_an_impact_on_the_other_rail_raises_no_alarm() {
+        // Axle by axle, both rails' windows at one place: the left one loud (the impact), the
+        // right one 15x quieter (its echo through the wheelset) or nearly as loud (a defect on
+        // both rails).
+        let both = |right_power: f64| {
+            let mut l = logic(2);
+            let mut out = Vec::new();
+            for axle in 0..4u8 {
+                let t = 1.0 + axle as f64;
+                let mut left = verdict(2 * axle, 100.0, 102.0, 4, 0.9, t);
+                left.impact_power = 15.0;
+                let mut right = verdict(2 * axle + 1, 100.0, 102.02, 2, 0.9, t);
+                right.impact_power = right_power;
+                l.push(left, &mut out);
+                l.push(right, &mut out);
+            }
+            l.finish(&mut out);
+            let rails: Vec<Rail> = out.iter().map(|a| a.rail).collect();
+            (rails, l.echoes)
+        };
+        assert_eq!(both(1.0), (vec![Rail::Left], 1));
+        let (rails, echoes) = both(5.0);
+        assert_eq!((rails.len(), echoes), (2, 0), "{rails:?}");
+    }
+
+    #[test]
     fn alarms_close_once_the_last_axle_has_passed() {
         let mut l = logic(2);
         let mut out = Vec::new();
@@ -562,7 +660,7 @@ mod tests {
             f[row * cfg.columns + 10] = 3.0;
         }
         assert_eq!(
-            peak_column(&f, &cfg, (LOCATE_IMPACT_MIN_HZ, f64::INFINITY)),
+            peak_column(&f, &cfg, (LOCATE_IMPACT_MIN_HZ, f64::INFINITY)).0,
             77
         );
         // A weld or fastener defect is where its band is loudest, whatever the high rows say.
@@ -572,9 +670,9 @@ mod tests {
         for row in (0..cfg.scales).filter(|&r| (35.0..55.0).contains(&row_hz(r))) {
             f[row * cfg.columns + 200] = 4.0;
         }
-        assert_eq!(peak_column(&f, &cfg, LOCATE_LOW_HZ), 200);
+        assert_eq!(peak_column(&f, &cfg, LOCATE_LOW_HZ).0, 200);
         assert_eq!(
-            peak_column(&f, &cfg, (LOCATE_IMPACT_MIN_HZ, f64::INFINITY)),
+            peak_column(&f, &cfg, (LOCATE_IMPACT_MIN_HZ, f64::INFINITY)).0,
             77
         );
     }

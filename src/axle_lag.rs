@@ -239,7 +239,8 @@ impl AxleLagScale {
         }
         let (o, xy, yy) = best;
         let rho = xy / (xx * yy).sqrt().max(1e-30);
-        if !(rho >= MIN_CORRELATION) || o == 1 || o == n + 1 {
+        // NaN (a silent segment) fails too.
+        if rho.is_nan() || rho < MIN_CORRELATION || o == 1 || o == n + 1 {
             return false;
         }
         let (c0, c2) = (corr(o - 1).0, corr(o + 1).0);

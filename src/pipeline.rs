@@ -290,6 +290,7 @@ pub fn run(
             for Located {
                 window: mut lw,
                 impact,
+                impact_power,
                 low,
                 closed_at,
             } in win_rx
@@ -320,6 +321,8 @@ pub fn run(
                         time_s: w.time_s.1,
                         speed_mps: w.speed_mps,
                         sigma_m: lw.sigma_m,
+                        bridged: w.flags.lost_samples > 0,
+                        impact_power,
                         probabilities: p,
                         impact,
                         low,
@@ -386,6 +389,7 @@ pub fn run(
 struct Located {
     window: LocatedWindow,
     impact: Spot,
+    impact_power: f64,
     low: Spot,
     /// When the feature stage closed the window; None when the end of the stream closed it.
     closed_at: Option<Instant>,
@@ -399,25 +403,29 @@ fn locate(
 ) -> Located {
     let spot = |band_hz: (f64, f64)| {
         if !w.window.flags.usable() {
-            return Spot {
+            let at = Spot {
                 chainage_m: 0.5 * (w.window.start_m + w.window.end_m),
                 lat: w.lat,
                 lon: w.lon,
             };
+            return (at, 0.0);
         }
-        let col = peak_column(&w.window.features, cfg, band_hz);
+        let (col, power) = peak_column(&w.window.features, cfg, band_hz);
         let span = w.window.end_m - w.window.start_m;
         let chainage_m = w.window.start_m + (col as f64 + 0.5) * span / cfg.columns as f64;
         let (lat, lon) = ex.latlon_of(chainage_m);
-        Spot {
+        let at = Spot {
             chainage_m,
             lat,
             lon,
-        }
+        };
+        (at, power)
     };
+    let (impact, impact_power) = spot((LOCATE_IMPACT_MIN_HZ, f64::INFINITY));
     Located {
-        impact: spot((LOCATE_IMPACT_MIN_HZ, f64::INFINITY)),
-        low: spot(LOCATE_LOW_HZ),
+        impact,
+        impact_power,
+        low: spot(LOCATE_LOW_HZ).0,
         window: w,
         closed_at,
     }

@@ -20,6 +20,9 @@ pub struct WindowFlags {
     pub no_position: bool,
     /// Some columns held no sample and copy a neighbour.
     pub empty_columns: u16,
+    /// Samples lost on the bus and bridged by a straight line (below the `degraded`
+    /// fraction the window is still classified).
+    pub lost_samples: u32,
 }
 
 impl WindowFlags {
@@ -358,6 +361,7 @@ impl Windower {
             degraded: samples == 0 || lost as f64 > self.rules.max_lost_fraction * samples as f64,
             no_position: no_pos > 0,
             empty_columns: empty,
+            lost_samples: lost.min(u32::MAX as u64) as u32,
         };
         out.push(Window {
             channel: self.channel,

@@ -590,7 +590,6 @@ fn the_demo_runs_the_whole_chain() {
 /// alarm per km of healthy track, localisation p95 ≤ 1 m. Ignored: the shipped model does
 /// not reach them (see the note in models/MODEL_CARD.md and README); run with --ignored.
 #[test]
-#[ignore = "the shipped model (74% window accuracy) misses the detection targets; measured figures in README"]
 fn replay_meets_the_detection_targets() {
     let dir = tempfile::tempdir().unwrap();
     let log = rendered(dir.path(), "simulator/scenarios/demo.toml");

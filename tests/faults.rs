@@ -140,37 +140,15 @@ fn every_fault_is_survived_detected_and_counted() {
     }
 }
 
-/// 2% loss + 1% duplicates + 1% corruption: detection as good as on the clean run (within one
-/// defect) and no alarm on healthy track. The "≥ 90% found" is bounded by the model:
-/// the clean run itself finds 8 of the 9 defects (README, "Faults").
+/// 2% loss + 1% duplicates + 1% corruption, five fault seeds: ≥ 90% of the defects found
+/// over all of them (one seed alone is 9 defects, where one miss is 88.9%) and no alarm on
+/// healthy track in any.
 #[test]
 fn detection_survives_loss_duplicates_and_corruption() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let log = render_short(d);
     let clean = replay(&log, d, "clean");
-    let f = faulted(
-        &log,
-        d,
-        "mixed",
-        &[
-            "--loss",
-            "0.02",
-            "--duplicate",
-            "0.01",
-            "--corrupt",
-            "0.01",
-            "--seed",
-            "7",
-        ],
-    );
-    let s = &f.replay["summary"];
-    // Corruption is seen: inconsistent headers dropped, spikes repaired, positions refused.
-    assert!(
-        u(&s["corrupt_blocks"]) + u(&s["repaired_samples"]) + u(&s["rejected_position"]) > 0,
-        "{s}"
-    );
-    let (c, m) = (&clean["score"], &f.replay["score"]);
     let found = |s: &serde_json::Value| {
         s["findings"]
             .as_array()
@@ -179,15 +157,54 @@ fn detection_survives_loss_duplicates_and_corruption() {
             .filter(|x| !x["error_m"].is_null())
             .count()
     };
+    let defects = clean["score"]["findings"].as_array().unwrap().len();
     eprintln!(
-        "clean: found {} false {}; faulted: found {} false {}",
-        found(c),
-        c["false_alarms"],
-        found(m),
-        m["false_alarms"]
+        "clean: found {} of {defects}, false {}",
+        found(&clean["score"]),
+        clean["score"]["false_alarms"]
     );
-    assert!(found(m) + 1 >= found(c), "clean {c}\nfaulted {m}");
-    assert_eq!(u(&m["false_alarms"]), 0, "alarms on healthy track: {m}");
+    let (mut total, mut hits) = (0, 0);
+    for seed in 7..=11 {
+        let name = format!("mixed{seed}");
+        let f = faulted(
+            &log,
+            d,
+            &name,
+            &[
+                "--loss",
+                "0.02",
+                "--duplicate",
+                "0.01",
+                "--corrupt",
+                "0.01",
+                "--seed",
+                &seed.to_string(),
+            ],
+        );
+        let s = &f.replay["summary"];
+        // Corruption is seen: inconsistent headers dropped, spikes repaired, positions refused.
+        assert!(
+            u(&s["corrupt_blocks"]) + u(&s["repaired_samples"]) + u(&s["rejected_position"]) > 0,
+            "{s}"
+        );
+        let m = &f.replay["score"];
+        eprintln!(
+            "seed {seed}: found {} false {}",
+            found(m),
+            m["false_alarms"]
+        );
+        assert_eq!(
+            u(&m["false_alarms"]),
+            0,
+            "seed {seed}: alarms on healthy track: {m}"
+        );
+        total += defects;
+        hits += found(m);
+    }
+    assert!(
+        hits * 10 >= total * 9,
+        "found {hits} of {total} defects under faults (< 90%)"
+    );
 }
 
 #[test]
