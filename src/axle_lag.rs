@@ -100,9 +100,10 @@ pub struct AxleLagScale {
     pairs: Vec<Pair>,
     history: VecDeque<f64>,
     current: Option<(f64, f64)>,
-    /// Measurements made and those that passed [`MIN_CORRELATION`].
+    /// Segments correlated.
     pub measured: u64,
-    /// Of which accepted.
+    /// Of which accepted as measurements (a peak inside the search with at least
+    /// [`MIN_CORRELATION`]).
     pub accepted: u64,
 }
 
