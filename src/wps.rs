@@ -306,7 +306,7 @@ impl StreamingWps {
 
     /// Transform `index` of `count` (e.g. the channels of one car): their blocks end evenly
     /// spread over a block's time, so their windows reach the classifier in `count` small
-    /// bursts instead of one large one. See [`StreamingWps::with_phase`].
+    /// bursts instead of one large one. See `StreamingWps::with_phase`.
     pub fn staggered(cfg: &FeatureConfig, index: usize, count: usize) -> StreamingWps {
         let block = FFT_LEN - 2 * half_support(cfg);
         StreamingWps::with_phase(cfg, index % count.max(1) * block / count.max(1))
