@@ -51,6 +51,12 @@ fn defects_appear_in_their_windows_at_their_chainage() {
     let windows = index["windows"].as_array().unwrap();
     assert_eq!(shape, vec![windows.len(), 128, 256]);
     assert_eq!(index["feature_hash"].as_str().unwrap().len(), 16);
+    // The chainage target (p95 ≤ 0.5 m against the rendered truth), which the
+    // odometer scale from the axle spacing meets (GNSS alone: ~1 m on this run).
+    let p95 = index["position_accuracy"]["chainage_error_p95_m"]
+        .as_f64()
+        .unwrap();
+    assert!(p95 <= 0.5, "chainage error p95 {p95:.2} m");
     // 300 m, windows of 6.4 m every 3.2 m, 8 channels (rear axles start 14.8 m later).
     for ch in 0..8 {
         let n = windows.iter().filter(|w| w["channel"] == ch).count();
@@ -99,9 +105,10 @@ fn defects_appear_in_their_windows_at_their_chainage() {
             peak - median > 0.5,
             "{at} m: peak {peak} vs median {median}"
         );
-        // Within the fused position's error on a short run (the odometer scale is only
-        // estimated after 200 m): 1.5 m.
-        assert!((x - at).abs() < 1.5, "defect at {at} m shows at {x:.2} m");
+        // The chainage is good to centimetres (the axle-spacing scale); the band profile
+        // peaks at the impact: the squats' within 2 cm, the joint's 0.39 m on, where the
+        // wheel meets the far rail end of the 0.4 m dip.
+        assert!((x - at).abs() < 0.5, "defect at {at} m shows at {x:.2} m");
     }
     // --png drew every window.
     let pngs: Vec<_> = std::fs::read_dir(out.join("png"))
