@@ -120,6 +120,15 @@ fn assert_all_received(report: &serde_json::Value, blocks: &[u64; 8], what: &str
     }
 }
 
+/// Asks a child to stop as systemd would (SIGTERM).
+fn sigterm(child: &Child) {
+    let st = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill (procps)");
+    assert!(st.success(), "kill -TERM {}", child.id());
+}
+
 /// Shared with the VM through the repository.
 fn work_dir() -> std::path::PathBuf {
     repo().join("target/vcan-work")
@@ -365,11 +374,7 @@ fn daemon_over_vcan(run: &Path) {
     assert!(st.success(), "axlewatch-sim play");
     eprintln!("played in {:.1} s", t1.elapsed().as_secs_f64());
     std::thread::sleep(Duration::from_millis(2000));
-    let st = Command::new("kill")
-        .args(["-TERM", &daemon.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(st.success());
+    sigterm(&daemon);
     let out = daemon.wait_with_output().unwrap();
     let log = log.join().unwrap();
     assert!(out.status.success(), "axlewatch run: {log:?}");
@@ -441,11 +446,7 @@ fn daemon_over_vcan(run: &Path) {
     );
     // SIGTERM ends its wait; by now it has had every alarm for seconds.
     std::thread::sleep(Duration::from_millis(1000));
-    let st = Command::new("kill")
-        .args(["-TERM", &sub.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(st.success());
+    sigterm(&sub);
     let received: Vec<serde_json::Value> =
         String::from_utf8(sub.wait_with_output().unwrap().stdout)
             .unwrap()
