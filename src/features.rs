@@ -370,20 +370,7 @@ impl FeatureExtractor {
         }
         c.last_sample = block[n - 1];
         c.last_sensor_s = t_first + n as f64 / fs;
-        let buf = std::mem::take(&mut c.buf);
-        let axle_offset = self.geometry.axle_offsets_m[ch / 2];
-        {
-            let (wps, mut place) = c.placer(
-                ch,
-                &self.fusion,
-                &mut self.axle_lag,
-                axle_offset,
-                &mut self.pool,
-                &mut self.out,
-            );
-            wps.push(&buf, &mut place);
-        }
-        c.buf = buf;
+        self.transform(ch, false);
         if let Some((scale, sigma)) = self.axle_lag.estimate() {
             if scale != self.fusion.scale() {
                 self.fusion.set_axle_scale(scale, sigma);
@@ -422,21 +409,37 @@ impl FeatureExtractor {
     /// Ends the run: the transform is flushed, and the windows it completes are returned.
     pub fn finish(&mut self) -> Vec<LocatedWindow> {
         for ch in 0..self.channels.len() {
-            let axle_offset = self.geometry.axle_offsets_m[ch / 2];
-            let Some(c) = self.channels[ch].as_mut() else {
-                continue;
-            };
-            let (wps, mut place) = c.placer(
-                ch,
-                &self.fusion,
-                &mut self.axle_lag,
-                axle_offset,
-                &mut self.pool,
-                &mut self.out,
-            );
-            wps.flush(&mut place);
+            self.transform(ch, true);
         }
         self.locate()
+    }
+
+    /// Runs channel `ch`'s transform over its buffered block (or, with `flush`, to its end),
+    /// placing each output on the track.
+    fn transform(&mut self, ch: usize, flush: bool) {
+        let FeatureExtractor {
+            channels,
+            fusion,
+            axle_lag,
+            pool,
+            out,
+            geometry,
+            ..
+        } = self;
+        let Some(c) = channels[ch].as_mut() else {
+            return;
+        };
+        let buf = std::mem::take(&mut c.buf);
+        {
+            let offset_m = geometry.axle_offsets_m[ch / 2];
+            let (wps, mut place) = c.placer(ch, fusion, axle_lag, offset_m, pool, out);
+            if flush {
+                wps.flush(&mut place);
+            } else {
+                wps.push(&buf, &mut place);
+            }
+        }
+        c.buf = buf;
     }
 }
 
