@@ -202,17 +202,14 @@ impl AxleLagScale {
         }
         let spacing_m = p.spacing_m;
         let (lead_ch, trail_ch) = (p.lead, p.trail);
-        let (Some(x), Some(y)) = (
-            lead.slice(start, seg),
-            trail.slice(start + lag_lo - 1, seg + (lag_hi - lag_lo) as usize + 3),
-        ) else {
-            // The trailing axle's grid starts later than this segment needs: skip ahead.
-            self.pairs[i].next = Some(start + seg as i64);
-            self.prune(lead_ch, trail_ch, start + seg as i64, lag_lo);
-            return false;
-        };
+        let x = lead.slice(start, seg);
+        let y = trail.slice(start + lag_lo - 1, seg + (lag_hi - lag_lo) as usize + 3);
         self.pairs[i].next = Some(start + seg as i64);
         self.prune(lead_ch, trail_ch, start + seg as i64, lag_lo);
+        // None: the trailing axle's grid starts later than this segment needs; skip ahead.
+        let (Some(x), Some(y)) = (x, y) else {
+            return false;
+        };
         self.measured += 1;
         let mean = |v: &[f32]| v.iter().map(|&a| a as f64).sum::<f64>() / v.len() as f64;
         let mx = mean(&x);

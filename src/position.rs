@@ -156,9 +156,9 @@ pub struct PositionFusion {
     sum_dg: f64,
     sum_dd: f64,
     scale: f64,
-    /// The scale and its relative standard error from the axle spacing, once known: it
-    /// replaces the GNSS estimate.
-    axle_scale: Option<(f64, f64)>,
+    /// Relative standard error of the scale once it comes from the axle spacing (then it,
+    /// not GNSS, sets `scale`).
+    axle_scale_sigma: Option<f64>,
     /// (odometer-corrected distance, lat, lon) of recent fixes, to interpolate positions by distance.
     track: VecDeque<(f64, f64, f64)>,
     /// Implausible readings in a row (and the last of them): a run of mutually consistent ones
@@ -186,7 +186,7 @@ impl Default for PositionFusion {
             sum_dg: 0.0,
             sum_dd: 0.0,
             scale: 1.0,
-            axle_scale: None,
+            axle_scale_sigma: None,
             track: VecDeque::new(),
             odo_suspects: 0,
             gnss_suspect: None,
@@ -287,7 +287,7 @@ impl PositionFusion {
             if dd > 200.0 {
                 self.sum_dg += dd * g;
                 self.sum_dd += dd * dd;
-                if self.axle_scale.is_none() {
+                if self.axle_scale_sigma.is_none() {
                     self.scale = (self.sum_dg / self.sum_dd).recip().clamp(0.95, 1.05);
                 }
                 // Keep the polyline short: only its last point is needed for the next length.
@@ -364,7 +364,7 @@ impl PositionFusion {
         let chainage_m = d / self.scale;
         let (lat, lon, valid) = self.latlon_at(d);
         // Uncertainty: residual scale error over the distance run, plus the slip dead-reckoning.
-        let scale_sigma = if let Some((_, rel)) = self.axle_scale {
+        let scale_sigma = if let Some(rel) = self.axle_scale_sigma {
             rel
         } else if self.sum_dd > 0.0 {
             3.0 / self.sum_dd.sqrt()
@@ -422,7 +422,7 @@ impl PositionFusion {
     pub fn set_axle_scale(&mut self, scale: f64, sigma_rel: f64) {
         if (0.95..=1.05).contains(&scale) && sigma_rel.is_finite() {
             self.scale = scale;
-            self.axle_scale = Some((scale, sigma_rel));
+            self.axle_scale_sigma = Some(sigma_rel);
         }
     }
 }
