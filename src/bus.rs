@@ -12,6 +12,10 @@
 use crate::alarm::{Alarm, Rail};
 use crate::model::CLASSES;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeCreateError, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
 
 /// Bytes of the alarm id in the payload (NUL-padded UTF-8).
 pub const ID_BYTES: usize = 96;
@@ -227,6 +231,110 @@ fn service_name(name: &str) -> Result<ServiceName, BusError> {
         .map_err(|x| bus_err(name)(&format!("not a service name: {x:?}")))
 }
 
+/// An open-or-create error that says the service hangs in creation.
+trait HangsInCreation {
+    fn hangs_in_creation(&self) -> bool;
+}
+
+impl HangsInCreation for PublishSubscribeOpenOrCreateError {
+    fn hangs_in_creation(&self) -> bool {
+        matches!(
+            self,
+            PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                PublishSubscribeOpenError::HangsInCreation
+            ) | PublishSubscribeOpenOrCreateError::PublishSubscribeCreateError(
+                PublishSubscribeCreateError::HangsInCreation
+            )
+        )
+    }
+}
+
+impl HangsInCreation for EventOpenOrCreateError {
+    fn hangs_in_creation(&self) -> bool {
+        matches!(
+            self,
+            EventOpenOrCreateError::EventOpenError(EventOpenError::HangsInCreation)
+        )
+    }
+}
+
+/// Runs `open_or_create`; when the service hangs in creation, removes its remains and tries
+/// once more.
+///
+/// A process killed while creating a service leaves one that no process can ever open or
+/// create again and that no dead-node cleanup removes (no node was registered in it yet):
+/// without this, a daemon killed at start-up would fail at every restart. iceoryx2 reports
+/// it only after its creation timeout (1 s by default), far longer than a live creation takes.
+fn open_or_repair<T, E: HangsInCreation>(
+    node: &Node<ipc::Service>,
+    name: &ServiceName,
+    pattern: MessagingPattern,
+    mut open_or_create: impl FnMut() -> Result<T, E>,
+) -> Result<T, E> {
+    match open_or_create() {
+        Err(e) if e.hangs_in_creation() => {
+            remove_half_created(node, name, pattern);
+            open_or_create()
+        }
+        r => r,
+    }
+}
+
+/// Removes what a creator killed while creating service `name` left.
+fn remove_half_created(node: &Node<ipc::Service>, name: &ServiceName, pattern: MessagingPattern) {
+    use std::os::unix::fs::PermissionsExt;
+    let record = static_record(node.config(), name, pattern);
+    // iceoryx2 writes the record, syncs it, then makes it read-only: still owner-writable, it
+    // is one whose creator died before finishing it (the sync can take a while here).
+    let unfinished = std::fs::metadata(&record).is_ok_and(|m| m.permissions().mode() & 0o222 != 0);
+    let (how, result) = if unfinished {
+        (
+            "unfinished record",
+            std::fs::remove_file(&record).map_err(|e| e.to_string()),
+        )
+    } else {
+        // SAFETY: a service that hangs in creation cannot be opened, so no process uses it.
+        let r = unsafe { node.force_remove_service(name, pattern) };
+        (
+            "record without a dynamic config",
+            r.map(|_| ()).map_err(|e| format!("{e:?}")),
+        )
+    };
+    match result {
+        Ok(()) => tracing::warn!(
+            service = %name, ?pattern, record = %record.display(), how,
+            "removed a half-created iceoryx2 service (its creator was killed creating it)"
+        ),
+        Err(error) => tracing::warn!(
+            service = %name, ?pattern, record = %record.display(), how, error,
+            "a half-created iceoryx2 service could not be removed"
+        ),
+    }
+}
+
+/// Where iceoryx2 keeps the static record of service `name` (`<root>/services/iox2_<hash>.service`
+/// with the default config).
+fn static_record(
+    config: &iceoryx2::config::Config,
+    name: &ServiceName,
+    pattern: MessagingPattern,
+) -> std::path::PathBuf {
+    use iceoryx2::service::service_hash::ServiceHash;
+    use std::os::unix::ffi::OsStrExt;
+    let hash = ServiceHash::new::<<ipc::Service as iceoryx2::service::Service>::ServiceNameHasher>(
+        name, pattern,
+    );
+    let g = &config.global;
+    let os = |b: &[u8]| std::ffi::OsStr::from_bytes(b).to_owned();
+    let mut path = std::path::PathBuf::from(os(g.root_path().as_bytes()));
+    path.push(os(g.service.directory.as_bytes()));
+    let mut file = os(g.prefix.as_bytes());
+    file.push(hash.as_str());
+    file.push(os(g.service.static_config_storage_suffix.as_bytes()));
+    path.push(file);
+    path
+}
+
 /// Opens (or creates) the alarm publish-subscribe service with the shared settings.
 pub fn alarm_service(
     node: &Node<ipc::Service>,
@@ -237,15 +345,17 @@ pub fn alarm_service(
 > {
     let e = bus_err(&s.alarm_service);
     let name = service_name(&s.alarm_service)?;
-    node.service_builder(&name)
-        .publish_subscribe::<AlarmPayload>()
-        .enable_safe_overflow(false)
-        .subscriber_max_buffer_size(s.subscriber_buffer)
-        .history_size(0)
-        .max_publishers(4)
-        .max_subscribers(MAX_SUBSCRIBERS)
-        .open_or_create()
-        .map_err(|x| e(&x))
+    open_or_repair(node, &name, MessagingPattern::PublishSubscribe, || {
+        node.service_builder(&name)
+            .publish_subscribe::<AlarmPayload>()
+            .enable_safe_overflow(false)
+            .subscriber_max_buffer_size(s.subscriber_buffer)
+            .history_size(0)
+            .max_publishers(4)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .open_or_create()
+    })
+    .map_err(|x| e(&x))
 }
 
 /// Opens (or creates) the alarm event service.
@@ -255,10 +365,10 @@ pub fn alarm_event(
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, BusError> {
     let e = bus_err(&s.alarm_service);
     let name = service_name(&s.alarm_service)?;
-    node.service_builder(&name)
-        .event()
-        .open_or_create()
-        .map_err(|x| e(&x))
+    open_or_repair(node, &name, MessagingPattern::Event, || {
+        node.service_builder(&name).event().open_or_create()
+    })
+    .map_err(|x| e(&x))
 }
 
 /// Opens (or creates) the status service (subscribers keep the newest sample).
@@ -275,14 +385,16 @@ pub fn status_service(
 > {
     let e = bus_err(&s.status_service);
     let name = service_name(&s.status_service)?;
-    node.service_builder(&name)
-        .publish_subscribe::<StatusPayload>()
-        .subscriber_max_buffer_size(4)
-        .history_size(1)
-        .max_publishers(4)
-        .max_subscribers(MAX_SUBSCRIBERS)
-        .open_or_create()
-        .map_err(|x| e(&x))
+    open_or_repair(node, &name, MessagingPattern::PublishSubscribe, || {
+        node.service_builder(&name)
+            .publish_subscribe::<StatusPayload>()
+            .subscriber_max_buffer_size(4)
+            .history_size(1)
+            .max_publishers(4)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .open_or_create()
+    })
+    .map_err(|x| e(&x))
 }
 
 /// The daemon's publishers.
@@ -356,6 +468,7 @@ impl AlarmBus {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use iceoryx2::service::port_factory::PortFactory;
 
     #[test]
     fn payload_layout_is_what_the_python_subscriber_declares() {
@@ -365,6 +478,67 @@ mod tests {
         assert_eq!(std::mem::size_of::<StatusPayload>(), 152);
         assert_eq!(std::mem::offset_of!(AlarmPayload, tss), 96);
         assert_eq!(std::mem::offset_of!(AlarmPayload, id), 104);
+    }
+
+    /// Leaves the status service as a creator killed while creating it would: its static
+    /// record written (finished or not), no dynamic config.
+    fn half_create(s: &ServiceSettings, finished_record: bool) {
+        use std::os::unix::fs::PermissionsExt;
+        let creator = node("half-created-creator", &s.root_path).unwrap();
+        let factory = status_service(&creator, s).unwrap();
+        let name = service_name(&s.status_service).unwrap();
+        let record = static_record(creator.config(), &name, MessagingPattern::PublishSubscribe);
+        assert!(record.exists(), "no record at {}", record.display());
+        unsafe {
+            iceoryx2::testing::remove_dynamic_config::<ipc::Service>(
+                creator.config(),
+                factory.unique_service_id(),
+            )
+        };
+        if !finished_record {
+            std::fs::set_permissions(&record, std::fs::Permissions::from_mode(0o600)).unwrap();
+        }
+        // Killed: nothing is cleaned up.
+        std::mem::forget(factory);
+        std::mem::forget(creator);
+    }
+
+    #[test]
+    fn a_service_left_half_created_by_a_killed_creator_is_removed_and_created_anew() {
+        for finished_record in [true, false] {
+            let dir = tempfile::tempdir().unwrap();
+            let s = ServiceSettings {
+                alarm_service: "axlewatch-test/half-created".into(),
+                status_service: "axlewatch-test/half-created-status".into(),
+                subscriber_buffer: 4,
+                root_path: format!("{}/", dir.path().display()),
+            };
+            half_create(&s, finished_record);
+            let opener = node("half-created-opener", &s.root_path).unwrap();
+            let name = service_name(&s.status_service).unwrap();
+            let plain = opener
+                .service_builder(&name)
+                .publish_subscribe::<StatusPayload>()
+                .open_or_create();
+            assert!(
+                plain.as_ref().is_err_and(|e| e.hangs_in_creation()),
+                "finished record {finished_record}: iceoryx2 no longer hangs on such a service: {:?}",
+                plain.err()
+            );
+            drop(plain);
+
+            let service = status_service(&opener, &s).unwrap();
+            let subscriber = service.subscriber_builder().create().unwrap();
+            let publisher = service.publisher_builder().create().unwrap();
+            publisher
+                .send_copy(StatusPayload {
+                    chainage_m: 123.5,
+                    ..Default::default()
+                })
+                .unwrap();
+            let got = subscriber.receive().unwrap().expect("the sample arrives");
+            assert_eq!(got.chainage_m, 123.5, "finished record {finished_record}");
+        }
     }
 
     #[test]
