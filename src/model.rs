@@ -5,6 +5,8 @@
 //! feature-config hash the model was trained on — so a model trained on other features never
 //! classifies silently wrong windows.
 
+mod pool;
+
 use crate::wps::FeatureConfig;
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
@@ -220,10 +222,12 @@ impl Classifier {
         }
         // A fixed input shape before optimising lets tract pick its kernels (symbolic shapes
         // ran ~1.9x slower).
-        let typed = model
+        let mut typed = model
             .with_input_fact(0, f32::fact(shape).into())
             .and_then(|m| m.into_optimized())
             .map_err(load_err)?;
+        let pools = pool::speed_up(&mut typed).map_err(load_err)?;
+        tracing::debug!(pools, "2x2 max-pools run by axlewatch's own op");
         let out = typed.output_fact(0).map_err(load_err)?;
         let out_shape: Option<Vec<usize>> = out.shape.as_concrete().map(|s| s.to_vec());
         if out_shape.as_deref().map(|s| s.iter().product::<usize>()) != Some(CLASSES) {
