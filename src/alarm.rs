@@ -164,6 +164,15 @@ struct AxleSighting {
     verdict: Verdict,
 }
 
+impl AxleSighting {
+    /// Which of two sightings of one axle to keep: a whole window before a bridged one (only
+    /// a whole one can raise an alarm alone, so a surer bridged one must not hide it), then
+    /// the surer.
+    fn rank(&self) -> (bool, f32) {
+        (!self.verdict.bridged, self.confidence)
+    }
+}
+
 #[derive(Debug, Clone)]
 struct Candidate {
     rail: Rail,
@@ -315,7 +324,10 @@ impl AlarmLogic {
                 .min_by(|a, b| a.0.total_cmp(&b.0))
             {
                 Some((_, c)) => {
-                    if c.axles[axle].as_ref().is_none_or(|s| s.confidence < p) {
+                    if c.axles[axle]
+                        .as_ref()
+                        .is_none_or(|s| s.rank() < sighting.rank())
+                    {
                         c.axles[axle] = Some(sighting);
                     }
                     c.last_time_s = c.last_time_s.max(time_s);
@@ -559,6 +571,27 @@ mod tests {
         };
         assert_eq!(single(false), 1, "a whole window that sure is enough");
         assert_eq!(single(true), 0, "a bridged gap can look like an impact");
+    }
+
+    #[test]
+    fn a_surer_bridged_window_does_not_hide_a_whole_one_that_is_sure_enough() {
+        for bridged_first in [false, true] {
+            let mut l = logic(2);
+            let mut out = Vec::new();
+            let whole = verdict(0, 100.0, 102.0, 2, 0.97, 1.0);
+            let mut bridged = verdict(0, 100.1, 102.1, 2, 0.99, 1.1);
+            bridged.bridged = true;
+            let (a, b) = if bridged_first {
+                (bridged, whole)
+            } else {
+                (whole, bridged)
+            };
+            l.push(a, &mut out);
+            l.push(b, &mut out);
+            l.finish(&mut out);
+            assert_eq!(out.len(), 1, "bridged first: {bridged_first}");
+            assert_eq!(out[0].confirmations, 1);
+        }
     }
 
     #[test]

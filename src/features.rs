@@ -88,6 +88,11 @@ struct Channel {
     suspect: Option<(u16, u32)>,
     /// Last sample of the last accepted block (gaps are bridged from it).
     last_sample: f64,
+    /// That sample, (host time, value), held back from the transform until the next block:
+    /// whether it is a corrupted spike takes its next neighbour to tell.
+    held: Option<(f64, f64)>,
+    /// The last sample handed to the transform.
+    last_pushed: f64,
     last_sensor_s: f64,
     wps: StreamingWps,
     /// Host time (mapped at intake, so a sensor clock jump cannot misplace samples already
@@ -297,6 +302,8 @@ impl FeatureExtractor {
             last_ts_us: 0,
             suspect: None,
             last_sample: 0.0,
+            held: None,
+            last_pushed: 0.0,
             last_sensor_s: 0.0,
             wps: StreamingWps::staggered(cfg, ch, count),
             pending: VecDeque::new(),
@@ -353,22 +360,40 @@ impl FeatureExtractor {
             .iter()
             .map(|&s| s as f64 * ACCEL_SCALE_MPS2)
             .collect();
-        self.stats.repaired_samples += repair_spikes(&mut block, c.last_sample);
+        let mut times: Vec<f64> = (0..n)
+            .map(|i| c.clock.host_s(t_first + i as f64 / fs))
+            .collect();
+        // The previous block's last sample goes first, repaired now that its next neighbour
+        // is known — unless a gap lies between them (then it is taken as it is).
+        if let Some((t, v)) = c.held.take() {
+            if lost == 0 {
+                block.insert(0, v);
+                times.insert(0, t);
+            } else {
+                c.pending.push_back((t, false, v as f32));
+                c.buf.push(v);
+                c.last_pushed = v;
+            }
+        }
+        self.stats.repaired_samples += repair_spikes(&mut block, c.last_pushed);
+        let (t_last, v_last) = (times.pop().expect("a block"), block.pop().expect("a block"));
         // Lost blocks: a straight line from the last sample to the next keeps the transform's
         // time axis without the click a zero fill would put into it; the samples are marked.
         let lost_samples = (lost as usize * n).min(fs as usize * 10);
+        let next = block.first().copied().unwrap_or(v_last);
         for i in 0..lost_samples {
             let t = t_first - (lost_samples - i) as f64 / fs;
             c.pending.push_back((c.clock.host_s(t), true, 0.0));
             let w = (i + 1) as f64 / (lost_samples + 1) as f64;
-            c.buf.push(c.last_sample + w * (block[0] - c.last_sample));
+            c.buf.push(c.last_sample + w * (next - c.last_sample));
         }
-        for (i, v) in block.iter().enumerate() {
-            c.pending
-                .push_back((c.clock.host_s(t_first + i as f64 / fs), false, *v as f32));
-            c.buf.push(*v);
+        for (&t, &v) in times.iter().zip(&block) {
+            c.pending.push_back((t, false, v as f32));
+            c.buf.push(v);
         }
-        c.last_sample = block[n - 1];
+        c.last_pushed = c.buf.last().copied().unwrap_or(c.last_pushed);
+        c.held = Some((t_last, v_last));
+        c.last_sample = v_last;
         c.last_sensor_s = t_first + n as f64 / fs;
         self.transform(ch, false);
         if let Some((scale, sigma)) = self.axle_lag.estimate() {
@@ -409,6 +434,14 @@ impl FeatureExtractor {
     /// Ends the run: the transform is flushed, and the windows it completes are returned.
     pub fn finish(&mut self) -> Vec<LocatedWindow> {
         for ch in 0..self.channels.len() {
+            if let Some(c) = self.channels[ch].as_mut() {
+                if let Some((t, v)) = c.held.take() {
+                    c.pending.push_back((t, false, v as f32));
+                    c.buf.clear();
+                    c.buf.push(v);
+                    self.transform(ch, false);
+                }
+            }
             self.transform(ch, true);
         }
         self.locate()
@@ -492,6 +525,33 @@ mod tests {
             iface: "can0".into(),
             frame: crate::protocol::encode(&Frame::Accel(a)),
         }
+    }
+
+    #[test]
+    fn a_corrupted_last_sample_of_a_block_is_repaired_once_the_next_block_arrives() {
+        let step = SAMPLES_PER_FRAME as f64 / 10240.0 * 1e6;
+        let run = |corrupt: Option<(u16, usize)>| {
+            let mut ex = FeatureExtractor::new(
+                &FeatureConfig::default(),
+                WindowRules::default(),
+                VehicleGeometry::default(),
+            );
+            for k in 0..20u16 {
+                let mut r = accel(k, (k as f64 * step) as u32);
+                if let Some((_, i)) = corrupt.filter(|&(at, _)| at == k) {
+                    // The high byte of sample i: −71 → −18759 LSB, as a fault run did.
+                    r.frame.data[7 + 2 * i] ^= 0xb6;
+                }
+                ex.push(&r);
+            }
+            ex.finish();
+            ex.stats().repaired_samples
+        };
+        assert_eq!(run(None), 0);
+        let last = SAMPLES_PER_FRAME - 1;
+        assert_eq!(run(Some((5, last))), 1, "the last sample of a block");
+        assert_eq!(run(Some((5, 0))), 1, "the first sample of a block");
+        assert_eq!(run(Some((5, 13))), 1, "a sample inside a block");
     }
 
     #[test]
