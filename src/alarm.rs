@@ -9,9 +9,11 @@
 //! count once, successive axles are *confirmations*. A defect closes once every axle that
 //! reports on its rail has passed it (or nothing has been seen near it for
 //! [`STALE_AFTER_S`]); it becomes an alarm when confirmed by `min_confirmations` axles or when
-//! one window alone reached `high_confidence` — a window none of whose samples was lost: the
-//! straight line that bridges a lost block can look like an impact, so such a window needs a
-//! second axle. Each defect yields at most one alarm.
+//! one window alone reached `high_confidence` — for a class located by impact power, a window
+//! none of whose samples was lost: the straight line that bridges a lost block alters the
+//! high frequencies impacts are recognised by, so such a window needs a second axle (welds and
+//! fastener defects, 30–60 Hz over ~0.1 s, are not at stake). Each defect yields at most one
+//! alarm.
 //!
 //! The wheelset is rigid: an impact on one rail also shakes the other rail's axle box, and the
 //! model may call that a defect too. A defect with, on the other rail within
@@ -159,17 +161,21 @@ pub struct Alarm {
 #[derive(Debug, Clone)]
 struct AxleSighting {
     confidence: f32,
+    /// Whether this window may raise an alarm alone (see [`AxleSighting::rank`]).
+    alone: bool,
     /// Where this window locates the sighting's class.
     at: Spot,
     verdict: Verdict,
 }
 
 impl AxleSighting {
-    /// Which of two sightings of one axle to keep: a whole window before a bridged one (only
-    /// a whole one can raise an alarm alone, so a surer bridged one must not hide it), then
-    /// the surer.
+    /// Which of two sightings of one axle to keep: one that may raise an alarm alone before
+    /// one that may not (a surer one must not hide it), then the surer. A window with bridged
+    /// samples may not when its class is located by impact power: the bridge's straight line
+    /// alters the high frequencies impacts are recognised by, but not the 30–60 Hz cycles of
+    /// a weld or fastener defect, over ~0.1 s.
     fn rank(&self) -> (bool, f32) {
-        (!self.verdict.bridged, self.confidence)
+        (self.alone, self.confidence)
     }
 }
 
@@ -204,7 +210,7 @@ impl Candidate {
         self.axles
             .iter()
             .flatten()
-            .filter(|s| !s.verdict.bridged)
+            .filter(|s| s.alone)
             .map(|s| s.confidence)
             .fold(0.0, f32::max)
     }
@@ -312,6 +318,7 @@ impl AlarmLogic {
             let at = v.spot(k);
             let sighting = AxleSighting {
                 confidence: p,
+                alone: !v.bridged || located_low(k),
                 at,
                 verdict: v.clone(),
             };
@@ -559,18 +566,20 @@ mod tests {
     }
 
     #[test]
-    fn a_window_with_bridged_samples_alone_raises_no_alarm() {
-        let single = |bridged: bool| {
+    fn a_window_with_bridged_samples_alone_raises_no_impact_alarm() {
+        let single = |tss: usize, bridged: bool| {
             let mut l = logic(2);
             let mut out = Vec::new();
-            let mut v = verdict(0, 100.0, 102.0, 2, 0.99, 1.0);
+            let mut v = verdict(0, 100.0, 102.0, tss, 0.99, 1.0);
             v.bridged = bridged;
             l.push(v, &mut out);
             l.finish(&mut out);
             out.len()
         };
-        assert_eq!(single(false), 1, "a whole window that sure is enough");
-        assert_eq!(single(true), 0, "a bridged gap can look like an impact");
+        assert_eq!(single(2, false), 1, "a whole window that sure is enough");
+        assert_eq!(single(2, true), 0, "a bridged gap alters the impact band");
+        assert_eq!(single(7, true), 1, "a fastener defect shows at 30-60 Hz");
+        assert_eq!(single(6, true), 1, "a weld shows at 30-60 Hz");
     }
 
     #[test]
