@@ -4,7 +4,6 @@ use anyhow::{bail, Context, Result};
 use axlewatch::model::{argmax, Classifier, Evaluation, CLASSES};
 use axlewatch::npy::{read_npy, Dtype, Layout, NpyData, NpyWriter};
 use axlewatch::wps::FeatureConfig;
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -107,15 +106,10 @@ pub fn run(a: EvalArgs) -> Result<bool> {
     let (x, y) = load(&a.dir, &cfg)?;
     let per = cfg.scales * cfg.columns;
     let n = y.len();
-    let bar = if a.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(n as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("eval [{bar:40}] {pos}/{len} windows ({eta} left)")
-            .expect("static")
-            .progress_chars("=> "),
+    let bar = crate::progress_bar(
+        a.quiet,
+        n as u64,
+        "eval [{bar:40}] {pos}/{len} windows ({eta} left)",
     );
     let done = AtomicU64::new(0);
     let t0 = std::time::Instant::now();

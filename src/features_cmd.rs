@@ -7,7 +7,6 @@ use axlewatch::features::{FeatureExtractor, LocatedWindow, VehicleGeometry};
 use axlewatch::npy::{Dtype, Layout, NpyWriter};
 use axlewatch::window::WindowRules;
 use axlewatch::wps::FeatureConfig;
-use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use std::io::BufReader;
 use std::path::Path;
@@ -72,15 +71,10 @@ pub fn run(log: &Path, out: &Path, png: bool, quiet: bool) -> Result<()> {
     )
     .with_context(|| format!("cannot write {}", npy_path.display()))?;
     let mut ex = FeatureExtractor::new(&cfg, WindowRules::default(), VehicleGeometry::default());
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(size)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("features [{bar:40}] {bytes}/{total_bytes} ({eta} left)")
-            .expect("static")
-            .progress_chars("=> "),
+    let bar = crate::progress_bar(
+        quiet,
+        size,
+        "features [{bar:40}] {bytes}/{total_bytes} ({eta} left)",
     );
     let mut index = Vec::new();
     let (mut err_chain, mut err_pos) = (Vec::new(), Vec::new());

@@ -22,6 +22,21 @@ mod features_cmd;
 mod replay_cmd;
 mod run_cmd;
 
+/// A progress bar for a long command (`{bar}`-style `template`), hidden with `--quiet`.
+fn progress_bar(quiet: bool, len: u64, template: &str) -> indicatif::ProgressBar {
+    let bar = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(len)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(template)
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    bar
+}
+
 #[derive(Parser)]
 #[command(
     name = "axlewatch",

@@ -6,7 +6,6 @@ use axlewatch::alarm::Alarm;
 use axlewatch::candump::{check_log, LogReader, LogRecord};
 use axlewatch::config::Settings;
 use axlewatch::pipeline::{self, Counters, Summary};
-use indicatif::{ProgressBar, ProgressStyle};
 use sha2::{Digest, Sha256};
 use std::io::{BufReader, Read};
 use std::path::{Path, PathBuf};
@@ -122,15 +121,10 @@ pub fn replay(
             on_alarm(al)
         }),
     )?;
-    let bar = if a.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(size)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("replay [{bar:40}] {bytes}/{total_bytes} ({eta} left) {msg}")
-            .expect("static")
-            .progress_chars("=> "),
+    let bar = crate::progress_bar(
+        a.quiet,
+        size,
+        "replay [{bar:40}] {bytes}/{total_bytes} ({eta} left) {msg}",
     );
     let stop = daemon::shutdown_flag();
     let read_error: Arc<Mutex<Option<anyhow::Error>>> = Arc::new(Mutex::new(None));

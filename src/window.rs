@@ -103,14 +103,17 @@ impl Column {
 
     /// Empties the column for reuse, keeping its buffers.
     fn reset(&mut self) {
-        self.sum.fill(0.0);
-        self.feature.clear();
-        self.count = 0;
-        self.lost = 0;
-        self.no_position = 0;
-        self.speed_sum = 0.0;
-        self.t_first = f64::INFINITY;
-        self.t_last = f64::NEG_INFINITY;
+        let (mut sum, mut feature) = (
+            std::mem::take(&mut self.sum),
+            std::mem::take(&mut self.feature),
+        );
+        sum.fill(0.0);
+        feature.clear();
+        *self = Column {
+            sum,
+            feature,
+            ..Column::new(0)
+        };
     }
 }
 
