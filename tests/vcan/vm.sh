@@ -26,6 +26,11 @@ setup_vcan() {
   done
 }
 
+# AXLEWATCH_VM_SYSTEMD=1: boot systemd in the VM and run the command as a unit of it (to
+# test the service unit for real; never on this host, whose system it would change).
+systemd=${AXLEWATCH_VM_SYSTEMD:-0}
+[ "$systemd" = 1 ] && AXLEWATCH_FORCE_VM=1
+
 # 1. A host that has vcan: use it directly.
 if [ "${AXLEWATCH_FORCE_VM:-0}" != 1 ] && { ip link show vcan0 >/dev/null 2>&1 || modprobe vcan 2>/dev/null; }; then
   setup_vcan
@@ -108,7 +113,7 @@ timeout -k 10 "$timeout_s" qemu-system-x86_64 \
   -machine pc -accel tcg,thread=multi -cpu max -smp 1 -m 1024 \
   -nographic -no-reboot -nic none -serial mon:stdio -display none -monitor none \
   -kernel "$cache/vmlinux" -initrd "$cache/initramfs.cpio" \
-  -append "console=ttyS0 quiet panic=-1 axw_repo=$repo axw_run=$run" \
+  -append "console=ttyS0 quiet panic=-1 axw_repo=$repo axw_run=$run axw_systemd=$systemd" \
   -fsdev local,id=root,path=/,security_model=none,readonly=on,multidevs=remap -device virtio-9p-pci,fsdev=root,mount_tag=hostroot \
   -fsdev local,id=repo,path="$repo",security_model=none,multidevs=remap -device virtio-9p-pci,fsdev=repo,mount_tag=repo \
   < /dev/null | tr -d '\r'
