@@ -63,6 +63,7 @@ fn systemd_runs_the_unit_unprivileged_and_hardened_and_it_journals_alarms() {
         "iceoryx2 under /run/axlewatch",
         "stopped on SIGTERM",
         "alarms journalled",
+        "frames received, none lost",
     ] {
         assert!(
             lines

@@ -90,5 +90,9 @@ n=$(printf '%s' "$alarms" | grep -o '"tss"' | wc -l)
 ok "$n alarms journalled"
 summary=$(grep -o '^{"frames".*' "$daemon_log" | tail -n 1)
 [ -n "$summary" ] || fail "no summary in the daemon's log"
-ok "summary $summary"
+played=$(wc -l < "$log")
+case "$summary" in
+  *"\"frames\":$played,"*'"lost_blocks":0,'*) ok "all $played frames received, none lost: $summary" ;;
+  *) fail "$played frames played, the daemon's summary: $summary" ;;
+esac
 exit 0
