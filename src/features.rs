@@ -86,12 +86,11 @@ struct Channel {
     /// A block that disagreed with the timeline: (sequence, timestamp); the next block
     /// decides whether it was corrupt or the start of a new timeline.
     suspect: Option<(u16, u32)>,
-    /// Last sample of the last accepted block (gaps are bridged from it).
-    last_sample: f64,
-    /// That sample, (host time, value), held back from the transform until the next block:
-    /// whether it is a corrupted spike takes its next neighbour to tell.
+    /// The last sample of the last accepted block, (host time, value), held back from the
+    /// transform until the next block: whether it is a corrupted spike takes its next
+    /// neighbour to tell.
     held: Option<(f64, f64)>,
-    /// The last sample handed to the transform.
+    /// The last sample handed to the transform (gaps are bridged from it).
     last_pushed: f64,
     last_sensor_s: f64,
     wps: StreamingWps,
@@ -301,7 +300,6 @@ impl FeatureExtractor {
             last_seq: None,
             last_ts_us: 0,
             suspect: None,
-            last_sample: 0.0,
             held: None,
             last_pushed: 0.0,
             last_sensor_s: 0.0,
@@ -385,7 +383,7 @@ impl FeatureExtractor {
             let t = t_first - (lost_samples - i) as f64 / fs;
             c.pending.push_back((c.clock.host_s(t), true, 0.0));
             let w = (i + 1) as f64 / (lost_samples + 1) as f64;
-            c.buf.push(c.last_sample + w * (next - c.last_sample));
+            c.buf.push(c.last_pushed + w * (next - c.last_pushed));
         }
         for (&t, &v) in times.iter().zip(&block) {
             c.pending.push_back((t, false, v as f32));
@@ -393,7 +391,6 @@ impl FeatureExtractor {
         }
         c.last_pushed = c.buf.last().copied().unwrap_or(c.last_pushed);
         c.held = Some((t_last, v_last));
-        c.last_sample = v_last;
         c.last_sensor_s = t_first + n as f64 / fs;
         self.transform(ch, false);
         if let Some((scale, sigma)) = self.axle_lag.estimate() {
@@ -539,7 +536,7 @@ mod tests {
             for k in 0..20u16 {
                 let mut r = accel(k, (k as f64 * step) as u32);
                 if let Some((_, i)) = corrupt.filter(|&(at, _)| at == k) {
-                    // The high byte of sample i: −71 → −18759 LSB, as a fault run did.
+                    // A corrupted high byte: 10 → −18934 LSB (−379 m/s²), like fault seed 8's.
                     r.frame.data[7 + 2 * i] ^= 0xb6;
                 }
                 ex.push(&r);
