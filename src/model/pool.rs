@@ -37,7 +37,10 @@ impl EvalOp for MaxPool2x2 {
         let (oh, ow) = (h / 2, w / 2);
         let plain = input.try_as_plain_ram()?;
         let x = plain.as_slice::<f32>()?;
-        let mut out = vec![0f32; n * c * oh * ow];
+        // Written in place: a Vec handed to `Tensor::from_shape` would be copied once more.
+        let mut tensor = Tensor::zero::<f32>(&[n, c, oh, ow])?;
+        let mut view = tensor.try_as_plain_ram_mut()?;
+        let out = view.as_slice_mut::<f32>()?;
         for (plane, o) in x.chunks_exact(h * w).zip(out.chunks_exact_mut(oh * ow)) {
             for (oy, o_row) in o.chunks_exact_mut(ow).enumerate() {
                 let r0 = plane[2 * oy * w..][..2 * ow].chunks_exact(2);
@@ -48,9 +51,7 @@ impl EvalOp for MaxPool2x2 {
                 }
             }
         }
-        Ok(tvec!(
-            Tensor::from_shape(&[n, c, oh, ow], &out)?.into_tvalue()
-        ))
+        Ok(tvec!(tensor.into_tvalue()))
     }
 
     fn eval_out_of_plan(&self, inputs: TVec<TValue>) -> TractResult<Option<TVec<TValue>>> {
