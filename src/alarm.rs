@@ -188,14 +188,16 @@ struct Candidate {
 }
 
 impl Candidate {
-    fn chainage_m(&self) -> f64 {
-        let v: Vec<f64> = self
-            .axles
-            .iter()
-            .flatten()
-            .map(|s| s.at.chainage_m)
-            .collect();
-        v.iter().sum::<f64>() / v.len().max(1) as f64
+    /// Where the candidate lies: the mean of its sightings (axles ≤ merge radius apart, so
+    /// the mean latitude/longitude is on the track at the mean chainage).
+    fn at(&self) -> Spot {
+        let v: Vec<&Spot> = self.axles.iter().flatten().map(|s| &s.at).collect();
+        let n = v.len().max(1) as f64;
+        Spot {
+            chainage_m: v.iter().map(|p| p.chainage_m).sum::<f64>() / n,
+            lat: v.iter().map(|p| p.lat).sum::<f64>() / n,
+            lon: v.iter().map(|p| p.lon).sum::<f64>() / n,
+        }
     }
 
     fn impact_power(&self) -> f64 {
@@ -326,7 +328,7 @@ impl AlarmLogic {
                 .open
                 .iter_mut()
                 .filter(|c| c.rail == rail)
-                .map(|c| ((c.chainage_m() - at.chainage_m).abs(), c))
+                .map(|c| ((c.at().chainage_m - at.chainage_m).abs(), c))
                 .filter(|(d, _)| *d <= r)
                 .min_by(|a, b| a.0.total_cmp(&b.0))
             {
@@ -363,7 +365,7 @@ impl AlarmLogic {
         let mut i = 0;
         while i < self.open.len() {
             let c = &self.open[i];
-            let at = c.chainage_m();
+            let at = c.at().chainage_m;
             let rail = c.rail;
             let passed = |(ch, p): (usize, &Option<f64>)| {
                 Rail::of_channel(ch as u8) != rail || p.is_none_or(|p| p > at + reach)
@@ -401,7 +403,7 @@ impl AlarmLogic {
         let open = self
             .open
             .iter()
-            .map(|c| (c.rail, c.chainage_m(), c.impact_power()));
+            .map(|c| (c.rail, c.at().chainage_m, c.impact_power()));
         let closed = self.closed.iter().copied();
         open.chain(closed).any(|(r2, at2, p2)| {
             r2 != rail && (at2 - at_m).abs() <= r && p2 >= CROSSTALK_RATIO * power
@@ -428,12 +430,13 @@ impl AlarmLogic {
             }
         }
         let (k, confidence) = best_defect_class(&mean);
-        let (first, first_at) = seen
+        let first = seen
             .iter()
-            .map(|(_, s)| (&s.verdict, s.at))
-            .min_by(|a, b| a.0.time_s.total_cmp(&b.0.time_s))
+            .map(|(_, s)| &s.verdict)
+            .min_by(|a, b| a.time_s.total_cmp(&b.time_s))
             .expect("a candidate has a sighting");
-        let chainage_m = c.chainage_m();
+        let at = c.at();
+        let chainage_m = at.chainage_m;
         Some(Alarm {
             id: format!(
                 "{}:{}:{:.3}:{:.6}",
@@ -448,8 +451,8 @@ impl AlarmLogic {
             time_utc: rfc3339(first.time_s),
             time_s: first.time_s,
             chainage_m,
-            lat: first_at.lat,
-            lon: first_at.lon,
+            lat: at.lat,
+            lon: at.lon,
             position_sigma_m: first.sigma_m,
             speed_mps: first.speed_mps,
             rail: c.rail,

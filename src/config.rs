@@ -6,6 +6,7 @@
 
 use crate::features::VehicleGeometry;
 use crate::model::CLASSES;
+use crate::route::{Route, RunOnRoute};
 use crate::window::WindowRules;
 use crate::wps::FeatureConfig;
 use serde::{Deserialize, Serialize};
@@ -208,6 +209,77 @@ impl Default for BusSettings {
     }
 }
 
+/// `[route]`: the track map. With one, every position (window, alarm) is the map's point at
+/// the fused chainage; without, the GNSS fixes interpolated by distance (metres off: the
+/// receiver's own error).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RouteSettings {
+    /// GeoJSON LineString of the track (WGS-84, `[lon, lat]`), its length along it the route
+    /// chainage; a relative path is relative to the configuration file; empty: no map.
+    pub geojson: PathBuf,
+    /// Route chainage of the run's start (the run's chainage 0).
+    pub start_m: f64,
+    /// The train runs towards decreasing route chainage.
+    pub reverse: bool,
+    /// The map, read and checked when the settings are loaded.
+    #[serde(skip)]
+    map: Option<RunOnRoute>,
+}
+
+impl Default for RouteSettings {
+    fn default() -> Self {
+        RouteSettings {
+            geojson: PathBuf::new(),
+            start_m: 0.0,
+            reverse: false,
+            map: None,
+        }
+    }
+}
+
+impl RouteSettings {
+    /// The map with the run's place on it, when `geojson` names one.
+    pub fn map(&self) -> Option<&RunOnRoute> {
+        self.map.as_ref()
+    }
+
+    /// Reads and checks the map `geojson` names (none when empty); `origin` names the
+    /// settings in errors.
+    pub fn load(&mut self, origin: &str) -> Result<(), SettingsError> {
+        self.map = None;
+        if self.geojson.as_os_str().is_empty() {
+            return Ok(());
+        }
+        let bad = |key: &str, value: String, reason: String| SettingsError::Value {
+            origin: origin.to_string(),
+            key: key.to_string(),
+            value,
+            reason,
+        };
+        let route = Route::from_geojson(&self.geojson).map_err(|e| {
+            bad(
+                "route.geojson",
+                format!("{:?}", self.geojson.display().to_string()),
+                e.to_string(),
+            )
+        })?;
+        if !(0.0..=route.length_m()).contains(&self.start_m) {
+            return Err(bad(
+                "route.start_m",
+                self.start_m.to_string(),
+                format!("must lie on the route, 0 to {:.1} m", route.length_m()),
+            ));
+        }
+        self.map = Some(RunOnRoute {
+            route,
+            start_m: self.start_m,
+            reverse: self.reverse,
+        });
+        Ok(())
+    }
+}
+
 /// The whole configuration.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -230,6 +302,8 @@ pub struct Settings {
     pub output: OutputSettings,
     /// Shared-memory publication.
     pub iceoryx2: BusSettings,
+    /// The track map.
+    pub route: RouteSettings,
 }
 
 /// Largest configuration file read.
@@ -308,12 +382,14 @@ impl Settings {
             &mut s.model.path,
             &mut s.journal.path,
             &mut s.output.alarms_jsonl,
+            &mut s.route.geojson,
         ] {
             if !p.as_os_str().is_empty() && p.is_relative() {
                 *p = base.join(&*p);
             }
         }
         s.validate(origin)?;
+        s.route.load(origin)?;
         Ok(s)
     }
 
@@ -488,6 +564,7 @@ mod tests {
         s.model.path = d.model.path.clone();
         s.journal.path = d.journal.path.clone();
         s.output.alarms_jsonl = d.output.alarms_jsonl.clone();
+        s.route.geojson = d.route.geojson.clone();
         s.can.interfaces = d.can.interfaces.clone();
         d.validate("defaults").unwrap();
         assert_eq!(s, d);
@@ -577,5 +654,39 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("/nonexistent/x.toml"), "{e}");
+    }
+
+    #[test]
+    fn the_route_map_is_read_at_load_and_its_faults_name_key_file_and_value() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = dir.path().join("a.toml");
+        let load = |text: &str| {
+            std::fs::write(&cfg, text).unwrap();
+            Settings::load_with_env(Some(&cfg), [])
+        };
+        std::fs::write(
+            dir.path().join("line.geojson"),
+            r#"{"type":"LineString","coordinates":[[121.4,31.2],[121.41,31.2]]}"#,
+        )
+        .unwrap();
+        let s = load("[route]\ngeojson = \"line.geojson\"\nstart_m = 100.0\n").unwrap();
+        let map = s.route.map().expect("map loaded");
+        assert_eq!((map.start_m, map.reverse), (100.0, false));
+        assert!((map.route.length_m() - 952.0).abs() < 2.0);
+        assert!(Settings::default().route.map().is_none());
+        let e = load("[route]\ngeojson = \"none.geojson\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("a.toml") && e.contains("route.geojson") && e.contains("none.geojson"),
+            "{e}"
+        );
+        let e = load("[route]\ngeojson = \"line.geojson\"\nstart_m = 2000.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("route.start_m = 2000") && e.contains("0 to 95"),
+            "{e}"
+        );
     }
 }

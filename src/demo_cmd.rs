@@ -140,6 +140,8 @@ pub fn run(out: &Path, scenario: &Path) -> Result<()> {
         config: None,
         alarms: None,
         journal: Some(journal.clone()),
+        // The track map the render wrote beside the log: alarms placed on the track.
+        route: Some(out.join("run.route.geojson")),
         realtime: false,
         json: Some(out.join("replay.json")),
         quiet: false,

@@ -232,6 +232,11 @@ impl FeatureExtractor {
         self.pool = pool;
     }
 
+    /// Places every position on this track map (see [`crate::route`]).
+    pub fn set_route(&mut self, route: crate::route::RunOnRoute) {
+        self.fusion.set_route(route);
+    }
+
     /// Latitude and longitude of a chainage.
     pub fn latlon_of(&self, chainage_m: f64) -> (f64, f64) {
         self.fusion.latlon_of(chainage_m)

@@ -3,6 +3,7 @@
 use crate::daemon::{Truth, TruthDefect};
 use anyhow::{Context, Result};
 use axlewatch::candump::LogReader;
+use axlewatch::config::RouteSettings;
 use axlewatch::features::{FeatureExtractor, LocatedWindow, VehicleGeometry};
 use axlewatch::npy::{Dtype, Layout, NpyWriter};
 use axlewatch::window::WindowRules;
@@ -46,9 +47,16 @@ fn p95(mut v: Vec<f64>) -> Option<f64> {
     Some(v[((v.len() as f64 * 0.95) as usize).min(v.len() - 1)])
 }
 
-pub fn run(log: &Path, out: &Path, png: bool, quiet: bool) -> Result<()> {
+pub fn run(log: &Path, out: &Path, route: Option<&Path>, png: bool, quiet: bool) -> Result<()> {
     let cfg = FeatureConfig::default();
     cfg.validate()?;
+    let map = route
+        .map(|p| {
+            let mut r = RouteSettings::default();
+            r.geojson = p.to_path_buf();
+            r.load("--route").map(|()| r)
+        })
+        .transpose()?;
     let file =
         std::fs::File::open(log).with_context(|| format!("cannot open {}", log.display()))?;
     let size = file.metadata().map(|m| m.len()).unwrap_or(0);
@@ -71,6 +79,9 @@ pub fn run(log: &Path, out: &Path, png: bool, quiet: bool) -> Result<()> {
     )
     .with_context(|| format!("cannot write {}", npy_path.display()))?;
     let mut ex = FeatureExtractor::new(&cfg, WindowRules::default(), VehicleGeometry::default());
+    if let Some(m) = map.as_ref().and_then(|r| r.map()) {
+        ex.set_route(m.clone());
+    }
     let bar = crate::progress_bar(
         quiet,
         size,
@@ -144,8 +155,8 @@ pub fn run(log: &Path, out: &Path, png: bool, quiet: bool) -> Result<()> {
             let p = ex.position_at(t);
             err_chain.push((p.chainage_m - x).abs());
             if p.valid {
-                let c = lat.to_radians().cos();
-                err_pos.push(((p.lat - lat) * 111_320.0).hypot((p.lon - lon) * 111_320.0 * c));
+                let (mlat, mlon) = axlewatch::route::metres_per_degree(lat);
+                err_pos.push(((p.lat - lat) * mlat).hypot((p.lon - lon) * mlon));
             }
         }
     }

@@ -112,6 +112,10 @@ enum Command {
         /// Output directory.
         #[arg(long)]
         out: PathBuf,
+        /// Track map (GeoJSON LineString, the run starting at its first point): positions on
+        /// the map instead of on the GNSS fixes (`axlewatch-sim render` writes RUN.route.geojson).
+        #[arg(long)]
+        route: Option<PathBuf>,
         /// Also draw every window as a PNG in DIR/png (frequency in Hz against chainage in m).
         #[arg(long)]
         png: bool,
@@ -175,9 +179,10 @@ fn main() -> ExitCode {
         Command::Features {
             log,
             out,
+            route,
             png,
             quiet,
-        } => features_cmd::run(&log, &out, png, quiet),
+        } => features_cmd::run(&log, &out, route.as_deref(), png, quiet),
         Command::Eval(a) => match eval_cmd::run(a) {
             Ok(true) => Ok(()),
             Ok(false) => return ExitCode::from(1),

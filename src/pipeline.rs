@@ -230,11 +230,15 @@ pub fn run(
     let result = std::thread::scope(|s| {
         let c = counters.clone();
         let (rules, geometry) = (settings.window_rules(), settings.geometry());
+        let route = settings.route.map().cloned();
         let cfg_f = cfg.clone();
         let features = s.spawn(move || {
             let _span = tracing::info_span!("features").entered();
             lower_priority();
             let mut ex = FeatureExtractor::new(&cfg_f, rules, geometry);
+            if let Some(r) = route {
+                ex.set_route(r);
+            }
             ex.set_feature_pool(FeaturePool::filled(
                 FEATURE_BUFFERS,
                 cfg_f.scales * cfg_f.columns,

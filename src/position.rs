@@ -10,9 +10,11 @@
 //!   the GNSS path length (a polyline of fixes at least 50 m apart) against odometer distance,
 //!   anchored at the start of the run, once 200 m have been run — until the axle spacing
 //!   gives a better one ([`crate::axle_lag`], after ~20 m), which then replaces it.
-//! - Latitude/longitude: the GNSS fixes interpolated by chainage; through an outage they are
-//!   extrapolated along the last heading.
+//! - Latitude/longitude: with a track map ([`crate::route`]), the map's point at the chainage;
+//!   without, the GNSS fixes interpolated by chainage, extrapolated along the last heading
+//!   through an outage.
 
+use crate::route::RunOnRoute;
 use std::collections::VecDeque;
 
 /// Offset and drift of one sensor clock relative to the host clock.
@@ -122,7 +124,7 @@ pub struct Position {
     pub sigma_m: f64,
     /// Speed.
     pub speed_mps: f64,
-    /// Whether the position rests on a GNSS fix seen so far.
+    /// Whether the position rests on a track map or a GNSS fix seen so far.
     pub valid: bool,
 }
 
@@ -139,8 +141,6 @@ pub struct Along {
     /// estimate ([`crate::axle_lag`]) measures in.
     pub odometer_m: f64,
 }
-
-const EARTH_M_PER_DEG: f64 = 111_320.0;
 
 /// Odometry and GNSS fusion.
 #[derive(Debug, Clone)]
@@ -169,6 +169,8 @@ pub struct PositionFusion {
     pub rejected_odometry: u64,
     /// GNSS fixes refused as implausible (a jump no train makes).
     pub rejected_gnss: u64,
+    /// The track map, when there is one: positions are on it.
+    route: Option<RunOnRoute>,
 }
 
 /// No train runs faster; readings implying more are corrupt.
@@ -192,16 +194,24 @@ impl Default for PositionFusion {
             gnss_suspect: None,
             rejected_odometry: 0,
             rejected_gnss: 0,
+            route: None,
         }
     }
 }
 
+/// Distance between two nearby positions on the WGS-84 ellipsoid (a sphere's 111.32 km per
+/// degree would bias the GNSS path length, hence the odometer scale, by ~0.1%).
 fn dist_m(lat0: f64, lon0: f64, lat1: f64, lon1: f64) -> f64 {
-    let c = (0.5 * (lat0 + lat1)).to_radians().cos();
-    ((lat1 - lat0) * EARTH_M_PER_DEG).hypot((lon1 - lon0) * EARTH_M_PER_DEG * c)
+    let (mlat, mlon) = crate::route::metres_per_degree(0.5 * (lat0 + lat1));
+    ((lat1 - lat0) * mlat).hypot((lon1 - lon0) * mlon)
 }
 
 impl PositionFusion {
+    /// Places every position on this track map from now on.
+    pub fn set_route(&mut self, route: RunOnRoute) {
+        self.route = Some(route);
+    }
+
     /// An odometry reading at host time `t_s`: distance counter (wrapping at 2^32 mm), speed,
     /// and whether the tachometer reports slip or slide.
     pub fn odometry(&mut self, t_s: f64, distance_mm: u32, speed_mps: f64, slipping: bool) {
@@ -389,6 +399,10 @@ impl PositionFusion {
     }
 
     fn latlon_at(&self, d: f64) -> (f64, f64, bool) {
+        if let Some(r) = &self.route {
+            let p = r.position(d / self.scale);
+            return (p.lat, p.lon, true);
+        }
         let n = self.track.len();
         if n == 0 {
             return (f64::NAN, f64::NAN, false);
@@ -520,7 +534,7 @@ mod tests {
                 f.gnss(
                     t,
                     31.2,
-                    121.4 + x / (EARTH_M_PER_DEG * 31.2f64.to_radians().cos()),
+                    121.4 + x / crate::route::metres_per_degree(31.2).1,
                     true,
                 );
             }
@@ -530,5 +544,48 @@ mod tests {
         }
         assert!((f.scale() - scale).abs() < 1e-4, "{}", f.scale());
         assert!(worst < 0.5, "{worst}");
+    }
+
+    #[test]
+    fn with_a_track_map_positions_are_the_map_at_the_chainage_not_the_fixes() {
+        use crate::route::{metres_per_degree, GeoPoint, Route};
+        let origin = GeoPoint {
+            lat: 31.2,
+            lon: 121.4,
+        };
+        let run = RunOnRoute {
+            route: Route::straight(origin, 90.0, 2000.0),
+            start_m: 500.0,
+            reverse: false,
+        };
+        let mut f = PositionFusion::default();
+        f.set_route(run.clone());
+        let (mlat, mlon) = metres_per_degree(31.2);
+        let v = 20.0;
+        let mut checked = 0;
+        for i in 0..3000 {
+            let t = i as f64 * 0.01;
+            f.odometry(t, (v * t * 1000.0).round() as u32, v, false);
+            if i % 10 == 0 {
+                // Fixes 8 m north of the track and 5 m ahead: a biased receiver.
+                let p = run.position(v * t + 5.0);
+                f.gnss(t, p.lat + 8.0 / mlat, p.lon, true);
+            }
+            if i % 500 == 0 {
+                let p = f.at(t);
+                assert!(p.valid);
+                let truth = run.position(v * t);
+                let err = ((p.lat - truth.lat) * mlat).hypot((p.lon - truth.lon) * mlon);
+                assert!(
+                    err < 0.05,
+                    "{t} s: {err} m off the map ({p:?} vs {truth:?})"
+                );
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, 6);
+        let (lat, lon) = f.latlon_of(100.0);
+        let q = run.position(100.0);
+        assert!(((lat - q.lat) * mlat).hypot((lon - q.lon) * mlon) < 1e-6);
     }
 }

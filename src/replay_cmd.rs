@@ -27,6 +27,10 @@ pub struct ReplayArgs {
     /// The journal (overrides journal.path).
     #[arg(long)]
     pub journal: Option<PathBuf>,
+    /// Track map, GeoJSON LineString, the run starting at its first point (overrides
+    /// route.geojson; `axlewatch-sim render` writes RUN.route.geojson).
+    #[arg(long)]
+    pub route: Option<PathBuf>,
     /// At the pace of the recording instead of as fast as possible.
     #[arg(long)]
     pub realtime: bool,
@@ -83,6 +87,12 @@ pub fn replay(
         settings.output.alarms_jsonl = p.clone();
     }
     // Everything that can be refused is checked before anything is written.
+    if let Some(r) = &a.route {
+        settings.route.geojson = r.clone();
+        settings.route.start_m = 0.0;
+        settings.route.reverse = false;
+        settings.route.load("--route")?;
+    }
     let classifier = daemon::classifier(&settings, a.config.as_deref())?;
     let source = source_id(&a.log)?;
     let stem = a

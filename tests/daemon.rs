@@ -594,17 +594,83 @@ fn replay_meets_the_detection_targets() {
     let log = rendered(dir.path(), "simulator/scenarios/demo.toml");
     let svc = service("targets");
     let json = dir.path().join("replay.json");
+    // With the track map render wrote beside the log: alarms placed on the track.
+    let map = dir.path().join("run.route.geojson");
     let st = replay(
         &log,
         &svc,
         &dir.path().join("j.db"),
-        &["--json", json.to_str().unwrap()],
+        &[
+            "--json",
+            json.to_str().unwrap(),
+            "--route",
+            map.to_str().unwrap(),
+        ],
     )
     .status()
     .unwrap();
     assert!(st.success());
     let doc: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // Geo-tags: each alarm's lat/lon against the true position of the nearest point of its
+    // defect (the rendered trajectory, interpolated by chainage). On the map only the
+    // along-track error remains; on the GNSS fixes alone it would be metres.
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("run.truth.json")).unwrap())
+            .unwrap();
+    let traj: Vec<[f64; 3]> = truth["trajectory"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            [
+                p[1].as_f64().unwrap(),
+                p[2].as_f64().unwrap(),
+                p[3].as_f64().unwrap(),
+            ]
+        })
+        .collect();
+    let true_at = |c: f64| {
+        let k = traj.partition_point(|p| p[0] <= c).clamp(1, traj.len() - 1);
+        let (a, b) = (traj[k - 1], traj[k]);
+        let w = (c - a[0]) / (b[0] - a[0]).max(1e-9);
+        (a[1] + w * (b[1] - a[1]), a[2] + w * (b[2] - a[2]))
+    };
+    let mut geo_err = Vec::new();
+    for a in doc["alarms"].as_array().unwrap() {
+        let c = a["chainage_m"].as_f64().unwrap();
+        let rail = a["rail"].as_str().unwrap();
+        let Some((nearest, along)) = truth["defects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|d| d["rail"] == "both" || d["rail"] == rail)
+            .map(|d| {
+                let p = c.clamp(d["start_m"].as_f64().unwrap(), d["end_m"].as_f64().unwrap());
+                (p, (c - p).abs())
+            })
+            .min_by(|x, y| x.1.total_cmp(&y.1))
+            .filter(|(_, along)| *along < 2.0)
+        else {
+            continue; // a false alarm
+        };
+        let (lat, lon) = true_at(nearest);
+        let (mlat, mlon) = axlewatch::route::metres_per_degree(lat);
+        let e = ((a["lat"].as_f64().unwrap() - lat) * mlat)
+            .hypot((a["lon"].as_f64().unwrap() - lon) * mlon);
+        assert!(
+            e <= along + 0.1,
+            "alarm at {c:.2} m: {e:.2} m from its defect, {along:.2} m along"
+        );
+        geo_err.push(e);
+    }
+    geo_err.sort_by(f64::total_cmp);
+    let geo_p95 = geo_err[((geo_err.len() as f64 * 0.95) as usize).min(geo_err.len() - 1)];
+    assert!(
+        geo_err.len() >= 10 && geo_p95 <= 1.0,
+        "geo-tag error p95 {geo_p95:.2} m over {} alarms",
+        geo_err.len()
+    );
     let s = &doc["score"];
     let (recall, fa, loc) = (
         s["recall"].as_f64().unwrap(),

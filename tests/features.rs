@@ -57,6 +57,54 @@ fn defects_appear_in_their_windows_at_their_chainage() {
         .as_f64()
         .unwrap();
     assert!(p95 <= 0.5, "chainage error p95 {p95:.2} m");
+    // Lat/lon on the GNSS fixes: the receiver's own error (metres, correlated over 20 s).
+    let gnss_p95 = index["position_accuracy"]["latlon_error_p95_m"]
+        .as_f64()
+        .unwrap();
+    // With the track map render wrote beside the log, the map's point at the chainage: the
+    // issue's lat/lon target, p95 ≤ 1 m.
+    let mapped = dir.path().join("mapped");
+    let r = Command::new(bin("axlewatch"))
+        .args(["features", log.to_str().unwrap(), "--quiet", "--route"])
+        .arg(dir.path().join("short.route.geojson"))
+        .arg("--out")
+        .arg(&mapped)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let on_map: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(mapped.join("index.json")).unwrap()).unwrap();
+    let map_p95 = on_map["position_accuracy"]["latlon_error_p95_m"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        map_p95 <= 1.0,
+        "lat/lon error p95 on the map {map_p95:.2} m (on the fixes {gnss_p95:.2} m)"
+    );
+    // Same windows, same chainages: the map moves only lat/lon.
+    assert_eq!(
+        on_map["windows"].as_array().unwrap().len(),
+        index["windows"].as_array().unwrap().len()
+    );
+    let e = Command::new(bin("axlewatch"))
+        .args([
+            "features",
+            log.to_str().unwrap(),
+            "--quiet",
+            "--route",
+            "/nonexistent/r.geojson",
+            "--out",
+        ])
+        .arg(dir.path().join("never"))
+        .output()
+        .unwrap();
+    assert!(!e.status.success());
+    let msg = String::from_utf8_lossy(&e.stderr);
+    assert!(
+        msg.contains("/nonexistent/r.geojson") && msg.contains("route"),
+        "{msg}"
+    );
+    assert!(!dir.path().join("never").exists());
     // 300 m, windows of 6.4 m every 3.2 m, 8 channels (rear axles start 14.8 m later).
     for ch in 0..8 {
         let n = windows.iter().filter(|w| w["channel"] == ch).count();

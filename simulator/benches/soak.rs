@@ -11,7 +11,7 @@ use axlewatch::config::Settings;
 use axlewatch::journal::Journal;
 use axlewatch::model::Classifier;
 use axlewatch::pipeline::{self, Counters, Sinks};
-use axlewatch_sim::geo::Route;
+use axlewatch_sim::geo::route_of_track;
 use axlewatch_sim::render::{Renderer, SensorErrors};
 use axlewatch_sim::scenario::Scenario;
 use std::path::Path;
@@ -34,7 +34,7 @@ fn rss_kb() -> u64 {
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let scenario = Scenario::from_file(&root.join("simulator/scenarios/soak.toml")).unwrap();
-    let route = Route::from_track(&scenario.track).unwrap();
+    let route = route_of_track(&scenario.track).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let mut settings = Settings::load(None).unwrap();
     settings.model.path = root.join("models/axlewatch-compact.onnx");

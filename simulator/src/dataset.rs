@@ -2,7 +2,7 @@
 //! frames and turned into windows by the daemon's own feature chain
 //! ([`axlewatch::features`]), so training data and live data are computed identically.
 
-use crate::geo::Route;
+use crate::geo::route_of_track;
 use crate::render::{Renderer, SensorErrors};
 use crate::scenario::{IrregularityClass, Payload, Scenario};
 use axlewatch::features::{FeatureExtractor, VehicleGeometry};
@@ -172,7 +172,7 @@ pub fn scenario_windows(
         serde_json::to_value(irregularity).expect("enum").as_str().expect("string"),
     );
     let sc = Scenario::from_toml_str(&text, "<dataset>").expect("generated scenarios are valid");
-    let route = Route::from_track(&sc.track).expect("straight route");
+    let route = route_of_track(&sc.track).expect("straight route");
     let mut r = Renderer::new(&sc, route, SensorErrors::default(), "can0");
     let mut ex = FeatureExtractor::new(cfg, WindowRules::default(), VehicleGeometry::default());
     let side = if rail == "left" { 0 } else { 1 };

@@ -3,7 +3,7 @@
 use anyhow::{bail, Context, Result};
 use axlewatch::atomic_file::AtomicFile;
 use axlewatch::npy::{Dtype, Layout, NpyWriter};
-use axlewatch_sim::geo::Route;
+use axlewatch_sim::geo::route_of_track;
 use axlewatch_sim::scenario::Scenario;
 use axlewatch_sim::sim::{SimOptions, Simulation, CHANNELS, CHANNEL_NAMES};
 use axlewatch_sim::truth::Truth;
@@ -179,7 +179,7 @@ fn main() -> ExitCode {
 
 fn signals(path: &Path, out: &Path, quiet: bool) -> Result<()> {
     let scenario = Scenario::from_file(path)?;
-    let route = Route::from_track(&scenario.track)?;
+    let route = route_of_track(&scenario.track)?;
     std::fs::create_dir_all(out)
         .with_context(|| format!("cannot create output directory {}", out.display()))?;
     let mut sim = Simulation::new(&scenario, &SimOptions::default());
@@ -268,8 +268,11 @@ fn signals(path: &Path, out: &Path, quiet: bool) -> Result<()> {
 fn render(path: &Path, out: &Path, iface: &str, quiet: bool) -> Result<()> {
     use axlewatch_sim::render::{Renderer, SensorErrors};
     let scenario = Scenario::from_file(path)?;
-    let route = Route::from_track(&scenario.track)?;
+    let route = route_of_track(&scenario.track)?;
     let mut truth = Truth::of(&scenario, &route);
+    // The track map a train would carry (its infrastructure register's geometry): the route
+    // over the run, chainage 0 at the run's start.
+    let map = route.to_geojson(0.0, scenario.track.length_m);
     let mut r = Renderer::new(&scenario, route, SensorErrors::default(), iface);
     let mut w =
         AtomicFile::create(out).with_context(|| format!("cannot write {}", out.display()))?;
@@ -291,21 +294,30 @@ fn render(path: &Path, out: &Path, iface: &str, quiet: bool) -> Result<()> {
     truth.trajectory = Some(r.trajectory().to_vec());
     let truth_path = truth_path_of(out);
     write_json_atomic(&truth_path, &truth)?;
+    let map_path = sibling(out, "route.geojson");
+    axlewatch::atomic_file::write(&map_path, (map + "\n").as_bytes())
+        .with_context(|| format!("cannot write {}", map_path.display()))?;
     eprintln!(
-        "wrote {n} frames to {} and truth to {}",
+        "wrote {n} frames to {}, truth to {} and the route to {}",
         out.display(),
-        truth_path.display()
+        truth_path.display(),
+        map_path.display()
     );
     Ok(())
 }
 
 /// `RUN.log` → `RUN.truth.json`.
 fn truth_path_of(log: &Path) -> PathBuf {
+    sibling(log, "truth.json")
+}
+
+/// `RUN.log` → `RUN.{suffix}`.
+fn sibling(log: &Path, suffix: &str) -> PathBuf {
     let stem = log
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    log.with_file_name(format!("{stem}.truth.json"))
+    log.with_file_name(format!("{stem}.{suffix}"))
 }
 
 /// A progress bar over metres of track (hidden when `quiet` or not on a terminal).

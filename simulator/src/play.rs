@@ -4,7 +4,7 @@
 use anyhow::{bail, Context, Result};
 use axlewatch::can_bus::to_socketcan;
 use axlewatch::candump::{LogReader, LogRecord};
-use axlewatch_sim::geo::Route;
+use axlewatch_sim::geo::route_of_track;
 use axlewatch_sim::render::{Renderer, SensorErrors};
 use axlewatch_sim::scenario::Scenario;
 use socketcan::{CanFdSocket, Socket};
@@ -137,7 +137,7 @@ pub fn play(log: &Path, ifaces: &[String], rate: f64) -> Result<()> {
 /// Simulates and sends in real time.
 pub fn live(scenario: &Path, iface: &str) -> Result<()> {
     let sc = Scenario::from_file(scenario)?;
-    let route = Route::from_track(&sc.track)?;
+    let route = route_of_track(&sc.track)?;
     let mut r = Renderer::new(&sc, route, SensorErrors::default(), iface);
     let ifaces: Vec<String> = r.ifaces().to_vec();
     let mut sender = Sender::new(

@@ -418,7 +418,7 @@ mod tests {
     #[test]
     fn rendered_run_is_time_ordered_and_complete() {
         let sc = check_scenario(40.0, 20.0, "good", "");
-        let route = Route::from_track(&sc.track).unwrap();
+        let route = crate::geo::route_of_track(&sc.track).unwrap();
         let mut r = Renderer::new(&sc, route, SensorErrors::default(), "can0");
         let mut last = 0.0;
         let mut per_channel = [0u64; 8];

@@ -157,15 +157,7 @@ fn default_heading_deg() -> f64 {
     90.0
 }
 
-/// A WGS-84 position in degrees.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize, serde::Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct GeoPoint {
-    /// Latitude, degrees north.
-    pub lat: f64,
-    /// Longitude, degrees east.
-    pub lon: f64,
-}
+pub use axlewatch::route::GeoPoint;
 
 /// Accelerometer model.
 #[derive(Debug, Clone, Deserialize)]

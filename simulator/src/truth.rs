@@ -173,7 +173,7 @@ height_mm = 1.0
 "
         );
         let s = Scenario::from_toml_str(&text, "t").unwrap();
-        let t = Truth::of(&s, &Route::from_track(&s.track).unwrap());
+        let t = Truth::of(&s, &crate::geo::route_of_track(&s.track).unwrap());
         let tss: Vec<(DefectKind, u8)> = t.defects.iter().map(|d| (d.kind, d.tss)).collect();
         assert!(tss.contains(&(DefectKind::Squat, 9)), "{tss:?}");
         assert!(tss.contains(&(DefectKind::Fastener, 9)), "{tss:?}");

@@ -1,0 +1,319 @@
+//! The route: the track's geometry as a WGS-84 polyline whose length along it is the route's
+//! chainage (what an infrastructure register exports). With it the daemon places every
+//! position on the track at its fused chainage, instead of on the GNSS fixes, whose own error
+//! (metres, correlated over tens of seconds) no filter removes.
+
+use crate::input::{read_text, InputError};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// WGS-84 semi-major axis.
+const A_M: f64 = 6_378_137.0;
+/// WGS-84 first eccentricity squared.
+const E2: f64 = 6.694_379_990_14e-3;
+/// Largest route file read (a LineString of ~200 000 vertices).
+const MAX_ROUTE_BYTES: u64 = 16 << 20;
+
+/// A WGS-84 position in degrees.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct GeoPoint {
+    /// Latitude, degrees north.
+    pub lat: f64,
+    /// Longitude, degrees east.
+    pub lon: f64,
+}
+
+/// Why a route could not be read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RouteError {
+    /// The file could not be read.
+    #[error("cannot read route {0}")]
+    Input(#[from] InputError),
+    /// The file is not a GeoJSON LineString with at least two distinct positions.
+    #[error("route {path}: {reason}")]
+    Format {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Metres per degree of latitude and longitude at a latitude (WGS-84 ellipsoidal radii).
+pub fn metres_per_degree(lat_deg: f64) -> (f64, f64) {
+    let phi = lat_deg.to_radians();
+    let s2 = phi.sin().powi(2);
+    let n = A_M / (1.0 - E2 * s2).sqrt();
+    let m = A_M * (1.0 - E2) / (1.0 - E2 * s2).powf(1.5);
+    (m.to_radians(), (n * phi.cos()).to_radians())
+}
+
+/// A route: a polyline with cumulative chainage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Route {
+    points: Vec<GeoPoint>,
+    chainage_m: Vec<f64>,
+}
+
+impl Route {
+    /// A straight route of `length_m` from `origin` on a heading (degrees from north): a
+    /// chord whose length, measured as [`Route::from_geojson`] measures it (metres per degree
+    /// at its mid-latitude), is `length_m` — so the route written out and read back places
+    /// every chainage where this one does.
+    pub fn straight(origin: GeoPoint, heading_deg: f64, length_m: f64) -> Route {
+        let h = heading_deg.to_radians();
+        let mut end = origin;
+        // Metres per degree vary with latitude (~1e-4 over 3 km at 31°): converge on the
+        // mid-latitude's.
+        for _ in 0..4 {
+            let (mlat, mlon) = metres_per_degree(0.5 * (origin.lat + end.lat));
+            end = GeoPoint {
+                lat: origin.lat + length_m * h.cos() / mlat,
+                lon: origin.lon + length_m * h.sin() / mlon,
+            };
+        }
+        Route {
+            points: vec![origin, end],
+            chainage_m: vec![0.0, length_m],
+        }
+    }
+
+    /// Reads a GeoJSON LineString (bare, or the first feature of a Feature or
+    /// FeatureCollection); positions are `[lon, lat]` (RFC 7946).
+    pub fn from_geojson(path: &Path) -> Result<Route, RouteError> {
+        let text = read_text(path, MAX_ROUTE_BYTES)?;
+        Route::parse_geojson(&text).map_err(|reason| RouteError::Format {
+            path: path.display().to_string(),
+            reason,
+        })
+    }
+
+    fn parse_geojson(text: &str) -> Result<Route, String> {
+        let v: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
+        let geom = match v.get("type").and_then(|t| t.as_str()) {
+            Some("Feature") => v.get("geometry").cloned().unwrap_or_default(),
+            Some("FeatureCollection") => v
+                .pointer("/features/0/geometry")
+                .cloned()
+                .unwrap_or_default(),
+            _ => v,
+        };
+        if geom.get("type").and_then(|t| t.as_str()) != Some("LineString") {
+            return Err("expected a LineString geometry".into());
+        }
+        let coords = geom
+            .get("coordinates")
+            .and_then(|c| c.as_array())
+            .ok_or("LineString has no coordinates")?;
+        let mut points = Vec::with_capacity(coords.len());
+        for (i, c) in coords.iter().enumerate() {
+            let lon = c.get(0).and_then(|x| x.as_f64());
+            let lat = c.get(1).and_then(|x| x.as_f64());
+            match (lon, lat) {
+                (Some(lon), Some(lat)) if lat.abs() <= 90.0 && lon.abs() <= 180.0 => {
+                    points.push(GeoPoint { lat, lon })
+                }
+                _ => return Err(format!("coordinates[{i}] is not a [lon, lat] position")),
+            }
+        }
+        let route = Route::through(points)?;
+        if route.length_m() <= 0.0 {
+            return Err("the LineString has length 0".into());
+        }
+        Ok(route)
+    }
+
+    /// The route through `points` in order.
+    fn through(points: Vec<GeoPoint>) -> Result<Route, String> {
+        if points.len() < 2 {
+            return Err("a LineString needs at least two positions".into());
+        }
+        let mut chainage_m = vec![0.0];
+        for w in points.windows(2) {
+            let (mlat, mlon) = metres_per_degree(0.5 * (w[0].lat + w[1].lat));
+            let d = ((w[1].lat - w[0].lat) * mlat).hypot((w[1].lon - w[0].lon) * mlon);
+            chainage_m.push(chainage_m.last().expect("non-empty") + d);
+        }
+        Ok(Route { points, chainage_m })
+    }
+
+    /// Length along the route.
+    pub fn length_m(&self) -> f64 {
+        *self.chainage_m.last().expect("at least two points")
+    }
+
+    /// Position at a route chainage. Beyond either end the end segment is extended (a train
+    /// that overruns the mapped route is still placed on its line, not pinned to the end).
+    pub fn position(&self, chainage_m: f64) -> GeoPoint {
+        let n = self.points.len();
+        let k = self
+            .chainage_m
+            .partition_point(|&c| c <= chainage_m)
+            .clamp(1, n - 1);
+        let (c0, c1) = (self.chainage_m[k - 1], self.chainage_m[k]);
+        let t = (chainage_m - c0) / (c1 - c0).max(1e-9);
+        let (a, b) = (self.points[k - 1], self.points[k]);
+        GeoPoint {
+            lat: a.lat + t * (b.lat - a.lat),
+            lon: a.lon + t * (b.lon - a.lon),
+        }
+    }
+
+    /// The part of the route from chainage `from_m` to `to_m` (from_m < to_m, both on the
+    /// route), as a GeoJSON LineString: chainage 0 of the result is `from_m` here.
+    pub fn to_geojson(&self, from_m: f64, to_m: f64) -> String {
+        let mut pts = vec![self.position(from_m)];
+        for (p, &c) in self.points.iter().zip(&self.chainage_m) {
+            if c > from_m && c < to_m {
+                pts.push(*p);
+            }
+        }
+        pts.push(self.position(to_m));
+        let coords: Vec<[f64; 2]> = pts.iter().map(|p| [p.lon, p.lat]).collect();
+        serde_json::json!({ "type": "LineString", "coordinates": coords }).to_string()
+    }
+}
+
+/// Where a run lies on a route: the run's chainage 0 at `start_m` of the route, running
+/// towards increasing route chainage unless `reverse`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunOnRoute {
+    /// The route.
+    pub route: Route,
+    /// Route chainage of the run's start.
+    pub start_m: f64,
+    /// The run goes towards decreasing route chainage.
+    pub reverse: bool,
+}
+
+impl RunOnRoute {
+    /// Position of a run chainage.
+    pub fn position(&self, run_chainage_m: f64) -> GeoPoint {
+        let sign = if self.reverse { -1.0 } else { 1.0 };
+        self.route.position(self.start_m + sign * run_chainage_m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn metres(a: GeoPoint, b: GeoPoint) -> f64 {
+        let (mlat, mlon) = metres_per_degree(a.lat);
+        ((a.lat - b.lat) * mlat).hypot((a.lon - b.lon) * mlon)
+    }
+
+    const O: GeoPoint = GeoPoint {
+        lat: 31.2,
+        lon: 121.4,
+    };
+
+    #[test]
+    fn straight_route_east_moves_longitude_only() {
+        let r = Route::straight(O, 90.0, 1000.0);
+        let p = r.position(1000.0);
+        assert!((p.lat - 31.2).abs() < 1e-9);
+        // 1 km at 31.2°N is about 0.01050° of longitude.
+        assert!((p.lon - 121.4 - 0.010503).abs() < 2e-5, "{}", p.lon);
+        let n = Route::straight(O, 0.0, 1000.0).position(1000.0);
+        // 1 km north: about 0.009022°.
+        assert!((n.lat - 31.2 - 0.009022).abs() < 2e-5, "{}", n.lat);
+    }
+
+    #[test]
+    fn a_straight_route_written_and_read_back_places_chainage_alike() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("r.geojson");
+        for heading in [0.0, 30.0, 135.0, 270.0] {
+            let r = Route::straight(O, heading, 5000.0);
+            std::fs::write(&p, r.to_geojson(0.0, 5000.0)).unwrap();
+            let back = Route::from_geojson(&p).unwrap();
+            assert!(
+                (back.length_m() - 5000.0).abs() < 1e-6,
+                "{}",
+                back.length_m()
+            );
+            for c in [0.0, 1234.5, 5000.0] {
+                let d = metres(back.position(c), r.position(c));
+                assert!(d < 1e-4, "heading {heading}, {c} m: {d} m apart");
+            }
+        }
+    }
+
+    #[test]
+    fn geojson_route_and_errors_name_file_and_fault() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("r.geojson");
+        std::fs::write(
+            &p,
+            r#"{"type":"LineString","coordinates":[[121.4,31.2],[121.41,31.2],[121.41,31.21]]}"#,
+        )
+        .unwrap();
+        let r = Route::from_geojson(&p).unwrap();
+        assert!(
+            (r.length_m() - 952.0 - 1109.0).abs() < 10.0,
+            "{}",
+            r.length_m()
+        );
+        for (text, expect) in [
+            (r#"{"type":"Point","coordinates":[1,2]}"#, "LineString"),
+            (
+                r#"{"type":"LineString","coordinates":[[121.4,31.2],[121.4,95]]}"#,
+                "coordinates[1]",
+            ),
+            (
+                r#"{"type":"LineString","coordinates":[[121.4,31.2]]}"#,
+                "two positions",
+            ),
+            (
+                r#"{"type":"LineString","coordinates":[[121.4,31.2],[121.4,31.2]]}"#,
+                "length 0",
+            ),
+        ] {
+            std::fs::write(&p, text).unwrap();
+            let e = Route::from_geojson(&p).unwrap_err().to_string();
+            assert!(e.contains(expect) && e.contains("r.geojson"), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_route_cut_out_keeps_its_geometry_from_the_new_origin() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("r.geojson");
+        std::fs::write(
+            &p,
+            r#"{"type":"Feature","properties":{},"geometry":{"type":"LineString","coordinates":[[121.4,31.2],[121.41,31.2],[121.41,31.21]]}}"#,
+        )
+        .unwrap();
+        let r = Route::from_geojson(&p).unwrap();
+        std::fs::write(&p, r.to_geojson(500.0, 1500.0)).unwrap();
+        let cut = Route::from_geojson(&p).unwrap();
+        assert!((cut.length_m() - 1000.0).abs() < 0.01, "{}", cut.length_m());
+        for c in [0.0, 300.0, 452.0, 700.0, 1000.0] {
+            let d = metres(cut.position(c), r.position(500.0 + c));
+            assert!(d < 0.01, "{c} m: {d} m apart");
+        }
+    }
+
+    #[test]
+    fn a_run_is_placed_from_its_start_either_way_and_past_the_ends() {
+        let route = Route::straight(O, 90.0, 1000.0);
+        let up = RunOnRoute {
+            route: route.clone(),
+            start_m: 200.0,
+            reverse: false,
+        };
+        let down = RunOnRoute {
+            reverse: true,
+            ..up.clone()
+        };
+        assert!(metres(up.position(100.0), route.position(300.0)) < 1e-6);
+        assert!(metres(down.position(100.0), route.position(100.0)) < 1e-6);
+        // 50 m beyond the start of the route, on its line.
+        let p = down.position(250.0);
+        assert!((metres(p, O) - 50.0).abs() < 1e-3 && (p.lat - O.lat).abs() < 1e-9);
+        assert!(p.lon < O.lon);
+    }
+}
