@@ -10,8 +10,9 @@
 //! (±5 s, beyond which its envelope is below 4e-6) keeps the middle B outputs free of
 //! wrap-around, so they equal the whole-signal transform. Per scale only the DFT bins where
 //! ψ̂ is non-negligible (|sω − ω0| ≤ 5) are inverse-transformed, in a short IFFT that yields
-//! the scale's output at a reduced rate (still ≥ 8 samples per cycle of its envelope); power at
-//! the other samples is interpolated linearly. Cost per sample and memory are constant.
+//! the scale's output at a reduced rate (≥ 3 points per bin of its band); power at the other
+//! samples is a cubic (Catmull–Rom) through the four points around it. Cost per sample and
+//! memory are constant.
 
 use rustfft::{num_complex::Complex, Fft, FftPlanner};
 use serde::{Deserialize, Serialize};
@@ -24,8 +25,9 @@ pub const FFT_LEN: usize = 16384;
 const SUPPORT_SCALES: f64 = 5.0;
 /// Spectral support kept, in units of |sω − ω0|.
 const SPECTRAL_HALF_WIDTH: f64 = 5.0;
-/// Oversampling of each scale's reduced-rate output relative to its bin span.
-const OVERSAMPLE: usize = 8;
+/// Oversampling of each scale's reduced-rate output relative to its bin span (the power,
+/// the square of a band of that span, needs ≥ 2; 3 keeps the cubic within 0.1%).
+const OVERSAMPLE: usize = 3;
 
 /// Everything that determines the model's input features. Its [`FeatureConfig::hash`] goes
 /// into the model's metadata: a model trained on other features is refused.
@@ -266,8 +268,12 @@ struct RateGroup {
     /// Samples per reduced-rate point: a power of two, `1 << shift`.
     step: usize,
     shift: u32,
-    /// Power at the block's reduced-rate points (and the first again at the end).
+    /// Power at the block's reduced-rate points −1..=m+1, point p at index p + 1 (the
+    /// transform is circular: point −1 is point m − 1, m is 0, m + 1 is 1).
     power: Vec<f32>,
+    /// Cubic (Catmull–Rom) interpolation weights of points j−1, j, j+1, j+2 for a sample
+    /// q = 0..step after point j.
+    weights: Vec<[f32; 4]>,
 }
 
 /// Streaming wavelet power of one channel.
@@ -359,6 +365,7 @@ impl StreamingWps {
                     step,
                     shift: step.trailing_zeros(),
                     power: Vec::new(),
+                    weights: Vec::new(),
                 }),
             }
         }
@@ -367,7 +374,20 @@ impl StreamingWps {
                 g.step.is_power_of_two(),
                 "FFT_LEN and every m are powers of two"
             );
-            g.power = vec![0.0; (n / g.step + 1) * g.count];
+            g.power = vec![0.0; (n / g.step + 3) * g.count];
+            g.weights = (0..g.step)
+                .map(|q| {
+                    let u = q as f64 / g.step as f64;
+                    let (u2, u3) = (u * u, u * u * u);
+                    [
+                        0.5 * (-u3 + 2.0 * u2 - u),
+                        0.5 * (3.0 * u3 - 5.0 * u2 + 2.0),
+                        0.5 * (-3.0 * u3 + 4.0 * u2 + u),
+                        0.5 * (u3 - u2),
+                    ]
+                    .map(|w| w as f32)
+                })
+                .collect();
         }
         StreamingWps {
             scales,
@@ -433,34 +453,54 @@ impl StreamingWps {
         self.fwd.process(&mut self.spectrum);
         let norm = 1.0 / (n as f32).powi(2);
         for sc in &mut self.scales {
-            sc.buf.iter_mut().for_each(|c| *c = Complex::new(0.0, 0.0));
-            for (j, w) in sc.weights.iter().enumerate() {
-                sc.buf[j % sc.m] += self.spectrum[sc.lo + j] * *w;
+            // The scale's bins, shifted down to 0 (the output comes out demodulated, its
+            // magnitude unchanged); m ≥ the bin span, so nothing wraps.
+            let span = sc.weights.len();
+            let bins = &self.spectrum[sc.lo..sc.lo + span];
+            for ((b, &x), &w) in sc.buf[..span].iter_mut().zip(bins).zip(&sc.weights) {
+                *b = x * w;
             }
+            sc.buf[span..].fill(Complex::new(0.0, 0.0));
             if self.scratch.len() < sc.ifft.get_inplace_scratch_len() {
                 self.scratch
                     .resize(sc.ifft.get_inplace_scratch_len(), Complex::new(0.0, 0.0));
             }
             sc.ifft.process_with_scratch(&mut sc.buf, &mut self.scratch);
         }
-        // Interleave each group's power, eight scales at a time so that every store fills
-        // a run of eight (one scale at a time, each store is a cache line of its own).
+        // Each group's power at the reduced-rate points the block's valid outputs need (from
+        // the one before the first to the second after the last), interleaved
+        // `[point][scale]`. Eight points × eight scales at a time: the norms of each scale's
+        // eight points together, then stored transposed.
+        let (first_pos, last_pos) = (self.half, self.half + self.block - 1);
         for grp in &mut self.groups {
             let (c, m) = (grp.count, FFT_LEN / grp.step);
+            // Point p at index p + 1 of `power`, p from j0 − 1.
+            let (i0, i1) = (first_pos >> grp.shift, (last_pos >> grp.shift) + 3);
             for s0 in (0..c).step_by(8) {
                 let chunk = &self.scales[grp.first + s0..grp.first + (s0 + 8).min(c)];
-                for (j, point) in grp.power.chunks_exact_mut(c).take(m).enumerate() {
-                    for (p, sc) in point[s0..s0 + chunk.len()].iter_mut().zip(chunk) {
-                        *p = sc.buf[j].norm_sqr() * norm;
+                let mut i = i0;
+                while i <= i1 {
+                    let q_len = (i1 + 1 - i).min(8);
+                    let mut tile = [[0.0f32; 8]; 8];
+                    for (row, sc) in tile.iter_mut().zip(chunk) {
+                        for (q, t) in row[..q_len].iter_mut().enumerate() {
+                            *t = sc.buf[(i + q + m - 1) & (m - 1)].norm_sqr() * norm;
+                        }
                     }
+                    for q in 0..q_len {
+                        let at = (i + q) * c + s0;
+                        for (p, row) in grp.power[at..at + chunk.len()].iter_mut().zip(&tile) {
+                            *p = row[q];
+                        }
+                    }
+                    i += q_len;
                 }
             }
-            let (points, end) = grp.power.split_at_mut(m * c);
-            end.copy_from_slice(&points[..c]);
         }
         // history[0] holds global sample next_in − N; positions half..half+block are valid.
-        // Each output row: per rate group, the linear interpolation between the two
-        // reduced-rate points around the sample, for all the group's scales at once.
+        // Each output row: per rate group, the cubic interpolation of the four reduced-rate
+        // points around the sample, for all the group's scales at once (clamped at 0: the
+        // cubic may undershoot near a zero of power).
         let g0 = self.next_in as i64 - n as i64;
         for i in 0..self.block {
             let g = g0 + (self.half + i) as i64;
@@ -469,15 +509,20 @@ impl StreamingWps {
             }
             let pos = self.half + i;
             for grp in &self.groups {
-                let (j, q) = (pos >> grp.shift, pos & (grp.step - 1));
-                let w = q as f32 / grp.step as f32;
                 let c = grp.count;
-                let (a, b) = (
-                    &grp.power[j * c..(j + 1) * c],
-                    &grp.power[(j + 1) * c..(j + 2) * c],
-                );
-                for ((o, &a), &b) in self.row[grp.first..grp.first + c].iter_mut().zip(a).zip(b) {
-                    *o = a + (b - a) * w;
+                let row = &mut self.row[grp.first..grp.first + c];
+                let j = pos >> grp.shift;
+                if grp.step == 1 {
+                    row.copy_from_slice(&grp.power[(j + 1) * c..(j + 2) * c]);
+                    continue;
+                }
+                let [w0, w1, w2, w3] = grp.weights[pos & (grp.step - 1)];
+                let pts = &grp.power[j * c..(j + 4) * c];
+                let (p0, rest) = pts.split_at(c);
+                let (p1, rest) = rest.split_at(c);
+                let (p2, p3) = rest.split_at(c);
+                for ((((o, &a), &b), &d), &e) in row.iter_mut().zip(p0).zip(p1).zip(p2).zip(p3) {
+                    *o = (w0 * a + w1 * b + w2 * d + w3 * e).max(0.0);
                 }
             }
             out(g as u64, &self.row);
@@ -601,8 +646,9 @@ mod tests {
             let sum_d: f64 = (edge..x.len() - edge)
                 .map(|i| (s[i][k] as f64 - row[i]).abs())
                 .sum();
+            // Cubic from 3× the bin span: worst 4.4e-4 (linear from 8× was 9.2e-4).
             assert!(
-                sum_d / sum_b < 0.01,
+                sum_d / sum_b < 1e-3,
                 "scale {k}: mean relative deviation {}",
                 sum_d / sum_b
             );
