@@ -6,7 +6,7 @@
 
 use crate::features::VehicleGeometry;
 use crate::model::CLASSES;
-use crate::route::{Route, RunOnRoute};
+use crate::route::{Route, RunOnRoute, RunStart};
 use crate::window::WindowRules;
 use crate::wps::FeatureConfig;
 use serde::{Deserialize, Serialize};
@@ -218,9 +218,10 @@ pub struct RouteSettings {
     /// GeoJSON LineString of the track (WGS-84, `[lon, lat]`), its length along it the route
     /// chainage; a relative path is relative to the configuration file; empty: no map.
     pub geojson: PathBuf,
-    /// Route chainage of the run's start (the run's chainage 0).
-    pub start_m: f64,
-    /// The train runs towards decreasing route chainage.
+    /// Route chainage of the run's start (the run's chainage 0); absent: found from the
+    /// GNSS fixes projected onto the route (with the direction).
+    pub start_m: Option<f64>,
+    /// With `start_m`: the train runs towards decreasing route chainage.
     pub reverse: bool,
     /// The map, read and checked when the settings are loaded.
     #[serde(skip)]
@@ -231,7 +232,7 @@ impl Default for RouteSettings {
     fn default() -> Self {
         RouteSettings {
             geojson: PathBuf::new(),
-            start_m: 0.0,
+            start_m: None,
             reverse: false,
             map: None,
         }
@@ -242,6 +243,28 @@ impl RouteSettings {
     /// The map with the run's place on it, when `geojson` names one.
     pub fn map(&self) -> Option<&RunOnRoute> {
         self.map.as_ref()
+    }
+
+    /// A map named on a command line: `start` is the route chainage of the run's start in
+    /// metres (the run going towards increasing chainage), or `gnss` to find start and
+    /// direction from the fixes.
+    pub fn from_args(geojson: &Path, start: &str) -> Result<RouteSettings, SettingsError> {
+        let start_m = match start {
+            "gnss" => None,
+            s => Some(s.parse::<f64>().map_err(|_| SettingsError::Value {
+                origin: "the command line".into(),
+                key: "--route-start".into(),
+                value: format!("{s:?}"),
+                reason: "metres along the route, or gnss".into(),
+            })?),
+        };
+        let mut r = RouteSettings {
+            geojson: geojson.to_path_buf(),
+            start_m,
+            ..RouteSettings::default()
+        };
+        r.load("the command line")?;
+        Ok(r)
     }
 
     /// Reads and checks the map `geojson` names (none when empty); `origin` names the
@@ -264,17 +287,21 @@ impl RouteSettings {
                 e.to_string(),
             )
         })?;
-        if !(0.0..=route.length_m()).contains(&self.start_m) {
-            return Err(bad(
-                "route.start_m",
-                self.start_m.to_string(),
-                format!("must lie on the route, 0 to {:.1} m", route.length_m()),
-            ));
+        if let Some(start_m) = self.start_m {
+            if !(0.0..=route.length_m()).contains(&start_m) {
+                return Err(bad(
+                    "route.start_m",
+                    start_m.to_string(),
+                    format!("must lie on the route, 0 to {:.1} m", route.length_m()),
+                ));
+            }
         }
         self.map = Some(RunOnRoute {
             route,
-            start_m: self.start_m,
-            reverse: self.reverse,
+            start: self.start_m.map(|start_m| RunStart {
+                start_m,
+                reverse: self.reverse,
+            }),
         });
         Ok(())
     }
@@ -671,7 +698,15 @@ mod tests {
         .unwrap();
         let s = load("[route]\ngeojson = \"line.geojson\"\nstart_m = 100.0\n").unwrap();
         let map = s.route.map().expect("map loaded");
-        assert_eq!((map.start_m, map.reverse), (100.0, false));
+        assert_eq!(
+            map.start,
+            Some(RunStart {
+                start_m: 100.0,
+                reverse: false
+            })
+        );
+        let s = load("[route]\ngeojson = \"line.geojson\"\n").unwrap();
+        assert_eq!(s.route.map().unwrap().start, None, "absent: from the fixes");
         assert!((map.route.length_m() - 952.0).abs() < 2.0);
         assert!(Settings::default().route.map().is_none());
         let e = load("[route]\ngeojson = \"none.geojson\"\n")

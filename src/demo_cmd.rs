@@ -142,6 +142,7 @@ pub fn run(out: &Path, scenario: &Path) -> Result<()> {
         journal: Some(journal.clone()),
         // The track map the render wrote beside the log: alarms placed on the track.
         route: Some(out.join("run.route.geojson")),
+        route_start: "0".into(),
         realtime: false,
         json: Some(out.join("replay.json")),
         quiet: false,

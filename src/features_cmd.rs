@@ -47,15 +47,17 @@ fn p95(mut v: Vec<f64>) -> Option<f64> {
     Some(v[((v.len() as f64 * 0.95) as usize).min(v.len() - 1)])
 }
 
-pub fn run(log: &Path, out: &Path, route: Option<&Path>, png: bool, quiet: bool) -> Result<()> {
+pub fn run(
+    log: &Path,
+    out: &Path,
+    route: Option<(&Path, &str)>,
+    png: bool,
+    quiet: bool,
+) -> Result<()> {
     let cfg = FeatureConfig::default();
     cfg.validate()?;
     let map = route
-        .map(|p| {
-            let mut r = RouteSettings::default();
-            r.geojson = p.to_path_buf();
-            r.load("--route").map(|()| r)
-        })
+        .map(|(p, start)| RouteSettings::from_args(p, start))
         .transpose()?;
     let file =
         std::fs::File::open(log).with_context(|| format!("cannot open {}", log.display()))?;

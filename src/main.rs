@@ -112,10 +112,14 @@ enum Command {
         /// Output directory.
         #[arg(long)]
         out: PathBuf,
-        /// Track map (GeoJSON LineString, the run starting at its first point): positions on
-        /// the map instead of on the GNSS fixes (`axlewatch-sim render` writes RUN.route.geojson).
+        /// Track map (GeoJSON LineString): positions on the map instead of on the GNSS fixes
+        /// (`axlewatch-sim render` writes RUN.route.geojson).
         #[arg(long)]
         route: Option<PathBuf>,
+        /// With --route: route chainage of the run's start in metres, or `gnss` to find it
+        /// from the fixes.
+        #[arg(long, default_value = "0", requires = "route")]
+        route_start: String,
         /// Also draw every window as a PNG in DIR/png (frequency in Hz against chainage in m).
         #[arg(long)]
         png: bool,
@@ -180,9 +184,16 @@ fn main() -> ExitCode {
             log,
             out,
             route,
+            route_start,
             png,
             quiet,
-        } => features_cmd::run(&log, &out, route.as_deref(), png, quiet),
+        } => features_cmd::run(
+            &log,
+            &out,
+            route.as_deref().map(|r| (r, route_start.as_str())),
+            png,
+            quiet,
+        ),
         Command::Eval(a) => match eval_cmd::run(a) {
             Ok(true) => Ok(()),
             Ok(false) => return ExitCode::from(1),

@@ -14,7 +14,7 @@
 //!   without, the GNSS fixes interpolated by chainage, extrapolated along the last heading
 //!   through an outage.
 
-use crate::route::RunOnRoute;
+use crate::route::{GeoPoint, RunOnRoute, StartEstimate, MAX_OFF_ROUTE_M};
 use std::collections::VecDeque;
 
 /// Offset and drift of one sensor clock relative to the host clock.
@@ -171,6 +171,8 @@ pub struct PositionFusion {
     pub rejected_gnss: u64,
     /// The track map, when there is one: positions are on it.
     route: Option<RunOnRoute>,
+    /// The run's start on the map from the fixes, when the map does not give it.
+    start_estimate: StartEstimate,
 }
 
 /// No train runs faster; readings implying more are corrupt.
@@ -195,6 +197,7 @@ impl Default for PositionFusion {
             rejected_odometry: 0,
             rejected_gnss: 0,
             route: None,
+            start_estimate: StartEstimate::default(),
         }
     }
 }
@@ -277,6 +280,12 @@ impl PositionFusion {
         }
         self.gnss_suspect = None;
         let d = self.distance_after(t_s, self.readings_until(t_s)).0;
+        if let Some(r) = self.route.as_ref().filter(|r| r.start.is_none()) {
+            let (route_m, off_m) = r.route.project(GeoPoint { lat, lon });
+            if off_m <= MAX_OFF_ROUTE_M {
+                self.start_estimate.add(d / self.scale, route_m);
+            }
+        }
         self.fixes.push_back((t_s, lat, lon));
         if self.fixes.len() > 600 {
             self.fixes.pop_front();
@@ -400,8 +409,10 @@ impl PositionFusion {
 
     fn latlon_at(&self, d: f64) -> (f64, f64, bool) {
         if let Some(r) = &self.route {
-            let p = r.position(d / self.scale);
-            return (p.lat, p.lon, true);
+            if let Some(start) = r.start.or_else(|| self.start_estimate.start()) {
+                let p = r.route.position(start.route_m(d / self.scale));
+                return (p.lat, p.lon, true);
+            }
         }
         let n = self.track.len();
         if n == 0 {
@@ -548,15 +559,17 @@ mod tests {
 
     #[test]
     fn with_a_track_map_positions_are_the_map_at_the_chainage_not_the_fixes() {
-        use crate::route::{metres_per_degree, GeoPoint, Route};
+        use crate::route::{metres_per_degree, Route, RunStart};
         let origin = GeoPoint {
             lat: 31.2,
             lon: 121.4,
         };
         let run = RunOnRoute {
             route: Route::straight(origin, 90.0, 2000.0),
-            start_m: 500.0,
-            reverse: false,
+            start: Some(RunStart {
+                start_m: 500.0,
+                reverse: false,
+            }),
         };
         let mut f = PositionFusion::default();
         f.set_route(run.clone());
@@ -568,13 +581,13 @@ mod tests {
             f.odometry(t, (v * t * 1000.0).round() as u32, v, false);
             if i % 10 == 0 {
                 // Fixes 8 m north of the track and 5 m ahead: a biased receiver.
-                let p = run.position(v * t + 5.0);
+                let p = run.position(v * t + 5.0).unwrap();
                 f.gnss(t, p.lat + 8.0 / mlat, p.lon, true);
             }
             if i % 500 == 0 {
                 let p = f.at(t);
                 assert!(p.valid);
-                let truth = run.position(v * t);
+                let truth = run.position(v * t).unwrap();
                 let err = ((p.lat - truth.lat) * mlat).hypot((p.lon - truth.lon) * mlon);
                 assert!(
                     err < 0.05,
@@ -585,7 +598,52 @@ mod tests {
         }
         assert_eq!(checked, 6);
         let (lat, lon) = f.latlon_of(100.0);
-        let q = run.position(100.0);
+        let q = run.position(100.0).unwrap();
         assert!(((lat - q.lat) * mlat).hypot((lon - q.lon) * mlon) < 1e-6);
+    }
+
+    #[test]
+    fn without_a_start_the_map_position_comes_from_the_fixes_projected_onto_it() {
+        use crate::route::{metres_per_degree, Route, RunStart};
+        let origin = GeoPoint {
+            lat: 31.2,
+            lon: 121.4,
+        };
+        let route = Route::straight(origin, 45.0, 3000.0);
+        // The run starts at 2500 m of the route and runs back along it.
+        let truth = RunStart {
+            start_m: 2500.0,
+            reverse: true,
+        };
+        let mut f = PositionFusion::default();
+        f.set_route(RunOnRoute {
+            route: route.clone(),
+            start: None,
+        });
+        let (mlat, mlon) = metres_per_degree(31.2);
+        let v = 20.0;
+        let mut lcg = 5u64;
+        let mut last_err = f64::NAN;
+        for i in 0..10_000 {
+            let t = i as f64 * 0.01;
+            f.odometry(t, (v * t * 1000.0).round() as u32, v, false);
+            if i % 10 == 0 {
+                // Fixes 6 m off the line, ±3 m along it at random.
+                lcg = lcg
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let along = ((lcg >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 6.0;
+                let p = route.position(truth.route_m(v * t + along));
+                f.gnss(t, p.lat + 6.0 / mlat, p.lon - 6.0 / mlon, true);
+            }
+            let p = f.at(t);
+            let q = route.position(truth.route_m(v * t));
+            last_err = ((p.lat - q.lat) * mlat).hypot((p.lon - q.lon) * mlon);
+            if v * t < 40.0 {
+                // Direction unknown yet: on the fixes (metres off).
+                assert!(last_err > 2.0, "{t} s: {last_err}");
+            }
+        }
+        assert!(last_err < 0.3, "after 2 km: {last_err} m");
     }
 }

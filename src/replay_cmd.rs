@@ -4,7 +4,7 @@ use crate::daemon::{self, Score, Truth};
 use anyhow::{bail, Context, Result};
 use axlewatch::alarm::Alarm;
 use axlewatch::candump::{check_log, LogReader, LogRecord};
-use axlewatch::config::Settings;
+use axlewatch::config::{RouteSettings, Settings};
 use axlewatch::pipeline::{self, Counters, Summary};
 use sha2::{Digest, Sha256};
 use std::io::{BufReader, Read};
@@ -27,10 +27,14 @@ pub struct ReplayArgs {
     /// The journal (overrides journal.path).
     #[arg(long)]
     pub journal: Option<PathBuf>,
-    /// Track map, GeoJSON LineString, the run starting at its first point (overrides
-    /// route.geojson; `axlewatch-sim render` writes RUN.route.geojson).
+    /// Track map, GeoJSON LineString (overrides [route]; `axlewatch-sim render` writes
+    /// RUN.route.geojson).
     #[arg(long)]
     pub route: Option<PathBuf>,
+    /// With --route: route chainage of the run's start in metres, or `gnss` to find it from
+    /// the fixes.
+    #[arg(long, default_value = "0", requires = "route")]
+    pub route_start: String,
     /// At the pace of the recording instead of as fast as possible.
     #[arg(long)]
     pub realtime: bool,
@@ -88,10 +92,7 @@ pub fn replay(
     }
     // Everything that can be refused is checked before anything is written.
     if let Some(r) = &a.route {
-        settings.route.geojson = r.clone();
-        settings.route.start_m = 0.0;
-        settings.route.reverse = false;
-        settings.route.load("--route")?;
+        settings.route = RouteSettings::from_args(r, &a.route_start)?;
     }
     let classifier = daemon::classifier(&settings, a.config.as_deref())?;
     let source = source_id(&a.log)?;

@@ -176,23 +176,107 @@ impl Route {
     }
 }
 
-/// Where a run lies on a route: the run's chainage 0 at `start_m` of the route, running
-/// towards increasing route chainage unless `reverse`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RunOnRoute {
-    /// The route.
-    pub route: Route,
-    /// Route chainage of the run's start.
+/// Where a run starts on a route and which way it goes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunStart {
+    /// Route chainage of the run's chainage 0.
     pub start_m: f64,
     /// The run goes towards decreasing route chainage.
     pub reverse: bool,
 }
 
+impl RunStart {
+    /// Route chainage of a run chainage.
+    pub fn route_m(&self, run_chainage_m: f64) -> f64 {
+        if self.reverse {
+            self.start_m - run_chainage_m
+        } else {
+            self.start_m + run_chainage_m
+        }
+    }
+}
+
+/// A run on a route: where it starts, or `None` to find that from the GNSS fixes
+/// ([`StartEstimate`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunOnRoute {
+    /// The route.
+    pub route: Route,
+    /// The run's start on it, when known.
+    pub start: Option<RunStart>,
+}
+
 impl RunOnRoute {
-    /// Position of a run chainage.
-    pub fn position(&self, run_chainage_m: f64) -> GeoPoint {
-        let sign = if self.reverse { -1.0 } else { 1.0 };
-        self.route.position(self.start_m + sign * run_chainage_m)
+    /// Position of a run chainage, when the start is known.
+    pub fn position(&self, run_chainage_m: f64) -> Option<GeoPoint> {
+        self.start
+            .map(|s| self.route.position(s.route_m(run_chainage_m)))
+    }
+}
+
+/// Fixes farther than this from the route are not on it (multipath, another line).
+pub const MAX_OFF_ROUTE_M: f64 = 30.0;
+/// Distance run before the direction is taken from the fixes (their error is metres).
+const DIRECTION_AFTER_M: f64 = 50.0;
+
+/// The run's start on a route from GNSS fixes projected onto it: the direction from the
+/// first fix to one at least 50 m further on; the start as the mean of (route chainage of
+/// the fix ∓ run chainage) over every fix. The fixes' error is correlated over tens of
+/// seconds, so the estimate settles slowly — to ~1 m after kilometres.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StartEstimate {
+    first: Option<(f64, f64)>,
+    reverse: Option<bool>,
+    /// Σ(route − run), Σ(route + run) and the number of fixes.
+    sums: (f64, f64, u64),
+}
+
+impl StartEstimate {
+    /// A fix at run chainage `run_m` projected to route chainage `route_m`.
+    pub fn add(&mut self, run_m: f64, route_m: f64) {
+        let (a, b, n) = &mut self.sums;
+        *a += route_m - run_m;
+        *b += route_m + run_m;
+        *n += 1;
+        match self.first {
+            None => self.first = Some((run_m, route_m)),
+            Some((c0, r0)) if self.reverse.is_none() && (run_m - c0).abs() >= DIRECTION_AFTER_M => {
+                self.reverse = Some((route_m - r0) * (run_m - c0) < 0.0);
+            }
+            _ => {}
+        }
+    }
+
+    /// The estimate, once the direction is known.
+    pub fn start(&self) -> Option<RunStart> {
+        let reverse = self.reverse?;
+        let (a, b, n) = self.sums;
+        let start_m = if reverse { b } else { a } / n as f64;
+        Some(RunStart { start_m, reverse })
+    }
+}
+
+impl Route {
+    /// The route chainage of the point of the route nearest to `p`, and how far `p` is from
+    /// it (metres, on the local tangent plane of each segment).
+    pub fn project(&self, p: GeoPoint) -> (f64, f64) {
+        let mut best = (0.0, f64::INFINITY);
+        for (w, c) in self.points.windows(2).zip(self.chainage_m.windows(2)) {
+            let (mlat, mlon) = metres_per_degree(0.5 * (w[0].lat + w[1].lat));
+            let (ex, ey) = ((w[1].lon - w[0].lon) * mlon, (w[1].lat - w[0].lat) * mlat);
+            let (px, py) = ((p.lon - w[0].lon) * mlon, (p.lat - w[0].lat) * mlat);
+            let len2 = ex * ex + ey * ey;
+            let t = if len2 > 0.0 {
+                ((px * ex + py * ey) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let d = (px - t * ex).hypot(py - t * ey);
+            if d < best.1 {
+                best = (c[0] + t * (c[1] - c[0]), d);
+            }
+        }
+        best
     }
 }
 
@@ -300,20 +384,78 @@ mod tests {
     #[test]
     fn a_run_is_placed_from_its_start_either_way_and_past_the_ends() {
         let route = Route::straight(O, 90.0, 1000.0);
-        let up = RunOnRoute {
+        let on = |start_m, reverse| RunOnRoute {
             route: route.clone(),
-            start_m: 200.0,
-            reverse: false,
+            start: Some(RunStart { start_m, reverse }),
         };
-        let down = RunOnRoute {
-            reverse: true,
-            ..up.clone()
-        };
-        assert!(metres(up.position(100.0), route.position(300.0)) < 1e-6);
-        assert!(metres(down.position(100.0), route.position(100.0)) < 1e-6);
+        let (up, down) = (on(200.0, false), on(200.0, true));
+        assert!(metres(up.position(100.0).unwrap(), route.position(300.0)) < 1e-6);
+        assert!(metres(down.position(100.0).unwrap(), route.position(100.0)) < 1e-6);
         // 50 m beyond the start of the route, on its line.
-        let p = down.position(250.0);
+        let p = down.position(250.0).unwrap();
         assert!((metres(p, O) - 50.0).abs() < 1e-3 && (p.lat - O.lat).abs() < 1e-9);
         assert!(p.lon < O.lon);
+        let unknown = RunOnRoute {
+            route: route.clone(),
+            start: None,
+        };
+        assert_eq!(unknown.position(10.0), None);
+    }
+
+    #[test]
+    fn a_fix_projects_onto_the_nearest_segment() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("r.geojson");
+        // East 952 m, then north 1109 m.
+        std::fs::write(
+            &p,
+            r#"{"type":"LineString","coordinates":[[121.4,31.2],[121.41,31.2],[121.41,31.21]]}"#,
+        )
+        .unwrap();
+        let r = Route::from_geojson(&p).unwrap();
+        let (mlat, _) = metres_per_degree(31.2);
+        for c in [100.0, 900.0, 1500.0, 2000.0] {
+            let q = r.position(c);
+            // 12 m to the left of the line (north on the first leg, west on the second).
+            let off = if c < 952.0 {
+                GeoPoint {
+                    lat: q.lat + 12.0 / mlat,
+                    lon: q.lon,
+                }
+            } else {
+                GeoPoint {
+                    lat: q.lat,
+                    lon: q.lon - 12.0 / metres_per_degree(q.lat).1,
+                }
+            };
+            let (at, d) = r.project(off);
+            assert!(
+                (at - c).abs() < 0.01 && (d - 12.0).abs() < 0.01,
+                "{c}: {at} {d}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_start_and_direction_come_from_the_fixes() {
+        for (start_m, reverse) in [(300.0, false), (800.0, true)] {
+            let truth = RunStart { start_m, reverse };
+            let mut e = StartEstimate::default();
+            let mut lcg = 99u64;
+            for i in 0..400 {
+                let run_m = i as f64;
+                lcg = lcg
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let noise = ((lcg >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 6.0;
+                e.add(run_m, truth.route_m(run_m) + noise);
+                if i < 50 {
+                    assert_eq!(e.start(), None, "no direction before 50 m");
+                }
+            }
+            let s = e.start().unwrap();
+            assert_eq!(s.reverse, reverse);
+            assert!((s.start_m - start_m).abs() < 0.5, "{s:?}");
+        }
     }
 }

@@ -81,6 +81,33 @@ fn defects_appear_in_their_windows_at_their_chainage() {
         map_p95 <= 1.0,
         "lat/lon error p95 on the map {map_p95:.2} m (on the fixes {gnss_p95:.2} m)"
     );
+    // The start found from the fixes instead: the map removes their cross-track error, the
+    // start carries their along-track error averaged over the run.
+    let found = dir.path().join("found");
+    let r = Command::new(bin("axlewatch"))
+        .args([
+            "features",
+            log.to_str().unwrap(),
+            "--quiet",
+            "--route-start",
+            "gnss",
+            "--route",
+        ])
+        .arg(dir.path().join("short.route.geojson"))
+        .arg("--out")
+        .arg(&found)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let idx: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(found.join("index.json")).unwrap()).unwrap();
+    let found_p95 = idx["position_accuracy"]["latlon_error_p95_m"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        found_p95 < gnss_p95,
+        "start from the fixes: lat/lon p95 {found_p95:.2} m, fixes alone {gnss_p95:.2} m"
+    );
     // Same windows, same chainages: the map moves only lat/lon.
     assert_eq!(
         on_map["windows"].as_array().unwrap().len(),
