@@ -109,10 +109,17 @@ fn truncated_log(dir: &Path) -> PathBuf {
     p
 }
 
-/// `src` (a file of the repository) cut in the middle of the n-th quoted string.
+/// `src` (a file of the repository) cut in the middle of its n-th non-empty quoted string.
 fn truncated_toml(dir: &Path, src: &str, nth_quote: usize, out: &str) -> PathBuf {
     let text = std::fs::read_to_string(repo().join(src)).unwrap();
-    let cut = text.match_indices(" = \"").nth(nth_quote).unwrap().0 + 6;
+    // Inside the nth non-empty string value: an unterminated string.
+    let cut = text
+        .match_indices(" = \"")
+        .filter(|(i, _)| !text[i + 4..].starts_with('"'))
+        .nth(nth_quote)
+        .unwrap()
+        .0
+        + 6;
     let p = dir.join(out);
     std::fs::write(&p, &text[..cut]).unwrap();
     p
