@@ -289,6 +289,18 @@ mod tests {
         ((a.lat - b.lat) * mlat).hypot((a.lon - b.lon) * mlon)
     }
 
+    /// A route file: east 952 m, then north 1109 m (and the directory that holds it).
+    fn l_route_file() -> (tempfile::TempDir, std::path::PathBuf) {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("r.geojson");
+        std::fs::write(
+            &p,
+            r#"{"type":"LineString","coordinates":[[121.4,31.2],[121.41,31.2],[121.41,31.21]]}"#,
+        )
+        .unwrap();
+        (dir, p)
+    }
+
     const O: GeoPoint = GeoPoint {
         lat: 31.2,
         lon: 121.4,
@@ -328,13 +340,7 @@ mod tests {
 
     #[test]
     fn geojson_route_and_errors_name_file_and_fault() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("r.geojson");
-        std::fs::write(
-            &p,
-            r#"{"type":"LineString","coordinates":[[121.4,31.2],[121.41,31.2],[121.41,31.21]]}"#,
-        )
-        .unwrap();
+        let (_dir, p) = l_route_file();
         let r = Route::from_geojson(&p).unwrap();
         assert!(
             (r.length_m() - 952.0 - 1109.0).abs() < 10.0,
@@ -404,14 +410,7 @@ mod tests {
 
     #[test]
     fn a_fix_projects_onto_the_nearest_segment() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("r.geojson");
-        // East 952 m, then north 1109 m.
-        std::fs::write(
-            &p,
-            r#"{"type":"LineString","coordinates":[[121.4,31.2],[121.41,31.2],[121.41,31.21]]}"#,
-        )
-        .unwrap();
+        let (_dir, p) = l_route_file();
         let r = Route::from_geojson(&p).unwrap();
         let (mlat, _) = metres_per_degree(31.2);
         for c in [100.0, 900.0, 1500.0, 2000.0] {

@@ -27,26 +27,32 @@ fn npy_f32(path: &std::path::Path) -> (Vec<usize>, Vec<f32>) {
     (shape, data)
 }
 
+/// `axlewatch features LOG --quiet ARGS --out OUT`: its index.json (asserts success).
+fn features_index(
+    log: &std::path::Path,
+    out: &std::path::Path,
+    args: &[&str],
+) -> serde_json::Value {
+    let r = Command::new(bin("axlewatch"))
+        .arg("features")
+        .arg(log)
+        .arg("--quiet")
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    serde_json::from_slice(&std::fs::read(out.join("index.json")).unwrap()).unwrap()
+}
+
 #[test]
 fn defects_appear_in_their_windows_at_their_chainage() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("short.log");
     common::render("simulator/scenarios/short.toml", &log);
     let out = dir.path().join("feat");
-    let r = Command::new(bin("axlewatch"))
-        .args([
-            "features",
-            log.to_str().unwrap(),
-            "--quiet",
-            "--png",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let index: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("index.json")).unwrap()).unwrap();
+    let index = features_index(&log, &out, &["--png"]);
     let (shape, data) = npy_f32(&out.join("windows.npy"));
     let windows = index["windows"].as_array().unwrap();
     assert_eq!(shape, vec![windows.len(), 128, 256]);
@@ -63,17 +69,12 @@ fn defects_appear_in_their_windows_at_their_chainage() {
         .unwrap();
     // With the track map render wrote beside the log, the map's point at the chainage: the
     // issue's lat/lon target, p95 ≤ 1 m.
-    let mapped = dir.path().join("mapped");
-    let r = Command::new(bin("axlewatch"))
-        .args(["features", log.to_str().unwrap(), "--quiet", "--route"])
-        .arg(dir.path().join("short.route.geojson"))
-        .arg("--out")
-        .arg(&mapped)
-        .output()
-        .unwrap();
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let on_map: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(mapped.join("index.json")).unwrap()).unwrap();
+    let map = dir.path().join("short.route.geojson");
+    let on_map = features_index(
+        &log,
+        &dir.path().join("mapped"),
+        &["--route", map.to_str().unwrap()],
+    );
     let map_p95 = on_map["position_accuracy"]["latlon_error_p95_m"]
         .as_f64()
         .unwrap();
@@ -83,24 +84,11 @@ fn defects_appear_in_their_windows_at_their_chainage() {
     );
     // The start found from the fixes instead: the map removes their cross-track error, the
     // start carries their along-track error averaged over the run.
-    let found = dir.path().join("found");
-    let r = Command::new(bin("axlewatch"))
-        .args([
-            "features",
-            log.to_str().unwrap(),
-            "--quiet",
-            "--route-start",
-            "gnss",
-            "--route",
-        ])
-        .arg(dir.path().join("short.route.geojson"))
-        .arg("--out")
-        .arg(&found)
-        .output()
-        .unwrap();
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let idx: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(found.join("index.json")).unwrap()).unwrap();
+    let idx = features_index(
+        &log,
+        &dir.path().join("found"),
+        &["--route-start", "gnss", "--route", map.to_str().unwrap()],
+    );
     let found_p95 = idx["position_accuracy"]["latlon_error_p95_m"]
         .as_f64()
         .unwrap();
