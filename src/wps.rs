@@ -469,8 +469,7 @@ impl StreamingWps {
         }
         // Each group's power at the reduced-rate points the block's valid outputs need (from
         // the one before the first to the second after the last), interleaved
-        // `[point][scale]`. Eight points × eight scales at a time: the norms of each scale's
-        // eight points together, then stored transposed.
+        // `[point][scale]`, eight scales at a time so that every store fills a run of eight.
         let (first_pos, last_pos) = (self.half, self.half + self.block - 1);
         for grp in &mut self.groups {
             let (c, m) = (grp.count, FFT_LEN / grp.step);
@@ -478,22 +477,12 @@ impl StreamingWps {
             let (i0, i1) = (first_pos >> grp.shift, (last_pos >> grp.shift) + 3);
             for s0 in (0..c).step_by(8) {
                 let chunk = &self.scales[grp.first + s0..grp.first + (s0 + 8).min(c)];
-                let mut i = i0;
-                while i <= i1 {
-                    let q_len = (i1 + 1 - i).min(8);
-                    let mut tile = [[0.0f32; 8]; 8];
-                    for (row, sc) in tile.iter_mut().zip(chunk) {
-                        for (q, t) in row[..q_len].iter_mut().enumerate() {
-                            *t = sc.buf[(i + q + m - 1) & (m - 1)].norm_sqr() * norm;
-                        }
+                for i in i0..=i1 {
+                    let src = (i + m - 1) & (m - 1);
+                    let point = &mut grp.power[i * c + s0..i * c + s0 + chunk.len()];
+                    for (p, sc) in point.iter_mut().zip(chunk) {
+                        *p = sc.buf[src].norm_sqr() * norm;
                     }
-                    for q in 0..q_len {
-                        let at = (i + q) * c + s0;
-                        for (p, row) in grp.power[at..at + chunk.len()].iter_mut().zip(&tile) {
-                            *p = row[q];
-                        }
-                    }
-                    i += q_len;
                 }
             }
         }
