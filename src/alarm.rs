@@ -191,12 +191,16 @@ impl Candidate {
     /// Where the candidate lies: the mean of its sightings (axles ≤ merge radius apart, so
     /// the mean latitude/longitude is on the track at the mean chainage).
     fn at(&self) -> Spot {
-        let v: Vec<&Spot> = self.axles.iter().flatten().map(|s| &s.at).collect();
-        let n = v.len().max(1) as f64;
+        let (mut sum, mut n) = ((0.0, 0.0, 0.0), 0.0);
+        for p in self.axles.iter().flatten().map(|s| &s.at) {
+            sum = (sum.0 + p.chainage_m, sum.1 + p.lat, sum.2 + p.lon);
+            n += 1.0;
+        }
+        let n = f64::max(n, 1.0);
         Spot {
-            chainage_m: v.iter().map(|p| p.chainage_m).sum::<f64>() / n,
-            lat: v.iter().map(|p| p.lat).sum::<f64>() / n,
-            lon: v.iter().map(|p| p.lon).sum::<f64>() / n,
+            chainage_m: sum.0 / n,
+            lat: sum.1 / n,
+            lon: sum.2 / n,
         }
     }
 

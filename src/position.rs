@@ -564,12 +564,13 @@ mod tests {
             lat: 31.2,
             lon: 121.4,
         };
+        let start = RunStart {
+            start_m: 500.0,
+            reverse: false,
+        };
         let run = RunOnRoute {
             route: Route::straight(origin, 90.0, 2000.0),
-            start: Some(RunStart {
-                start_m: 500.0,
-                reverse: false,
-            }),
+            start: Some(start),
         };
         let mut f = PositionFusion::default();
         f.set_route(run.clone());
@@ -581,13 +582,13 @@ mod tests {
             f.odometry(t, (v * t * 1000.0).round() as u32, v, false);
             if i % 10 == 0 {
                 // Fixes 8 m north of the track and 5 m ahead: a biased receiver.
-                let p = run.position(v * t + 5.0).unwrap();
+                let p = run.route.position(start.route_m(v * t + 5.0));
                 f.gnss(t, p.lat + 8.0 / mlat, p.lon, true);
             }
             if i % 500 == 0 {
                 let p = f.at(t);
                 assert!(p.valid);
-                let truth = run.position(v * t).unwrap();
+                let truth = run.route.position(start.route_m(v * t));
                 let err = ((p.lat - truth.lat) * mlat).hypot((p.lon - truth.lon) * mlon);
                 assert!(
                     err < 0.05,
@@ -598,7 +599,7 @@ mod tests {
         }
         assert_eq!(checked, 6);
         let (lat, lon) = f.latlon_of(100.0);
-        let q = run.position(100.0).unwrap();
+        let q = run.route.position(start.route_m(100.0));
         assert!(((lat - q.lat) * mlat).hypot((lon - q.lon) * mlon) < 1e-6);
     }
 

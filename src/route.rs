@@ -206,14 +206,6 @@ pub struct RunOnRoute {
     pub start: Option<RunStart>,
 }
 
-impl RunOnRoute {
-    /// Position of a run chainage, when the start is known.
-    pub fn position(&self, run_chainage_m: f64) -> Option<GeoPoint> {
-        self.start
-            .map(|s| self.route.position(s.route_m(run_chainage_m)))
-    }
-}
-
 /// Fixes farther than this from the route are not on it (multipath, another line).
 pub const MAX_OFF_ROUTE_M: f64 = 30.0;
 /// Distance run before the direction is taken from the fixes (their error is metres).
@@ -390,22 +382,20 @@ mod tests {
     #[test]
     fn a_run_is_placed_from_its_start_either_way_and_past_the_ends() {
         let route = Route::straight(O, 90.0, 1000.0);
-        let on = |start_m, reverse| RunOnRoute {
-            route: route.clone(),
-            start: Some(RunStart { start_m, reverse }),
+        let up = RunStart {
+            start_m: 200.0,
+            reverse: false,
         };
-        let (up, down) = (on(200.0, false), on(200.0, true));
-        assert!(metres(up.position(100.0).unwrap(), route.position(300.0)) < 1e-6);
-        assert!(metres(down.position(100.0).unwrap(), route.position(100.0)) < 1e-6);
+        let down = RunStart {
+            reverse: true,
+            ..up
+        };
+        assert!(metres(route.position(up.route_m(100.0)), route.position(300.0)) < 1e-6);
+        assert!(metres(route.position(down.route_m(100.0)), route.position(100.0)) < 1e-6);
         // 50 m beyond the start of the route, on its line.
-        let p = down.position(250.0).unwrap();
+        let p = route.position(down.route_m(250.0));
         assert!((metres(p, O) - 50.0).abs() < 1e-3 && (p.lat - O.lat).abs() < 1e-9);
         assert!(p.lon < O.lon);
-        let unknown = RunOnRoute {
-            route: route.clone(),
-            start: None,
-        };
-        assert_eq!(unknown.position(10.0), None);
     }
 
     #[test]
