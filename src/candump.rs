@@ -168,6 +168,11 @@ const FDF: u8 = 4;
 /// Formats a record exactly as `candump -l` does.
 pub fn format_line(r: &LogRecord) -> String {
     let mut s = String::with_capacity(40 + 2 * r.frame.data.len());
+    format_into(&mut s, r);
+    s
+}
+
+fn format_into(s: &mut String, r: &LogRecord) {
     let _ = write!(s, "({:010}.{:06}) {} ", r.sec, r.usec, r.iface);
     let f = &r.frame;
     if f.extended {
@@ -187,7 +192,6 @@ pub fn format_line(r: &LogRecord) -> String {
     for b in &f.data {
         let _ = write!(s, "{b:02X}");
     }
-    s
 }
 
 /// Reads every record of a log, stopping at the first bad line.
@@ -272,6 +276,77 @@ pub fn check_log(path: &std::path::Path) -> Result<u64, LogError> {
 pub fn write_record(out: &mut impl Write, r: &LogRecord) -> std::io::Result<()> {
     out.write_all(format_line(r).as_bytes())?;
     out.write_all(b"\n")
+}
+
+/// The frames a receiver passes on, written to a candump log as they arrive so the run can be
+/// replayed later through the same pipeline. A write failure ends the recording (it is
+/// reported once, by [`Recorder::finish`] and a log line) and never the caller's work.
+pub struct Recorder<W: Write> {
+    out: Option<std::io::BufWriter<W>>,
+    origin: String,
+    line: String,
+    flushed_sec: u64,
+    frames: u64,
+    error: Option<String>,
+}
+
+impl<W: Write> Recorder<W> {
+    /// A recorder writing to `out`, called `origin` in its messages.
+    pub fn new(out: W, origin: impl Into<String>) -> Self {
+        Recorder {
+            out: Some(std::io::BufWriter::new(out)),
+            origin: origin.into(),
+            line: String::with_capacity(200),
+            flushed_sec: 0,
+            frames: 0,
+            error: None,
+        }
+    }
+
+    /// Appends one frame; flushed at least once per second of frame time.
+    pub fn record(&mut self, r: &LogRecord) {
+        let Some(w) = self.out.as_mut() else { return };
+        self.line.clear();
+        format_into(&mut self.line, r);
+        self.line.push('\n');
+        // One write per line: the buffer then only ever reaches the file in whole lines, so a
+        // recording cut short by a power loss still replays up to its last line.
+        let mut res = w.write_all(self.line.as_bytes());
+        if res.is_ok() && r.sec != self.flushed_sec {
+            self.flushed_sec = r.sec;
+            res = w.flush();
+        }
+        match res {
+            Ok(()) => self.frames += 1,
+            Err(e) => self.fail(e),
+        }
+    }
+
+    fn fail(&mut self, e: std::io::Error) {
+        let msg = format!(
+            "{}: {e}; recording stopped after {} frames",
+            self.origin, self.frames
+        );
+        tracing::error!("{msg}");
+        self.error = Some(msg);
+        // Taken apart, not dropped (a drop would flush again): the buffered lines are given up.
+        if let Some(w) = self.out.take() {
+            let _ = w.into_parts();
+        }
+    }
+
+    /// Flushes; returns the frames recorded, or why the recording stopped.
+    pub fn finish(mut self) -> Result<u64, String> {
+        if let Some(w) = self.out.as_mut() {
+            if let Err(e) = w.flush() {
+                self.fail(e);
+            }
+        }
+        match self.error {
+            Some(e) => Err(e),
+            None => Ok(self.frames),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -373,6 +448,93 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("line too long"));
+    }
+
+    fn record_at(sec: u64, usec: u32, byte: u8) -> LogRecord {
+        LogRecord {
+            sec,
+            usec,
+            iface: "vcan1".into(),
+            frame: RawFrame::fd(0x123, vec![byte; 12]),
+        }
+    }
+
+    #[test]
+    fn a_recording_reads_back_as_the_frames_recorded() {
+        let recs: Vec<LogRecord> = (0..500u32)
+            .map(|i| {
+                record_at(
+                    1_700_000_000 + u64::from(i / 200),
+                    i * 997 % 1_000_000,
+                    i as u8,
+                )
+            })
+            .collect();
+        let mut file = Vec::new();
+        let mut rec = Recorder::new(&mut file, "mem");
+        for r in &recs {
+            rec.record(r);
+        }
+        assert_eq!(rec.finish(), Ok(500));
+        let back: Vec<LogRecord> = LogReader::new(&file[..], "mem")
+            .map(Result::unwrap)
+            .collect();
+        assert_eq!(back, recs);
+    }
+
+    /// Accepts `room` bytes, then fails every write; counts the flushes that reached it.
+    struct FailingDisk {
+        written: Vec<u8>,
+        room: usize,
+        flushes: usize,
+    }
+
+    impl Write for FailingDisk {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            if self.written.len() + buf.len() > self.room {
+                return Err(std::io::Error::other("disk full"));
+            }
+            self.written.extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            self.flushes += 1;
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_failing_disk_stops_the_recording_in_whole_lines_and_says_why() {
+        let mut disk = FailingDisk {
+            written: Vec::new(),
+            room: 50_000,
+            flushes: 0,
+        };
+        let mut rec = Recorder::new(&mut disk, "rec/run-1.log");
+        // A new second flushes: the first 100 frames are in the file before the disk fills.
+        for i in 0..2000u32 {
+            rec.record(&record_at(10 + u64::from(i / 100), i, 7));
+        }
+        let e = rec.finish().unwrap_err();
+        assert!(
+            e.contains("rec/run-1.log")
+                && e.contains("disk full")
+                && e.contains("recording stopped"),
+            "{e}"
+        );
+        assert!(disk.flushes >= 1);
+        let text = std::str::from_utf8(&disk.written).unwrap();
+        assert!(
+            text.ends_with('\n') && text.len() > 5000,
+            "{} bytes",
+            text.len()
+        );
+        for (i, l) in text.lines().enumerate() {
+            assert_eq!(
+                parse_line(l).unwrap(),
+                record_at(10 + i as u64 / 100, i as u32, 7)
+            );
+        }
     }
 
     proptest! {

@@ -45,6 +45,10 @@ pub struct CanSettings {
     pub interfaces: Vec<String>,
     /// Frames buffered between the sockets and the decoder.
     pub queue_frames: usize,
+    /// Where every received frame is recorded, one candump log per start named like the
+    /// run's alarm ids (`run-<ms>.log`), for `axlewatch replay`; relative to the
+    /// configuration file when relative; empty: no recording.
+    pub record_dir: PathBuf,
 }
 
 impl Default for CanSettings {
@@ -52,6 +56,7 @@ impl Default for CanSettings {
         CanSettings {
             interfaces: vec!["can0".into()],
             queue_frames: 8192,
+            record_dir: PathBuf::new(),
         }
     }
 }
@@ -410,6 +415,7 @@ impl Settings {
             &mut s.journal.path,
             &mut s.output.alarms_jsonl,
             &mut s.route.geojson,
+            &mut s.can.record_dir,
         ] {
             if !p.as_os_str().is_empty() && p.is_relative() {
                 *p = base.join(&*p);
@@ -627,8 +633,13 @@ mod tests {
 
     #[test]
     fn relative_paths_are_relative_to_the_file() {
-        let s = with("[journal]\npath = \"j/alarms.db\"\n", &[]).unwrap();
+        let s = with(
+            "[journal]\npath = \"j/alarms.db\"\n[can]\nrecord_dir = \"rec\"\n",
+            &[],
+        )
+        .unwrap();
         assert!(s.journal.path.ends_with("j/alarms.db") && s.journal.path.is_absolute());
+        assert!(s.can.record_dir.ends_with("rec") && s.can.record_dir.is_absolute());
     }
 
     #[test]

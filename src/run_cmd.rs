@@ -4,7 +4,7 @@ use crate::daemon;
 use anyhow::{bail, Context, Result};
 use axlewatch::alarm::Alarm;
 use axlewatch::can_bus::{run_source, Received, SourceStats};
-use axlewatch::candump::LogRecord;
+use axlewatch::candump::{LogRecord, Recorder};
 use axlewatch::pipeline::{self, Counters};
 use std::path::Path;
 use std::sync::atomic::Ordering;
@@ -30,6 +30,24 @@ pub fn check_interfaces(ifaces: &[String], from: &str) -> Result<()> {
     Ok(())
 }
 
+/// The recording of this start, `DIR/SOURCE.log`, when `dir` is set. A file that cannot be
+/// created stops the start-up; one that fails later only stops the recording.
+fn recorder(dir: &Path, source: &str) -> Result<Option<Recorder<std::fs::File>>> {
+    if dir.as_os_str().is_empty() {
+        return Ok(None);
+    }
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("can.record_dir: cannot create {}", dir.display()))?;
+    let path = dir.join(format!("{source}.log"));
+    let file = std::fs::File::options()
+        .write(true)
+        .create_new(true)
+        .open(&path)
+        .with_context(|| format!("can.record_dir: cannot create {}", path.display()))?;
+    tracing::info!(path = %path.display(), "recording the received frames");
+    Ok(Some(Recorder::new(file, path.display().to_string())))
+}
+
 pub fn run(config: &Path, max_s: Option<f64>) -> Result<()> {
     let settings = daemon::settings(Some(config))?;
     let from = format!("can.interfaces in {}", config.display());
@@ -44,6 +62,14 @@ pub fn run(config: &Path, max_s: Option<f64>) -> Result<()> {
             );
         }),
     )?;
+    let source = format!(
+        "run-{}",
+        std::time::SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_millis())
+            .unwrap_or_default()
+    );
+    let mut recorder = recorder(&settings.can.record_dir, &source)?;
     tracing::info!(
         model = %classifier.info().label(),
         interfaces = ?settings.can.interfaces,
@@ -90,24 +116,29 @@ pub fn run(config: &Path, max_s: Option<f64>) -> Result<()> {
     let c2 = counters.clone();
     let ifaces = settings.can.interfaces.clone();
     let frames = std::iter::from_fn(move || {
-        let m = rx.blocking_recv()?;
+        let Some(m) = rx.blocking_recv() else {
+            if let Some(r) = recorder.take() {
+                match r.finish() {
+                    Ok(n) => tracing::info!(frames = n, "recording closed"),
+                    Err(e) => tracing::error!("{e}"),
+                }
+            }
+            return None;
+        };
         let dropped: u64 = stats.iter().map(|s| s.snapshot().2).sum();
         c2.dropped_frames.store(dropped, Ordering::Relaxed);
         let d = m.rx_time.duration_since(UNIX_EPOCH).unwrap_or_default();
-        Some(LogRecord {
+        let rec = LogRecord {
             sec: d.as_secs(),
             usec: d.subsec_micros(),
             iface: ifaces[m.iface].clone(),
             frame: m.frame,
-        })
+        };
+        if let Some(r) = recorder.as_mut() {
+            r.record(&rec);
+        }
+        Some(rec)
     });
-    let source = format!(
-        "run-{}",
-        std::time::SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map(|d| d.as_millis())
-            .unwrap_or_default()
-    );
     let summary = pipeline::run(&settings, classifier, &source, frames, 1, sinks, counters)?;
     tracing::info!(?summary, "axlewatch stopped");
     println!("{}", serde_json::to_string(&summary)?);

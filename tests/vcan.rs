@@ -44,6 +44,78 @@ fn vcan_suite() {
          To skip explicitly: AXLEWATCH_SKIP_VCAN=1",
         status.code()
     );
+    replay_of_the_recording_is_the_live_run();
+}
+
+/// Step 5, natively after the VM: the daemon's recording of what it received (`can.record_dir`)
+/// replayed offline gives the live run's windows and alarms. Not bit for bit: the emulated CPU
+/// and this one may take different SIMD paths in the FFT and the model.
+fn replay_of_the_recording_is_the_live_run() {
+    let dir = work_dir();
+    let journal = tempfile::tempdir().unwrap();
+    let st = Command::new(bin("axlewatch"))
+        .args(["replay", "--quiet", "--json"])
+        .arg(dir.join("record-replay.json"))
+        .arg("--journal")
+        .arg(journal.path().join("replay.db"))
+        .arg(dir.join("live-record.log"))
+        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .status()
+        .unwrap();
+    assert!(st.success(), "axlewatch replay of the recording");
+    let replay: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("record-replay.json")).unwrap())
+            .unwrap();
+    let live_summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("live-summary.json")).unwrap())
+            .unwrap();
+    for key in ["frames", "windows", "classified"] {
+        assert_eq!(
+            replay["summary"][key], live_summary[key],
+            "{key}: replay of the recording {}\nlive {live_summary}",
+            replay["summary"]
+        );
+    }
+    let sorted = |mut v: Vec<serde_json::Value>| {
+        v.sort_by(|a, b| {
+            let k =
+                |x: &serde_json::Value| (x["rail"].to_string(), x["chainage_m"].as_f64().unwrap());
+            k(a).partial_cmp(&k(b)).unwrap()
+        });
+        v
+    };
+    let live = sorted(
+        std::fs::read_to_string(dir.join("live.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect(),
+    );
+    let replayed = sorted(replay["alarms"].as_array().unwrap().clone());
+    assert_eq!(
+        live.len(),
+        replayed.len(),
+        "live {live:?}\nreplay {replayed:?}"
+    );
+    let near = |a: &serde_json::Value, b: &serde_json::Value, key: &str, tol: f64| {
+        (a[key].as_f64().unwrap() - b[key].as_f64().unwrap()).abs() <= tol
+    };
+    for (l, r) in live.iter().zip(&replayed) {
+        let same = ["rail", "tss", "class", "axles", "confirmations", "time_utc"]
+            .iter()
+            .all(|k| l[k] == r[k])
+            && near(l, r, "chainage_m", 1e-3)
+            && near(l, r, "lat", 1e-8)
+            && near(l, r, "lon", 1e-8)
+            && near(l, r, "time_s", 1e-6)
+            && near(l, r, "speed_mps", 1e-6)
+            && (0..10).all(|i| {
+                (l["probabilities"][i].as_f64().unwrap() - r["probabilities"][i].as_f64().unwrap())
+                    .abs()
+                    <= 1e-3
+            });
+        assert!(same, "live {l}\nreplay of the recording {r}");
+    }
 }
 
 struct Listener {
@@ -310,6 +382,7 @@ fn daemon_over_vcan(run: &Path) {
             "[can]\ninterfaces = [\"vcan0\", \"vcan1\"]\n\
              # The emulated VM classifies slower than real time: room for the whole run.\n\
              queue_frames = 65536\n\
+             record_dir = \"rec\"\n\
              [model]\npath = {:?}\n\
              [journal]\npath = \"live.db\"\n\
              [output]\nalarms_jsonl = \"live.jsonl\"\n\
@@ -418,15 +491,38 @@ fn daemon_over_vcan(run: &Path) {
         replayed.len(),
         "live {live:?}\nreplay {replayed:?}"
     );
+    // The same places, not necessarily the same class: live, the sensor clocks are mapped onto
+    // the receive times of the emulated VM, which put the windows a few cm from the replay's
+    // (4 cm in one CI run), enough to flip a near tie of the model (there TSS2 0.59 / TSS9 0.32
+    // in the replay, TSS9 0.49 / TSS2 0.41 live). That the pipeline is the same, class and all,
+    // is checked on the daemon's recording of what it received (step 5).
     for r in replayed {
         let same = live.iter().any(|a| {
             a["rail"] == r["rail"]
-                && a["tss"] == r["tss"]
                 && (a["chainage_m"].as_f64().unwrap() - r["chainage_m"].as_f64().unwrap()).abs()
                     < 0.25
         });
         assert!(same, "replay alarm {r} not raised live: {live:?}");
     }
+    // For step 5, outside the VM.
+    std::fs::write(work_dir().join("live-summary.json"), summary.to_string()).unwrap();
+    std::fs::copy(dir.join("live.jsonl"), work_dir().join("live.jsonl")).unwrap();
+    let recordings: Vec<_> = std::fs::read_dir(dir.join("rec"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(
+        recordings.len(),
+        1,
+        "one recording per start: {recordings:?}"
+    );
+    let name = recordings[0].file_name().unwrap().to_str().unwrap();
+    let run_id = live[0]["id"].as_str().unwrap();
+    assert!(
+        run_id.starts_with(name.trim_end_matches(".log")),
+        "the recording {name} is named like the alarm ids ({run_id})"
+    );
+    std::fs::copy(&recordings[0], work_dir().join("live-record.log")).unwrap();
     let o = Command::new(bin("axlewatch"))
         .args(["alarms", "--format", "json", "--db"])
         .arg(dir.join("live.db"))
