@@ -2,6 +2,8 @@
 """WPS throughput, side by side on one core, same signal and scales (128 log-spaced Morlet
 scales, 20–2000 Hz, 10240 Hz input): axlewatch's streaming transform (cargo bench --bench wps)
 vs fCWT (PyPI `fcwt`, built from source against libfftw3-dev; one thread) vs pycwt.
+axlewatch is measured twice: every sample's power (what fCWT and pycwt output) and the power
+summed per 0.025 m distance column at 33 m/s (what the windows need; 7.8 samples a column).
 
     pip install numpy pycwt fcwt   # fcwt needs: apt-get install libfftw3-dev
     python3 benches/wps_compare.py [seconds]
@@ -32,9 +34,8 @@ def ours():
     out = subprocess.run(
         ["cargo", "bench", "-q", "--bench", "wps", "--", str(SECS)], cwd=ROOT, capture_output=True, text=True, check=True
     ).stdout
-    best = float(re.search(r"^samples_per_s ([0-9.]+)", out, re.M).group(1))
-    median = float(re.search(r"median_samples_per_s ([0-9.]+)", out).group(1))
-    return best, median
+    figure = lambda key: float(re.search(rf"^{key} ([0-9.]+)", out, re.M).group(1))  # noqa: E731
+    return {k: figure(k) for k in ["samples_per_s", "median_samples_per_s", "columns_samples_per_s", "columns_median_samples_per_s"]}
 
 
 def fcwt_rate():
@@ -73,18 +74,21 @@ def pycwt_rate():
 
 
 def main():
-    r_ours, r_ours_median = ours()
+    ours_ = ours()
     r_fcwt, note_fcwt = fcwt_rate()
     r_py, note_py = pycwt_rate()
-    print(f"axlewatch streaming WPS : {r_ours:12.0f} samples/s   (best of 5; median {r_ours_median:.0f})")
+    r_sample, r_cols = ours_["samples_per_s"], ours_["columns_samples_per_s"]
+    print(f"axlewatch, every sample    : {r_sample:12.0f} samples/s   (best of 5; median {ours_['median_samples_per_s']:.0f})")
+    print(f"axlewatch, column sums     : {r_cols:12.0f} samples/s   (best of 5; median {ours_['columns_median_samples_per_s']:.0f})")
     if r_fcwt:
-        print(f"fCWT (1 thread)         : {r_fcwt:12.0f} samples/s   ({note_fcwt})")
+        print(f"fCWT (1 thread)            : {r_fcwt:12.0f} samples/s   ({note_fcwt})")
     else:
-        print(f"fCWT                    : not measured: {note_fcwt}")
-    print(f"pycwt                   : {r_py:12.0f} samples/s   ({note_py})")
-    if r_fcwt:
-        print(f"ratio axlewatch / fCWT  : {r_ours / r_fcwt:8.2f}  (target >= 1)")
-    print(f"ratio axlewatch / pycwt : {r_ours / r_py:8.1f}  (target >= 50)")
+        print(f"fCWT                       : not measured: {note_fcwt}")
+    print(f"pycwt                      : {r_py:12.0f} samples/s   ({note_py})")
+    for what, r in [("every sample", r_sample), ("column sums", r_cols)]:
+        if r_fcwt:
+            print(f"{what:13s}: ratio axlewatch / fCWT  : {r / r_fcwt:8.2f}  (target >= 1)")
+        print(f"{what:13s}: ratio axlewatch / pycwt : {r / r_py:8.1f}  (target >= 50)")
 
 
 if __name__ == "__main__":

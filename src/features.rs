@@ -9,8 +9,8 @@ use crate::protocol::{
     odo_flags, DecodeStats, Frame, ACCEL_SCALE_MPS2, ACCEL_TIMESTAMP_MODULUS_US, MAX_CHANNELS,
     SAMPLES_PER_FRAME,
 };
-use crate::window::{FeaturePool, PlacedSample, Window, WindowRules, Windower};
-use crate::wps::{FeatureConfig, StreamingWps};
+use crate::window::{FeaturePool, PlacedRun, Window, WindowRules, Windower};
+use crate::wps::{FeatureConfig, PowerSink, StreamingWps};
 use std::collections::VecDeque;
 
 /// Where each axle is, behind the odometer's reference point (axle 1), in metres.
@@ -98,14 +98,14 @@ struct Channel {
     /// in the transform), lost flag and value of every sample pushed and not yet output.
     pending: VecDeque<(f64, bool, f32)>,
     windower: Windower,
+    /// Where the runs of the transform's current output lie.
+    runs: Vec<RunPlace>,
     buf: Vec<f64>,
 }
 
 impl Channel {
-    /// The channel's transform and the sink that places each of its outputs on the track
-    /// (host time from the sensor clock, chainage from the fusion) and windows it.
-    /// Each placed sample also goes, with its odometer distance, to the axle-lag scale
-    /// estimate (as channel `ch`).
+    /// The channel's transform and the sink that places its outputs on the track (host time
+    /// from the sensor clock, chainage from the fusion) and windows them.
     fn placer<'a>(
         &'a mut self,
         ch: usize,
@@ -114,31 +114,123 @@ impl Channel {
         axle_offset_m: f64,
         pool: &'a mut FeaturePool,
         out: &'a mut Vec<Window>,
-    ) -> (&'a mut StreamingWps, impl FnMut(u64, &[f32]) + 'a) {
-        let (pending, windower) = (&mut self.pending, &mut self.windower);
-        let place = move |_: u64, power: &[f32]| {
-            // Flush pads past the last sample: nothing is pending for the padding.
-            let Some((host, lost, value)) = pending.pop_front() else {
-                return;
-            };
-            let p = fusion.along(host);
-            if !lost && p.odometry_gap_s <= MAX_ODOMETRY_GAP_S {
-                axle_lag.push(ch, p.odometer_m, value as f64);
-            }
-            windower.push(
-                PlacedSample {
-                    chainage_m: p.chainage_m - axle_offset_m,
-                    time_s: host,
-                    speed_mps: p.speed_mps,
-                    power,
-                    lost,
-                    no_position: p.odometry_gap_s > MAX_ODOMETRY_GAP_S,
-                },
-                pool,
-                out,
-            );
+    ) -> (&'a mut StreamingWps, Placer<'a>) {
+        let placer = Placer {
+            ch,
+            pending: &mut self.pending,
+            fusion,
+            axle_lag,
+            axle_offset_m,
+            windower: &mut self.windower,
+            pool,
+            out,
+            runs: &mut self.runs,
+            next_run: 0,
         };
-        (&mut self.wps, place)
+        (&mut self.wps, placer)
+    }
+}
+
+/// Where the samples of one run of a channel's transform output lie: one column, lost or not.
+#[derive(Debug, Clone, Copy)]
+struct RunPlace {
+    /// None: the transform's padding past the last sample (nothing pending for it).
+    column: Option<i64>,
+    chainage_m: f64,
+    samples: u32,
+    time_s: (f64, f64),
+    speed_sum_mps: f64,
+    lost: bool,
+    no_position: u32,
+}
+
+/// Cuts a channel's transform output into runs of samples sharing a column and a lost flag,
+/// and windows each run's summed power. Each placed sample also goes, with its odometer
+/// distance, to the axle-lag scale estimate (as channel `ch`).
+struct Placer<'a> {
+    ch: usize,
+    pending: &'a mut VecDeque<(f64, bool, f32)>,
+    fusion: &'a PositionFusion,
+    axle_lag: &'a mut AxleLagScale,
+    axle_offset_m: f64,
+    windower: &'a mut Windower,
+    pool: &'a mut FeaturePool,
+    out: &'a mut Vec<Window>,
+    runs: &'a mut Vec<RunPlace>,
+    next_run: usize,
+}
+
+impl PowerSink for Placer<'_> {
+    fn runs(&mut self, _first: u64, count: usize, lengths: &mut Vec<usize>) {
+        self.runs.clear();
+        self.next_run = 0;
+        for _ in 0..count {
+            let place = match self.pending.pop_front() {
+                None => RunPlace {
+                    column: None,
+                    chainage_m: 0.0,
+                    samples: 1,
+                    time_s: (0.0, 0.0),
+                    speed_sum_mps: 0.0,
+                    lost: true,
+                    no_position: 0,
+                },
+                Some((host, lost, value)) => {
+                    let p = self.fusion.along(host);
+                    let no_position = p.odometry_gap_s > MAX_ODOMETRY_GAP_S;
+                    if !lost && !no_position {
+                        self.axle_lag.push(self.ch, p.odometer_m, value as f64);
+                    }
+                    let chainage_m = p.chainage_m - self.axle_offset_m;
+                    RunPlace {
+                        column: Some(self.windower.column_of(chainage_m)),
+                        chainage_m,
+                        samples: 1,
+                        time_s: (host, host),
+                        speed_sum_mps: p.speed_mps,
+                        lost,
+                        no_position: no_position as u32,
+                    }
+                }
+            };
+            match self.runs.last_mut() {
+                Some(r) if r.column == place.column && r.lost == place.lost => {
+                    r.samples += 1;
+                    r.time_s = (
+                        r.time_s.0.min(place.time_s.0),
+                        r.time_s.1.max(place.time_s.1),
+                    );
+                    r.speed_sum_mps += place.speed_sum_mps;
+                    r.no_position += place.no_position;
+                    *lengths.last_mut().expect("one per run") += 1;
+                }
+                _ => {
+                    self.runs.push(place);
+                    lengths.push(1);
+                }
+            }
+        }
+    }
+
+    fn power(&mut self, sums: &[f32]) {
+        let r = self.runs[self.next_run];
+        self.next_run += 1;
+        if r.column.is_none() {
+            return;
+        }
+        self.windower.push(
+            PlacedRun {
+                chainage_m: r.chainage_m,
+                samples: r.samples,
+                time_s: r.time_s,
+                speed_sum_mps: r.speed_sum_mps,
+                power: sums,
+                lost: r.lost,
+                no_position: r.no_position,
+            },
+            self.pool,
+            self.out,
+        );
     }
 }
 
@@ -311,6 +403,7 @@ impl FeatureExtractor {
             wps: StreamingWps::staggered(cfg, ch, count),
             pending: VecDeque::new(),
             windower: Windower::new(a.channel, cfg, rules),
+            runs: Vec::new(),
             buf: Vec::with_capacity(4 * SAMPLES_PER_FRAME),
         });
         let n = SAMPLES_PER_FRAME;
@@ -469,9 +562,9 @@ impl FeatureExtractor {
             let offset_m = geometry.axle_offsets_m[ch / 2];
             let (wps, mut place) = c.placer(ch, fusion, axle_lag, offset_m, pool, out);
             if flush {
-                wps.flush(&mut place);
+                wps.flush_runs(&mut place);
             } else {
-                wps.push(&buf, &mut place);
+                wps.push_runs(&buf, &mut place);
             }
         }
         c.buf = buf;

@@ -174,21 +174,38 @@ impl FeaturePool {
     }
 }
 
-/// A sample of wavelet power placed on the track.
+/// Consecutive samples of one column placed on the track, their wavelet power summed.
 #[derive(Debug, Clone, Copy)]
-pub struct PlacedSample<'a> {
-    /// Chainage (fused position) of the sample.
+pub struct PlacedRun<'a> {
+    /// Chainage (fused position) of the samples, all in one column.
     pub chainage_m: f64,
-    /// Time of the sample.
-    pub time_s: f64,
-    /// Speed then.
-    pub speed_mps: f64,
-    /// Power per scale.
+    /// How many samples.
+    pub samples: u32,
+    /// Time of the first and the last.
+    pub time_s: (f64, f64),
+    /// Sum of their speeds.
+    pub speed_sum_mps: f64,
+    /// Power per scale, summed over the samples.
     pub power: &'a [f32],
-    /// The sample was lost on the bus and stands in for it (zeros).
+    /// The samples were lost on the bus and stand in for them (their power is not used).
     pub lost: bool,
-    /// No valid position was available.
-    pub no_position: bool,
+    /// Of the samples, those without a valid position.
+    pub no_position: u32,
+}
+
+impl PlacedRun<'_> {
+    /// A single sample.
+    pub fn one(chainage_m: f64, time_s: f64, speed_mps: f64, power: &[f32]) -> PlacedRun<'_> {
+        PlacedRun {
+            chainage_m,
+            samples: 1,
+            time_s: (time_s, time_s),
+            speed_sum_mps: speed_mps,
+            power,
+            lost: false,
+            no_position: 0,
+        }
+    }
 }
 
 /// Cuts one channel's stream into windows.
@@ -226,10 +243,15 @@ impl Windower {
         }
     }
 
-    /// Adds a sample; appends the windows it completed to `out`, their feature buffers
-    /// taken from `pool`.
-    pub fn push(&mut self, s: PlacedSample<'_>, pool: &mut FeaturePool, out: &mut Vec<Window>) {
-        let c = (s.chainage_m / self.column_m).floor() as i64;
+    /// The column a chainage falls in (a run's samples must share theirs).
+    pub fn column_of(&self, chainage_m: f64) -> i64 {
+        (chainage_m / self.column_m).floor() as i64
+    }
+
+    /// Adds a run of samples; appends the windows it completed to `out`, their feature
+    /// buffers taken from `pool`.
+    pub fn push(&mut self, s: PlacedRun<'_>, pool: &mut FeaturePool, out: &mut Vec<Window>) {
+        let c = self.column_of(s.chainage_m);
         if c < 0 {
             return;
         }
@@ -266,20 +288,18 @@ impl Windower {
         }
         let col = &mut self.columns[idx];
         if s.lost {
-            col.lost += 1;
+            col.lost += s.samples;
         } else {
             for (a, p) in col.sum.iter_mut().zip(s.power) {
                 *a += *p as f64;
             }
-            col.count += 1;
+            col.count += s.samples;
             col.feature.clear();
         }
-        if s.no_position {
-            col.no_position += 1;
-        }
-        col.speed_sum += s.speed_mps;
-        col.t_first = col.t_first.min(s.time_s);
-        col.t_last = col.t_last.max(s.time_s);
+        col.no_position += s.no_position;
+        col.speed_sum += s.speed_sum_mps;
+        col.t_first = col.t_first.min(s.time_s.0);
+        col.t_last = col.t_last.max(s.time_s.1);
     }
 
     fn new_column(&mut self) -> Column {
@@ -406,13 +426,9 @@ mod tests {
         for (i, &(x, v, lost)) in samples.iter().enumerate() {
             p.iter_mut().for_each(|q| *q = power_at(x));
             w.push(
-                PlacedSample {
-                    chainage_m: x,
-                    time_s: i as f64 / 10240.0,
-                    speed_mps: v,
-                    power: &p,
+                PlacedRun {
                     lost,
-                    no_position: false,
+                    ..PlacedRun::one(x, i as f64 / 10240.0, v, &p)
                 },
                 &mut pool,
                 &mut out,
@@ -497,15 +513,71 @@ mod tests {
         assert!(!out[2].flags.degraded);
     }
 
-    fn sample(chainage_m: f64, power: &[f32]) -> PlacedSample<'_> {
-        PlacedSample {
-            chainage_m,
-            time_s: 0.0,
-            speed_mps: 20.0,
-            power,
-            lost: false,
-            no_position: false,
+    fn sample(chainage_m: f64, power: &[f32]) -> PlacedRun<'_> {
+        PlacedRun::one(chainage_m, 0.0, 20.0, power)
+    }
+
+    #[test]
+    fn a_run_counts_as_its_samples() {
+        let cfg = FeatureConfig::default();
+        let (mut pool, mut one_by_one, mut as_runs) =
+            (FeaturePool::default(), Vec::new(), Vec::new());
+        let mut a = Windower::new(0, &cfg, WindowRules::default());
+        let mut b = Windower::new(0, &cfg, WindowRules::default());
+        let dx = 20.0 / 10240.0;
+        // Runs of up to 9 samples of one column, some lost, some without position.
+        let mut i = 0u64;
+        while as_runs.len() < 3 {
+            let x0 = i as f64 * dx;
+            let col = a.column_of(x0);
+            let lost = i % 5000 < 300;
+            let mut n = 0u32;
+            let mut sum = vec![0f32; cfg.scales];
+            let (mut speed_sum, t0) = (0.0, i as f64 / 10240.0);
+            while n < 9 && a.column_of((i + n as u64) as f64 * dx) == col {
+                let k = i + n as u64;
+                let p: Vec<f32> = (0..cfg.scales)
+                    .map(|s| ((k + s as u64) % 17) as f32)
+                    .collect();
+                let speed = 20.0 + (k % 3) as f64;
+                let sample = PlacedRun {
+                    lost,
+                    no_position: u32::from(k.is_multiple_of(7000)),
+                    ..PlacedRun::one(k as f64 * dx, k as f64 / 10240.0, speed, &p)
+                };
+                a.push(sample, &mut pool, &mut one_by_one);
+                sum.iter_mut().zip(&p).for_each(|(s, v)| *s += v);
+                speed_sum += speed;
+                n += 1;
+            }
+            let no_position = (i..i + n as u64).filter(|k| k.is_multiple_of(7000)).count() as u32;
+            let run = PlacedRun {
+                chainage_m: x0,
+                samples: n,
+                time_s: (t0, (i + n as u64 - 1) as f64 / 10240.0),
+                speed_sum_mps: speed_sum,
+                power: &sum,
+                lost,
+                no_position,
+            };
+            b.push(run, &mut pool, &mut as_runs);
+            i += n as u64;
         }
+        assert!(one_by_one.len() >= 3);
+        for (x, y) in one_by_one.iter().zip(&as_runs) {
+            assert_eq!(x.flags, y.flags);
+            assert_eq!(
+                (x.samples, x.time_s, x.index),
+                (y.samples, y.time_s, y.index)
+            );
+            assert!((x.speed_mps - y.speed_mps).abs() < 1e-9);
+            for (u, v) in x.features.iter().zip(&y.features) {
+                assert!((u - v).abs() < 1e-5, "{u} vs {v}");
+            }
+        }
+        assert!(as_runs
+            .iter()
+            .any(|w| w.flags.lost_samples > 0 && w.flags.no_position));
     }
 
     #[test]
@@ -580,18 +652,7 @@ mod tests {
         let p = vec![1f32; cfg.scales];
         for i in 0..2_000_000u64 {
             let x = i as f64 * 20.0 / 10240.0;
-            w.push(
-                PlacedSample {
-                    chainage_m: x,
-                    time_s: 0.0,
-                    speed_mps: 20.0,
-                    power: &p,
-                    lost: false,
-                    no_position: false,
-                },
-                &mut pool,
-                &mut out,
-            );
+            w.push(PlacedRun::one(x, 0.0, 20.0, &p), &mut pool, &mut out);
             assert!(w.columns.len() <= cfg.columns + 2);
             assert!(w.spare_columns.len() <= cfg.columns + 2);
             for win in out.drain(..) {

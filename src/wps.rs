@@ -11,8 +11,11 @@
 //! wrap-around, so they equal the whole-signal transform. Per scale only the DFT bins where
 //! ψ̂ is non-negligible (|sω − ω0| ≤ 5) are inverse-transformed, in a short IFFT that yields
 //! the scale's output at a reduced rate (≥ 3 points per bin of its band); power at the other
-//! samples is a cubic (Catmull–Rom) through the four points around it. Cost per sample and
-//! memory are constant.
+//! samples is a cubic (Catmull–Rom) through the four points around it. The windows need only
+//! each distance column's sum of power, so a [`PowerSink`] receives the power summed over
+//! runs of samples it chooses, computed in closed form from the points (the sums of the cubic's
+//! weights over a run) rather than sample by sample; [`StreamingWps::push`] gives every
+//! sample's power. Cost per sample and memory are constant.
 
 use rustfft::{num_complex::Complex, Fft, FftPlanner};
 use serde::{Deserialize, Serialize};
@@ -271,9 +274,105 @@ struct RateGroup {
     /// Power at the block's reduced-rate points −1..=m+1, point p at index p + 1 (the
     /// transform is circular: point −1 is point m − 1, m is 0, m + 1 is 1).
     power: Vec<f32>,
-    /// Cubic (Catmull–Rom) interpolation weights of points j−1, j, j+1, j+2 for a sample
-    /// q = 0..step after point j.
-    weights: Vec<[f32; 4]>,
+    /// Sums of the cubic (Catmull–Rom) interpolation weights of points j−1, j, j+1, j+2
+    /// over the samples 0..q after point j, q = 0..=step: a run's power is a sum of weighted
+    /// points, never sample by sample. In f64: a run's weights are differences of them.
+    cum_weights: Vec<[f64; 4]>,
+}
+
+impl RateGroup {
+    /// Adds the power of the block positions `a..b`, summed, to `row` (the group's scales).
+    fn add_run(&self, a: usize, b: usize, row: &mut [f32]) {
+        let c = self.count;
+        if self.step == 1 {
+            for pts in self.power[(a + 1) * c..(b + 1) * c].chunks_exact(c) {
+                for (o, &v) in row.iter_mut().zip(pts) {
+                    *o += v;
+                }
+            }
+            return;
+        }
+        let mut pos = a;
+        while pos < b {
+            let j = pos >> self.shift;
+            let base = j << self.shift;
+            let end = (base + self.step).min(b);
+            let (lo, hi) = (&self.cum_weights[pos - base], &self.cum_weights[end - base]);
+            let (w0, w1, w2, w3) = (
+                (hi[0] - lo[0]) as f32,
+                (hi[1] - lo[1]) as f32,
+                (hi[2] - lo[2]) as f32,
+                (hi[3] - lo[3]) as f32,
+            );
+            let pts = &self.power[j * c..(j + 4) * c];
+            let (p0, rest) = pts.split_at(c);
+            let (p1, rest) = rest.split_at(c);
+            let (p2, p3) = rest.split_at(c);
+            for ((((o, &a), &b), &d), &e) in row.iter_mut().zip(p0).zip(p1).zip(p2).zip(p3) {
+                *o += w0 * a + w1 * b + w2 * d + w3 * e;
+            }
+            pos = end;
+        }
+    }
+}
+
+/// Where a transform's outputs go. Each time a stretch of samples has its power, the sink
+/// cuts it into runs (consecutive samples it wants summed: those of one distance column) and
+/// then receives each run's power summed per scale. Summing runs from the reduced-rate points
+/// costs a few operations per run and scale instead of an interpolation per sample.
+pub trait PowerSink {
+    /// Samples `first..first + count` have their power: append the lengths of the runs they
+    /// make, in order (each ≥ 1, summing to `count`).
+    fn runs(&mut self, first: u64, count: usize, runs: &mut Vec<usize>);
+    /// The next run's power, summed over its samples, per scale.
+    fn power(&mut self, sums: &[f32]);
+}
+
+/// Every sample a run of its own: `out(sample, power)`.
+struct PerSample<F> {
+    out: F,
+    next: u64,
+}
+
+impl<F: FnMut(u64, &[f32])> PowerSink for PerSample<F> {
+    fn runs(&mut self, first: u64, count: usize, runs: &mut Vec<usize>) {
+        self.next = first;
+        runs.extend(std::iter::repeat_n(1, count));
+    }
+
+    fn power(&mut self, sums: &[f32]) {
+        (self.out)(self.next, sums);
+        self.next += 1;
+    }
+}
+
+/// Passes on only the samples before `end` (the zero padding of a flush is not output).
+struct Until<'a, S> {
+    inner: &'a mut S,
+    end: u64,
+    /// Runs of the inner sink still to come in the current stretch.
+    inner_runs: usize,
+}
+
+impl<S: PowerSink> PowerSink for Until<'_, S> {
+    fn runs(&mut self, first: u64, count: usize, runs: &mut Vec<usize>) {
+        let keep = (self.end.saturating_sub(first) as usize).min(count);
+        let before = runs.len();
+        if keep > 0 {
+            self.inner.runs(first, keep, runs);
+        }
+        self.inner_runs = runs.len() - before;
+        if keep < count {
+            runs.push(count - keep);
+        }
+    }
+
+    fn power(&mut self, sums: &[f32]) {
+        if self.inner_runs > 0 {
+            self.inner_runs -= 1;
+            self.inner.power(sums);
+        }
+    }
 }
 
 /// Streaming wavelet power of one channel.
@@ -291,8 +390,10 @@ pub struct StreamingWps {
     next_out: i64,
     /// Global index of the next input sample.
     next_in: u64,
-    /// Power of one output sample, per scale.
+    /// Power of one run, per scale.
     row: Vec<f32>,
+    /// Run lengths of the current block, from the sink.
+    runs: Vec<usize>,
     /// Samples the first block is short of a whole one.
     #[cfg(test)]
     phase: usize,
@@ -365,7 +466,7 @@ impl StreamingWps {
                     step,
                     shift: step.trailing_zeros(),
                     power: Vec::new(),
-                    weights: Vec::new(),
+                    cum_weights: Vec::new(),
                 }),
             }
         }
@@ -375,19 +476,22 @@ impl StreamingWps {
                 "FFT_LEN and every m are powers of two"
             );
             g.power = vec![0.0; (n / g.step + 3) * g.count];
-            g.weights = (0..g.step)
-                .map(|q| {
-                    let u = q as f64 / g.step as f64;
-                    let (u2, u3) = (u * u, u * u * u);
-                    [
-                        0.5 * (-u3 + 2.0 * u2 - u),
-                        0.5 * (3.0 * u3 - 5.0 * u2 + 2.0),
-                        0.5 * (-3.0 * u3 + 4.0 * u2 + u),
-                        0.5 * (u3 - u2),
-                    ]
-                    .map(|w| w as f32)
-                })
-                .collect();
+            let mut cum = [0.0f64; 4];
+            g.cum_weights = vec![cum];
+            for q in 0..g.step {
+                let u = q as f64 / g.step as f64;
+                let (u2, u3) = (u * u, u * u * u);
+                let w = [
+                    0.5 * (-u3 + 2.0 * u2 - u),
+                    0.5 * (3.0 * u3 - 5.0 * u2 + 2.0),
+                    0.5 * (-3.0 * u3 + 4.0 * u2 + u),
+                    0.5 * (u3 - u2),
+                ];
+                for (c, w) in cum.iter_mut().zip(w) {
+                    *c += w;
+                }
+                g.cum_weights.push(cum);
+            }
         }
         StreamingWps {
             scales,
@@ -406,6 +510,7 @@ impl StreamingWps {
             next_out: 0,
             next_in: 0,
             row: vec![0.0; freqs.len()],
+            runs: Vec::new(),
         }
     }
 
@@ -417,35 +522,47 @@ impl StreamingWps {
     /// Feeds samples; calls `out(sample_index, power_per_scale)` for every sample whose
     /// power is complete, in order.
     pub fn push(&mut self, x: &[f64], out: &mut impl FnMut(u64, &[f32])) {
+        self.push_runs(x, &mut PerSample { out, next: 0 });
+    }
+
+    /// Ends the stream: feeds zero padding until every pushed sample has had its output.
+    pub fn flush(&mut self, out: &mut impl FnMut(u64, &[f32])) {
+        self.flush_runs(&mut PerSample { out, next: 0 });
+    }
+
+    /// Feeds samples; every stretch of samples whose power is complete goes to `sink`, in
+    /// order, as runs of the sink's choosing.
+    pub fn push_runs(&mut self, x: &[f64], sink: &mut impl PowerSink) {
         for &v in x {
             let n = FFT_LEN;
             self.history[n - self.block + self.filled] = v;
             self.filled += 1;
             self.next_in += 1;
             if self.filled == self.block {
-                self.process(out);
+                self.process(sink);
                 self.history.copy_within(self.block.., 0);
                 self.filled = 0;
             }
         }
     }
 
-    /// Ends the stream: feeds zero padding until every pushed sample has had its output.
-    pub fn flush(&mut self, out: &mut impl FnMut(u64, &[f32])) {
+    /// Ends the stream of [`StreamingWps::push_runs`]: feeds zero padding until every
+    /// pushed sample has gone to `sink`.
+    pub fn flush_runs(&mut self, sink: &mut impl PowerSink) {
         let end = self.next_in;
         let zeros = vec![0.0; self.block];
-        let mut sink = |i: u64, p: &[f32]| {
-            if i < end {
-                out(i, p)
-            }
+        let mut until = Until {
+            inner: sink,
+            end,
+            inner_runs: 0,
         };
         while self.next_out < end as i64 {
             let need = self.block - self.filled;
-            self.push(&zeros[..need], &mut sink);
+            self.push_runs(&zeros[..need], &mut until);
         }
     }
 
-    fn process(&mut self, out: &mut impl FnMut(u64, &[f32])) {
+    fn process(&mut self, sink: &mut impl PowerSink) {
         let n = FFT_LEN;
         for (c, &v) in self.spectrum.iter_mut().zip(&self.history) {
             *c = Complex::new(v as f32, 0.0);
@@ -486,35 +603,31 @@ impl StreamingWps {
                 }
             }
         }
-        // history[0] holds global sample next_in − N; positions half..half+block are valid.
-        // Each output row: per rate group, the cubic interpolation of the four reduced-rate
-        // points around the sample, for all the group's scales at once (clamped at 0: the
-        // cubic may undershoot near a zero of power).
+        // history[0] holds global sample next_in − N; positions half..half+block are valid,
+        // those before the stream's start (g < 0) are not output.
         let g0 = self.next_in as i64 - n as i64;
-        for i in 0..self.block {
-            let g = g0 + (self.half + i) as i64;
-            if g < 0 {
-                continue;
-            }
-            let pos = self.half + i;
-            for grp in &self.groups {
-                let c = grp.count;
-                let row = &mut self.row[grp.first..grp.first + c];
-                let j = pos >> grp.shift;
-                if grp.step == 1 {
-                    row.copy_from_slice(&grp.power[(j + 1) * c..(j + 2) * c]);
-                    continue;
+        let skip = (-(g0 + self.half as i64)).clamp(0, self.block as i64) as usize;
+        let (first, count) = (self.half + skip, self.block - skip);
+        if count > 0 {
+            let mut runs = std::mem::take(&mut self.runs);
+            runs.clear();
+            sink.runs((g0 + first as i64) as u64, count, &mut runs);
+            debug_assert_eq!(runs.iter().sum::<usize>(), count, "runs cover the stretch");
+            let mut a = first;
+            for &len in &runs {
+                let b = (a + len).min(first + count);
+                self.row.fill(0.0);
+                for grp in &self.groups {
+                    grp.add_run(a, b, &mut self.row[grp.first..grp.first + grp.count]);
                 }
-                let [w0, w1, w2, w3] = grp.weights[pos & (grp.step - 1)];
-                let pts = &grp.power[j * c..(j + 4) * c];
-                let (p0, rest) = pts.split_at(c);
-                let (p1, rest) = rest.split_at(c);
-                let (p2, p3) = rest.split_at(c);
-                for ((((o, &a), &b), &d), &e) in row.iter_mut().zip(p0).zip(p1).zip(p2).zip(p3) {
-                    *o = (w0 * a + w1 * b + w2 * d + w3 * e).max(0.0);
+                // Clamped at 0: the cubic may undershoot near a zero of power.
+                for v in &mut self.row {
+                    *v = v.max(0.0);
                 }
+                sink.power(&self.row);
+                a = b;
             }
-            out(g as u64, &self.row);
+            self.runs = runs;
         }
         self.next_out = g0 + (self.half + self.block) as i64;
     }
@@ -597,6 +710,102 @@ mod tests {
                 assert!(worst < 1e-4, "phase {phase}, scale {k}: {worst:e}");
             }
         }
+    }
+
+    /// Cuts the stream into runs of the lengths `len(k)` for run k, recording each run's
+    /// first sample and sums.
+    struct Cut<L> {
+        len: L,
+        k: usize,
+        starts: std::collections::VecDeque<u64>,
+        got: Vec<(u64, Vec<f32>)>,
+        /// What is left of a run cut by the end of a stretch.
+        carry: usize,
+    }
+
+    impl<L: Fn(usize) -> usize> PowerSink for Cut<L> {
+        fn runs(&mut self, first: u64, count: usize, runs: &mut Vec<usize>) {
+            let mut at = 0;
+            while at < count {
+                if self.carry == 0 {
+                    self.carry = (self.len)(self.k);
+                    self.k += 1;
+                }
+                let l = self.carry.min(count - at);
+                runs.push(l);
+                self.starts.push_back(first + at as u64);
+                self.carry -= l;
+                at += l;
+            }
+        }
+        fn power(&mut self, sums: &[f32]) {
+            let start = self.starts.pop_front().unwrap();
+            self.got.push((start, sums.to_vec()));
+        }
+    }
+
+    #[test]
+    fn a_runs_power_is_the_sum_of_its_samples_power() {
+        let cfg = FeatureConfig::default();
+        let x = test_signal(40_000, cfg.sample_rate_hz);
+        let per_sample = stream_with_phase(&x, &cfg, 1234);
+        // Runs of 1..=40 samples, as distance columns at any speed make them.
+        let mut cut = Cut {
+            len: |k: usize| 1 + (k * 7919) % 40,
+            k: 0,
+            starts: Default::default(),
+            got: Vec::new(),
+            carry: 0,
+        };
+        let mut w = StreamingWps::with_phase(&cfg, 1234);
+        for chunk in x.chunks(3001) {
+            w.push_runs(chunk, &mut cut);
+        }
+        w.flush_runs(&mut cut);
+        assert!(cut.got.len() > 1500, "{} runs", cut.got.len());
+        let ends: Vec<u64> = cut
+            .got
+            .iter()
+            .skip(1)
+            .map(|g| g.0)
+            .chain([x.len() as u64])
+            .collect();
+        let peaks: Vec<f64> = (0..cfg.scales)
+            .map(|k| per_sample.iter().map(|r| r[k]).fold(0.0, f32::max) as f64)
+            .collect();
+        let batch = batch_power(&x, &cfg);
+        let edge = w.delay_samples() as u64;
+        let (mut dev, mut total) = (vec![0.0f64; cfg.scales], vec![0.0f64; cfg.scales]);
+        for ((start, sums), end) in cut.got.iter().zip(ends) {
+            let inner = *start >= edge && end <= x.len() as u64 - edge;
+            for ((k, &sum), peak) in sums.iter().enumerate().zip(&peaks) {
+                let want: f64 = (*start..end)
+                    .map(|i| per_sample[i as usize][k] as f64)
+                    .sum();
+                // The samples' power is clamped at 0 one by one, a run's only as a whole:
+                // they part where the cubic undershoots, which this bound allows.
+                assert!(
+                    (sum as f64 - want).abs() <= 1e-5 * peak * (end - start) as f64,
+                    "run {start}..{end}, scale {k}: {sum} vs {want}"
+                );
+                if inner {
+                    let exact: f64 = (*start..end).map(|i| batch[k][i as usize]).sum();
+                    dev[k] += (sum as f64 - exact).abs();
+                    total[k] += exact;
+                }
+            }
+        }
+        // As close to the batch transform as the samples' bound (worst scale 3.7e-4 here;
+        // 4.4e-4 sample by sample).
+        let worst = dev
+            .iter()
+            .zip(&total)
+            .map(|(d, t)| d / t)
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 1e-3,
+            "worst mean relative deviation from batch {worst:e}"
+        );
     }
 
     #[test]
