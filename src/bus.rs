@@ -215,7 +215,12 @@ pub fn node_cleaning_up(
         .config(&config)
         .create::<ipc::Service>()
         .map_err(|x| e(&x))?;
-    let cleaned = node.try_cleanup_dead_nodes();
+    let mut cleaned = node.try_cleanup_dead_nodes();
+    // Also when iceoryx2 reports no failure: without a node's details it cleans up under its
+    // default root, not the configured one.
+    let n = remove_orphaned_dead_nodes(node.config());
+    cleaned.cleanups += n;
+    cleaned.failed_cleanups = cleaned.failed_cleanups.saturating_sub(n);
     if cleaned.cleanups > 0 || cleaned.failed_cleanups > 0 {
         tracing::warn!(
             removed = cleaned.cleanups,
@@ -224,6 +229,77 @@ pub fn node_cleaning_up(
         );
     }
     Ok((node, cleaned.cleanups))
+}
+
+/// Removes the dead nodes that iceoryx2 0.10 cannot remove, returns how many: those whose
+/// details are gone but which still tag services (and their ports) that are gone too (found
+/// after many killed test daemons: a process killed during a clean-up). Without its details
+/// iceoryx2 cleans up under its default root, the tags keep the node's directory from being
+/// removed, and every later start reports the same failure. A node with its details or a tag
+/// of an existing service is left to iceoryx2.
+fn remove_orphaned_dead_nodes(config: &iceoryx2::config::Config) -> u64 {
+    use std::os::unix::ffi::OsStrExt;
+    let g = &config.global;
+    let os = |b: &[u8]| std::ffi::OsStr::from_bytes(b).to_owned();
+    let root = std::path::PathBuf::from(os(g.root_path().as_bytes()));
+    let (nodes, services) = (
+        root.join(os(g.node.directory.as_bytes())),
+        root.join(os(g.service.directory.as_bytes())),
+    );
+    let prefix = g.prefix.as_bytes().to_vec();
+    let tag_suffix = g.node.service_tag_suffix.as_bytes().to_vec();
+    let record_suffix = g.service.static_config_storage_suffix.as_bytes().to_vec();
+    let monitor_suffix = g.node.monitor_suffix.as_bytes().to_vec();
+    let port_suffix = g.node.port_tag_suffix.as_bytes().to_vec();
+    let mut dead = Vec::new();
+    let _ = Node::<ipc::Service>::list(config, |state| {
+        use iceoryx2::node::NodeView;
+        if let NodeState::Dead(n) = &state {
+            if n.details().is_none() {
+                dead.push(n.id().value().to_string());
+            }
+        }
+        CallbackProgression::Continue
+    });
+    let mut removed = 0;
+    'node: for id in dead {
+        let dir = nodes.join(&id);
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        let mut orphans = Vec::new();
+        for e in entries.flatten() {
+            let name = e.file_name();
+            let Some(rest) = name.as_bytes().strip_prefix(prefix.as_slice()) else {
+                continue 'node; // not iceoryx2's: not the case handled here
+            };
+            if let Some(hash) = rest.strip_suffix(tag_suffix.as_slice()) {
+                let record = [prefix.as_slice(), hash, record_suffix.as_slice()].concat();
+                if services.join(os(&record)).exists() {
+                    continue 'node;
+                }
+            } else if !rest.ends_with(&port_suffix) {
+                continue 'node;
+            }
+            orphans.push(e.path());
+        }
+        if orphans.iter().any(|p| std::fs::remove_file(p).is_err())
+            || std::fs::remove_dir(&dir).is_err()
+        {
+            continue;
+        }
+        // Its monitor: `<prefix><id><monitor suffix>` and the files named after it.
+        let monitor = [prefix.as_slice(), id.as_bytes(), monitor_suffix.as_slice()].concat();
+        if let Ok(entries) = std::fs::read_dir(&nodes) {
+            for e in entries.flatten() {
+                if e.file_name().as_bytes().starts_with(&monitor) {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
+        removed += 1;
+    }
+    removed
 }
 
 fn service_name(name: &str) -> Result<ServiceName, BusError> {

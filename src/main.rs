@@ -139,8 +139,13 @@ fn main() -> ExitCode {
     } else {
         "warn"
     };
+    // Colour only on a terminal: under systemd stderr goes to the journal, where escape codes
+    // are noise.
+    let colour = std::io::IsTerminal::is_terminal(&std::io::stderr())
+        && std::env::var_os("NO_COLOR").is_none();
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_ansi(colour)
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_level)),

@@ -290,6 +290,122 @@ fn stale_iceoryx2_resources_of_a_killed_daemon_are_removed_at_start() {
     assert!(node_states(&node).is_empty(), "{:?}", node_states(&node));
 }
 
+/// States of every node under `root_path`: alive, dead or other.
+fn node_states_under(root_path: &Path) -> Vec<&'static str> {
+    use iceoryx2::prelude::*;
+    let mut config = Config::global_config().clone();
+    config.global.set_root_path(
+        &iceoryx2::prelude::Path::new(root_path.to_str().unwrap().as_bytes()).unwrap(),
+    );
+    let mut v = Vec::new();
+    Node::<ipc::Service>::list(&config, |state| {
+        v.push(match state {
+            NodeState::Alive(_) => "alive",
+            NodeState::Dead(_) => "dead",
+            _ => "other",
+        });
+        CallbackProgression::Continue
+    })
+    .unwrap();
+    v
+}
+
+/// Every path under `dir`, for failure messages.
+fn paths_under(dir: &Path) -> Vec<String> {
+    let mut v = Vec::new();
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        v.push(e.path().display().to_string());
+        if e.path().is_dir() {
+            v.extend(paths_under(&e.path()));
+        }
+    }
+    v
+}
+
+#[test]
+fn a_dead_node_tagging_a_removed_service_is_removed_at_start() {
+    // What a node killed during a clean-up leaves (found on this machine after many killed
+    // tests): a dead node still tagging services that are gone. iceoryx2 alone fails to remove
+    // it at every start.
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("iox2");
+    std::fs::create_dir_all(&root).unwrap();
+    let log = rendered(dir.path(), "simulator/scenarios/short.toml");
+    let svc = service("orphan");
+    let db = dir.path().join("j.db");
+    let with_root = |c: &mut Command| {
+        c.env(
+            "AXLEWATCH__ICEORYX2__ROOT_PATH",
+            format!("{}/", root.display()),
+        );
+    };
+    let mut cmd = replay(&log, &svc, &db, &["--realtime"]);
+    with_root(&mut cmd);
+    let mut first = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while node_states_under(&root) != ["alive"] {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the daemon's node never appeared"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // Its services must exist before it is killed, or there is nothing to orphan.
+    let services = root.join("services");
+    while std::fs::read_dir(&services).map_or(0, |d| d.count()) < 2 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "no services appeared"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    first.kill().unwrap();
+    first.wait().unwrap();
+    assert_eq!(node_states_under(&root), ["dead"]);
+    // The state found: the node's details and its services removed, its tags left.
+    std::fs::remove_dir_all(&services).unwrap();
+    std::fs::create_dir_all(&services).unwrap();
+    let mut tags = 0;
+    for node_dir in std::fs::read_dir(root.join("nodes")).unwrap().flatten() {
+        if !node_dir.path().is_dir() {
+            continue;
+        }
+        for f in std::fs::read_dir(node_dir.path()).unwrap().flatten() {
+            let name = f.file_name().to_string_lossy().into_owned();
+            if name.ends_with(".details") {
+                std::fs::remove_file(f.path()).unwrap();
+            }
+            tags += usize::from(name.ends_with(".service_tag"));
+        }
+    }
+    assert!(tags >= 1, "the killed node tagged no service");
+    let mut cmd = replay(&log, &svc, &db, &[]);
+    with_root(&mut cmd);
+    let o = cmd.output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        !err.contains('\x1b'),
+        "no colour codes in a log that is not a terminal: {err:?}"
+    );
+    assert!(
+        err.contains("removed the stale iceoryx2 resources of dead nodes")
+            && err.contains("failed=0"),
+        "{err}"
+    );
+    let left: Vec<_> = paths_under(&root.join("nodes"));
+    assert!(
+        node_states_under(&root).is_empty(),
+        "{:?}: {left:?}\n{err}",
+        node_states_under(&root)
+    );
+}
+
 /// Names of the iceoryx2 services under `root_path` ("": the default root).
 fn services_under(root_path: &str) -> Vec<String> {
     use iceoryx2::prelude::*;
