@@ -240,11 +240,9 @@ pub fn node_cleaning_up(
 fn remove_orphaned_dead_nodes(config: &iceoryx2::config::Config) -> u64 {
     use std::os::unix::ffi::OsStrExt;
     let g = &config.global;
-    let os = |b: &[u8]| std::ffi::OsStr::from_bytes(b).to_owned();
-    let root = std::path::PathBuf::from(os(g.root_path().as_bytes()));
     let (nodes, services) = (
-        root.join(os(g.node.directory.as_bytes())),
-        root.join(os(g.service.directory.as_bytes())),
+        iox2_dir(config, g.node.directory.as_bytes()),
+        iox2_dir(config, g.service.directory.as_bytes()),
     );
     let prefix = g.prefix.as_bytes().to_vec();
     let tag_suffix = g.node.service_tag_suffix.as_bytes().to_vec();
@@ -274,8 +272,10 @@ fn remove_orphaned_dead_nodes(config: &iceoryx2::config::Config) -> u64 {
                 continue 'node; // not iceoryx2's: not the case handled here
             };
             if let Some(hash) = rest.strip_suffix(tag_suffix.as_slice()) {
-                let record = [prefix.as_slice(), hash, record_suffix.as_slice()].concat();
-                if services.join(os(&record)).exists() {
+                if services
+                    .join(iox2_file(config, &[hash, &record_suffix]))
+                    .exists()
+                {
                     continue 'node;
                 }
             } else if !rest.ends_with(&port_suffix) {
@@ -289,10 +289,10 @@ fn remove_orphaned_dead_nodes(config: &iceoryx2::config::Config) -> u64 {
             continue;
         }
         // Its monitor: `<prefix><id><monitor suffix>` and the files named after it.
-        let monitor = [prefix.as_slice(), id.as_bytes(), monitor_suffix.as_slice()].concat();
+        let monitor = iox2_file(config, &[id.as_bytes(), &monitor_suffix]);
         if let Ok(entries) = std::fs::read_dir(&nodes) {
             for e in entries.flatten() {
-                if e.file_name().as_bytes().starts_with(&monitor) {
+                if e.file_name().as_bytes().starts_with(monitor.as_bytes()) {
                     let _ = std::fs::remove_file(e.path());
                 }
             }
@@ -396,19 +396,33 @@ fn static_record(
     pattern: MessagingPattern,
 ) -> std::path::PathBuf {
     use iceoryx2::service::service_hash::ServiceHash;
-    use std::os::unix::ffi::OsStrExt;
     let hash = ServiceHash::new::<<ipc::Service as iceoryx2::service::Service>::ServiceNameHasher>(
         name, pattern,
     );
     let g = &config.global;
+    iox2_dir(config, g.service.directory.as_bytes()).join(iox2_file(
+        config,
+        &[
+            hash.as_str().as_bytes(),
+            g.service.static_config_storage_suffix.as_bytes(),
+        ],
+    ))
+}
+
+/// A directory under iceoryx2's root (`nodes`, `services`).
+fn iox2_dir(config: &iceoryx2::config::Config, dir: &[u8]) -> std::path::PathBuf {
+    use std::os::unix::ffi::OsStrExt;
     let os = |b: &[u8]| std::ffi::OsStr::from_bytes(b).to_owned();
-    let mut path = std::path::PathBuf::from(os(g.root_path().as_bytes()));
-    path.push(os(g.service.directory.as_bytes()));
-    let mut file = os(g.prefix.as_bytes());
-    file.push(hash.as_str());
-    file.push(os(g.service.static_config_storage_suffix.as_bytes()));
-    path.push(file);
-    path
+    std::path::PathBuf::from(os(config.global.root_path().as_bytes())).join(os(dir))
+}
+
+/// An iceoryx2 file name: the prefix, then `parts`.
+fn iox2_file(config: &iceoryx2::config::Config, parts: &[&[u8]]) -> std::ffi::OsString {
+    use std::os::unix::ffi::OsStrExt;
+    let name = [&[config.global.prefix.as_bytes()], parts]
+        .concat()
+        .concat();
+    std::ffi::OsStr::from_bytes(&name).to_owned()
 }
 
 /// Opens (or creates) the alarm publish-subscribe service with the shared settings.
