@@ -122,10 +122,23 @@ def metrics(pred, y):
     return {"accuracy": float(np.trace(cm) / max(cm.sum(), 1)), "per_class": per, "confusion": cm.tolist()}
 
 
+def cpu_has_bf16():
+    """bf16 autocast pays off only with native bf16 arithmetic (AVX512-BF16 or AMX); on an
+    AVX2 CPU it is emulated and ~10x slower than float32 (measured on a Zen 3 EPYC)."""
+    try:
+        flags = pathlib.Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        return False
+    return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
+BF16 = True  # set in main() from --precision
+
+
 def predict(model, x, bs=128):
     model.eval()
     out = []
-    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=BF16):
         for i in range(0, len(x), bs):
             xb = torch.from_numpy(x[i:i + bs])[:, None].contiguous(memory_format=torch.channels_last)
             out.append(model(xb).float().argmax(1).numpy())
@@ -143,7 +156,13 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("models"))
+    ap.add_argument("--version", default="3", help="model version written into the ONNX metadata")
+    ap.add_argument("--precision", choices=["auto", "bf16", "fp32"], default="auto",
+                    help="auto: bf16 autocast where the CPU has native bf16, else float32")
     a = ap.parse_args()
+    global BF16
+    BF16 = a.precision == "bf16" or (a.precision == "auto" and cpu_has_bf16())
+    print(f"precision: {'bf16 autocast' if BF16 else 'float32'}", flush=True)
     torch.manual_seed(a.seed)
     np.random.seed(a.seed)
     random.seed(a.seed)
@@ -177,7 +196,7 @@ def main():
             idx = order[i:i + a.batch]
             xb = augment(torch.from_numpy(xtr[idx])[:, None], rng).contiguous(memory_format=torch.channels_last)
             yb = torch.from_numpy(ytr[idx])
-            with torch.autocast("cpu", dtype=torch.bfloat16):
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=BF16):
                 loss = F.cross_entropy(model(xb), yb, label_smoothing=0.05)
             opt.zero_grad()
             loss.backward()
@@ -212,7 +231,7 @@ def main():
     om = onnx.load(onnx_path)
     for k, v in {
         "classes": json.dumps(CLASSES), "feature_hash": meta["feature_hash"], "train_seed": str(meta["seed"]),
-        "test_seed": str(meta_t["seed"]), "arch": a.arch, "version": "2",
+        "test_seed": str(meta_t["seed"]), "arch": a.arch, "version": a.version,
     }.items():
         p = om.metadata_props.add()
         p.key, p.value = k, v
@@ -220,7 +239,7 @@ def main():
     report = {
         "arch": a.arch, "train": str(a.train), "test": str(a.test), "train_windows": int(len(xtr)),
         "test_windows": int(len(xt)), "epochs": a.epochs, "train_seconds": train_s,
-        "torch_ms_per_window_1thread": ms, "feature_hash": meta["feature_hash"], **m,
+        "torch_ms_per_window_1thread": ms, "precision": "bf16" if BF16 else "fp32", "feature_hash": meta["feature_hash"], **m,
     }
     (a.out / f"metrics-{a.arch}.json").write_text(json.dumps(report, indent=1))
     print(json.dumps({k: report[k] for k in ("arch", "accuracy", "train_seconds", "torch_ms_per_window_1thread")}))
