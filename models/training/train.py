@@ -15,7 +15,7 @@ Architectures:
 Input: one channel, the feature window [128 scales × 256 columns] (the study fed an RGB
 rendering of the same WPS; the log-power values themselves carry the same information).
 
-Reproducible: every seed is fixed, the data order too; CPU only, bf16 autocast, channels_last.
+Reproducible: every seed is fixed, the data order too; CPU only, channels_last, bf16 autocast where the CPU has it natively (else float32).
 """
 import argparse
 import json
@@ -132,13 +132,10 @@ def cpu_has_bf16():
     return "avx512_bf16" in flags or "amx_bf16" in flags
 
 
-BF16 = True  # set in main() from --precision
-
-
-def predict(model, x, bs=128):
+def predict(model, x, bf16, bs=128):
     model.eval()
     out = []
-    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=BF16):
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
         for i in range(0, len(x), bs):
             xb = torch.from_numpy(x[i:i + bs])[:, None].contiguous(memory_format=torch.channels_last)
             out.append(model(xb).float().argmax(1).numpy())
@@ -160,9 +157,8 @@ def main():
     ap.add_argument("--precision", choices=["auto", "bf16", "fp32"], default="auto",
                     help="auto: bf16 autocast where the CPU has native bf16, else float32")
     a = ap.parse_args()
-    global BF16
-    BF16 = a.precision == "bf16" or (a.precision == "auto" and cpu_has_bf16())
-    print(f"precision: {'bf16 autocast' if BF16 else 'float32'}", flush=True)
+    bf16 = a.precision == "bf16" or (a.precision == "auto" and cpu_has_bf16())
+    print(f"precision: {'bf16 autocast' if bf16 else 'float32'}", flush=True)
     torch.manual_seed(a.seed)
     np.random.seed(a.seed)
     random.seed(a.seed)
@@ -196,18 +192,18 @@ def main():
             idx = order[i:i + a.batch]
             xb = augment(torch.from_numpy(xtr[idx])[:, None], rng).contiguous(memory_format=torch.channels_last)
             yb = torch.from_numpy(ytr[idx])
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=BF16):
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 loss = F.cross_entropy(model(xb), yb, label_smoothing=0.05)
             opt.zero_grad()
             loss.backward()
             opt.step()
             sched.step()
             tot += float(loss.detach()) * len(idx)
-        va = metrics(predict(model, xv), yv)["accuracy"] if len(xv) else float("nan")
+        va = metrics(predict(model, xv, bf16), yv)["accuracy"] if len(xv) else float("nan")
         print(f"epoch {ep + 1}/{a.epochs} loss {tot / len(xtr):.4f} val acc {va:.4f} ({time.time() - t0:.0f} s)", flush=True)
     train_s = time.time() - t0
 
-    m = metrics(predict(model, xt), yt)
+    m = metrics(predict(model, xt, bf16), yt)
     # Latency per window, batch 1, one thread.
     torch.set_num_threads(1)
     model.eval()
@@ -239,7 +235,7 @@ def main():
     report = {
         "arch": a.arch, "train": str(a.train), "test": str(a.test), "train_windows": int(len(xtr)),
         "test_windows": int(len(xt)), "epochs": a.epochs, "train_seconds": train_s,
-        "torch_ms_per_window_1thread": ms, "precision": "bf16" if BF16 else "fp32", "feature_hash": meta["feature_hash"], **m,
+        "torch_ms_per_window_1thread": ms, "precision": "bf16" if bf16 else "fp32", "feature_hash": meta["feature_hash"], **m,
     }
     (a.out / f"metrics-{a.arch}.json").write_text(json.dumps(report, indent=1))
     print(json.dumps({k: report[k] for k in ("arch", "accuracy", "train_seconds", "torch_ms_per_window_1thread")}))
