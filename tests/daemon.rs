@@ -62,10 +62,21 @@ fn python_subscriber(svc: &str, out: &Path, idle_s: f64, extra: &[&str]) -> Chil
     child
 }
 
+/// Polls `ready` every 50 ms; fails with `what` once `deadline` has passed.
+fn wait_until(deadline: Instant, what: &str, mut ready: impl FnMut() -> bool) {
+    while !ready() {
+        assert!(Instant::now() < deadline, "{what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 /// Waits until a Python subscriber has created its `ready` file (it is subscribed).
 fn wait_ready(child: &mut Child, ready: &Path) {
-    let t0 = Instant::now();
-    while !ready.exists() {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    wait_until(deadline, "subscriber never ready", || {
+        if ready.exists() {
+            return true;
+        }
         if let Some(st) = child.try_wait().unwrap() {
             panic!(
                 "the Python subscriber ({}) exited {st} before subscribing: \
@@ -73,12 +84,8 @@ fn wait_ready(child: &mut Child, ready: &Path) {
                 python()
             );
         }
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "subscriber never ready"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+        false
+    });
 }
 
 fn replay(log: &Path, svc: &str, journal: &Path, extra: &[&str]) -> Command {
@@ -264,14 +271,10 @@ fn stale_iceoryx2_resources_of_a_killed_daemon_are_removed_at_start() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let t0 = Instant::now();
-    while node_states(&node) != ["alive"] {
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "the daemon's node never appeared"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let deadline = Instant::now() + Duration::from_secs(60);
+    wait_until(deadline, "the daemon's node never appeared", || {
+        node_states(&node) == ["alive"]
+    });
     first.kill().unwrap(); // SIGKILL: no chance to clean up
     first.wait().unwrap();
     assert_eq!(
@@ -346,23 +349,15 @@ fn a_dead_node_tagging_a_removed_service_is_removed_at_start() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let t0 = Instant::now();
-    while node_states_under(&root) != ["alive"] {
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "the daemon's node never appeared"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let deadline = Instant::now() + Duration::from_secs(60);
+    wait_until(deadline, "the daemon's node never appeared", || {
+        node_states_under(&root) == ["alive"]
+    });
     // Its services must exist before it is killed, or there is nothing to orphan.
     let services = root.join("services");
-    while std::fs::read_dir(&services).map_or(0, |d| d.count()) < 2 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "no services appeared"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_until(deadline, "no services appeared", || {
+        std::fs::read_dir(&services).map_or(0, |d| d.count()) >= 2
+    });
     std::thread::sleep(Duration::from_millis(500));
     first.kill().unwrap();
     first.wait().unwrap();
