@@ -1,6 +1,13 @@
-//! Labelled training windows: random short runs, one or two defects each, rendered to CAN
-//! frames and turned into windows by the daemon's own feature chain
-//! ([`axlewatch::features`]), so training data and live data are computed identically.
+//! Labelled training windows: random short runs of several defect sites each (every site
+//! its own class, rail and defect sizes), rendered to CAN frames and turned into windows by
+//! the daemon's own feature chain ([`axlewatch::features`]), so training data and live data
+//! are computed identically.
+//!
+//! Why several sites per run and few windows per site: the windows of one site (four axles,
+//! two overlapping hops) are near copies of each other, so a dataset of one site per run
+//! held ~8 times fewer independent examples than windows; the model trained on 18 000 such
+//! windows scored 99% on them and 87% on other runs' windows. Sites share a run's run-in,
+//! speed, payload and irregularity, which makes each independent example ~3 times cheaper.
 
 use crate::geo::route_of_track;
 use crate::render::{Renderer, SensorErrors};
@@ -25,6 +32,9 @@ pub struct DatasetSpec {
     pub payloads: Vec<Payload>,
     /// Irregularity classes drawn from.
     pub irregularity: Vec<IrregularityClass>,
+    /// At most this many windows kept per defect site (drawn at random among the site's
+    /// windows, which are the four axles' one or two windows holding the defect centre).
+    pub windows_per_site: usize,
 }
 
 /// One generated window's description (a line of `meta.jsonl`).
@@ -32,8 +42,10 @@ pub struct DatasetSpec {
 pub struct WindowMeta {
     /// Track service state 1..=10.
     pub tss: u8,
-    /// Scenario number within the dataset.
+    /// Scenario (run) number within the dataset.
     pub scenario: u64,
+    /// Defect site number within the run (0..SITES_PER_RUN).
+    pub site: u8,
     /// Axle 1..=4 whose accelerometer it is.
     pub axle: u8,
     /// `left` or `right`.
@@ -52,9 +64,18 @@ pub struct WindowMeta {
     pub defects: String,
 }
 
-/// Where the defects of a run lie: the middle of an 80 m run, after 20 m of run-in.
-const DEFECT_ZONE_M: (f64, f64) = (30.0, 50.0);
-const RUN_M: f64 = 70.0;
+/// Defect sites per run.
+pub const SITES_PER_RUN: u64 = 5;
+/// Nominal centre of the first site (after the run-in), the spacing of the sites and how far
+/// a centre is drawn from its nominal place. With a 6.4 m window, centres at least 9 m apart
+/// and defects at most 3 m long, no window holding one site's centre reaches another's defect.
+const FIRST_SITE_M: f64 = 30.0;
+const SITE_SPACING_M: f64 = 13.0;
+const SITE_JITTER_M: f64 = 2.0;
+/// Run length: the last site's furthest centre plus 20 m, so the last axle's windows over it
+/// are complete.
+const RUN_M: f64 =
+    FIRST_SITE_M + (SITES_PER_RUN - 1) as f64 * SITE_SPACING_M + SITE_JITTER_M + 20.0;
 
 fn u(rng: &mut ChaCha8Rng, a: f64, b: f64) -> f64 {
     rng.random_range(a..=b)
@@ -140,9 +161,23 @@ fn defects_for(tss: u8, at: f64, rail: &str, rng: &mut ChaCha8Rng) -> String {
     }
 }
 
-/// Generates the windows of scenario number `i`: returns (features, meta) of the windows of
-/// the defect's rail whose window holds the defect centre (for healthy runs: windows of the
-/// defect zone), for every axle.
+/// The class of site `k` of run `i`: consecutive sites cycle through TSS1..TSS10, so any
+/// whole number of runs' sites is balanced.
+pub fn site_tss(i: u64, k: u64) -> u8 {
+    ((i * SITES_PER_RUN + k) % 10) as u8 + 1
+}
+
+/// One defect site of a run.
+struct Site {
+    tss: u8,
+    rail: &'static str,
+    at_m: f64,
+    defects: String,
+}
+
+/// Generates the windows of run number `i`: for each of its [`SITES_PER_RUN`] sites, up to
+/// `windows_per_site` of the windows of the site's rail that hold the site's centre (for
+/// healthy sites: the windows over a random point), taken over every axle.
 pub fn scenario_windows(
     spec: &DatasetSpec,
     i: u64,
@@ -153,20 +188,32 @@ pub fn scenario_windows(
             .wrapping_mul(0x9E37_79B9_7F4A_7C15)
             .wrapping_add(i),
     );
-    let tss = (i % 10) as u8 + 1;
-    let rail = if rng.random_bool(0.5) {
-        "left"
-    } else {
-        "right"
-    };
-    let at = u(&mut rng, DEFECT_ZONE_M.0, DEFECT_ZONE_M.1);
     let speed = u(&mut rng, spec.speed_mps.0, spec.speed_mps.1);
     let payload = spec.payloads[rng.random_range(0..spec.payloads.len())];
     let irregularity = spec.irregularity[rng.random_range(0..spec.irregularity.len())];
-    let defects = defects_for(tss, at, rail, &mut rng);
+    let sites: Vec<Site> = (0..SITES_PER_RUN)
+        .map(|k| {
+            let tss = site_tss(i, k);
+            let rail = if rng.random_bool(0.5) {
+                "left"
+            } else {
+                "right"
+            };
+            let nominal = FIRST_SITE_M + k as f64 * SITE_SPACING_M;
+            let at_m = u(&mut rng, nominal - SITE_JITTER_M, nominal + SITE_JITTER_M);
+            let defects = defects_for(tss, at_m, rail, &mut rng);
+            Site {
+                tss,
+                rail,
+                at_m,
+                defects,
+            }
+        })
+        .collect();
+    let all_defects: String = sites.iter().map(|s| s.defects.as_str()).collect();
     let text = format!(
         "seed = {}\n[vehicle]\npreset = \"metro-b\"\npayload = \"{}\"\n[track]\nlength_m = {RUN_M}\nirregularity = \"{}\"\n\
-         [[speed]]\nat_m = 0.0\nmps = {speed:.3}\n{defects}",
+         [[speed]]\nat_m = 0.0\nmps = {speed:.3}\n{all_defects}",
         rng.random::<u32>(),
         serde_json::to_value(payload).expect("enum").as_str().expect("string"),
         serde_json::to_value(irregularity).expect("enum").as_str().expect("string"),
@@ -175,39 +222,54 @@ pub fn scenario_windows(
     let route = route_of_track(&sc.track).expect("straight route");
     let mut r = Renderer::new(&sc, route, SensorErrors::default(), "can0");
     let mut ex = FeatureExtractor::new(cfg, WindowRules::default(), VehicleGeometry::default());
-    let side = if rail == "left" { 0 } else { 1 };
-    let mut out = Vec::new();
-    let take = |w: axlewatch::features::LocatedWindow, out: &mut Vec<(Vec<f32>, WindowMeta)>| {
+    let mut per_site: Vec<Vec<(Vec<f32>, WindowMeta)>> = sites.iter().map(|_| Vec::new()).collect();
+    let mut take = |w: axlewatch::features::LocatedWindow| {
         let win = &w.window;
-        if win.channel as usize % 2 != side || !win.flags.usable() {
+        if !win.flags.usable() {
             return;
         }
-        // Healthy runs: the windows over a random point of the zone, as many as a defect gets.
-        if win.start_m <= at && at < win.end_m {
-            out.push((
-                win.features.clone(),
-                WindowMeta {
-                    tss,
-                    scenario: i,
-                    axle: win.channel / 2 + 1,
-                    rail,
-                    start_m: win.start_m,
-                    defect_offset_m: (tss != 1).then_some(at - win.start_m),
-                    speed_mps: speed,
-                    payload,
-                    irregularity,
-                    defects: defects.clone(),
-                },
-            ));
+        let side = if win.channel.is_multiple_of(2) {
+            "left"
+        } else {
+            "right"
+        };
+        for (k, s) in sites.iter().enumerate() {
+            if s.rail == side && win.start_m <= s.at_m && s.at_m < win.end_m {
+                per_site[k].push((
+                    win.features.clone(),
+                    WindowMeta {
+                        tss: s.tss,
+                        scenario: i,
+                        site: k as u8,
+                        axle: win.channel / 2 + 1,
+                        rail: s.rail,
+                        start_m: win.start_m,
+                        defect_offset_m: (s.tss != 1).then_some(s.at_m - win.start_m),
+                        speed_mps: speed,
+                        payload,
+                        irregularity,
+                        defects: s.defects.clone(),
+                    },
+                ));
+            }
         }
     };
     while let Some(rec) = r.next_record() {
         for w in ex.push(&rec) {
-            take(w, &mut out);
+            take(w);
         }
     }
     for w in ex.finish() {
-        take(w, &mut out);
+        take(w);
+    }
+    let mut out = Vec::new();
+    for mut ws in per_site {
+        // A random subset, kept in the order the windows came.
+        while ws.len() > spec.windows_per_site {
+            let gone = rng.random_range(0..ws.len());
+            ws.remove(gone);
+        }
+        out.extend(ws);
     }
     out
 }
@@ -216,35 +278,69 @@ pub fn scenario_windows(
 mod tests {
     use super::*;
 
-    #[test]
-    fn each_class_yields_windows_holding_its_defect_deterministically() {
-        let spec = DatasetSpec {
+    fn spec(windows_per_site: usize) -> DatasetSpec {
+        DatasetSpec {
             n: 10,
             seed: 5,
             speed_mps: (15.0, 20.0),
             payloads: vec![Payload::Aw2],
             irregularity: vec![IrregularityClass::Good],
-        };
+            windows_per_site,
+        }
+    }
+
+    #[test]
+    fn each_site_yields_windows_holding_its_defect_deterministically() {
         let cfg = FeatureConfig::default();
-        for i in [0u64, 1, 6, 9] {
+        let spec = spec(usize::MAX);
+        for i in [0u64, 1] {
             let w = scenario_windows(&spec, i, &cfg);
-            // Two overlapping windows per axle hold the defect (one when it is near a window edge).
-            assert!(
-                (4..=8).contains(&w.len()),
-                "scenario {i}: {} windows",
-                w.len()
-            );
-            let tss = (i % 10) as u8 + 1;
-            assert!(w.iter().all(|(f, m)| m.tss == tss && f.len() == 128 * 256));
-            if tss != 1 {
-                assert!(w
-                    .iter()
-                    .all(|(_, m)| (0.0..6.4).contains(&m.defect_offset_m.unwrap())));
+            for k in 0..SITES_PER_RUN {
+                let site: Vec<_> = w.iter().filter(|(_, m)| m.site as u64 == k).collect();
+                // Every axle has one or two windows holding the site's centre.
+                assert!(
+                    (4..=8).contains(&site.len()),
+                    "run {i} site {k}: {} windows",
+                    site.len()
+                );
+                let tss = site_tss(i, k);
+                let axles: std::collections::BTreeSet<u8> =
+                    site.iter().map(|(_, m)| m.axle).collect();
+                assert_eq!(axles.len(), 4, "run {i} site {k}: axles {axles:?}");
+                for (f, m) in &site {
+                    assert_eq!((m.tss, m.rail), (tss, site[0].1.rail));
+                    assert_eq!(f.len(), 128 * 256);
+                    if tss != 1 {
+                        let off = m.defect_offset_m.unwrap();
+                        assert!((0.0..6.4).contains(&off), "offset {off}");
+                        // The site's own defect only: its tables name its centre.
+                        assert!(m
+                            .defects
+                            .contains(&format!("at_m = {:.4}", m.start_m + off)));
+                    } else {
+                        assert!(m.defect_offset_m.is_none() && m.defects.is_empty());
+                    }
+                }
             }
         }
         let a = scenario_windows(&spec, 3, &cfg);
         let b = scenario_windows(&spec, 3, &cfg);
         assert_eq!(a.len(), b.len());
         assert!(a.iter().zip(&b).all(|(x, y)| x.0 == y.0));
+    }
+
+    #[test]
+    fn sites_cycle_through_the_classes_and_windows_per_site_is_a_cap() {
+        let mut counts = [0; 10];
+        for i in 0..2 {
+            for k in 0..SITES_PER_RUN {
+                counts[site_tss(i, k) as usize - 1] += 1;
+            }
+        }
+        assert_eq!(counts, [1; 10]);
+        let w = scenario_windows(&spec(2), 4, &FeatureConfig::default());
+        for k in 0..SITES_PER_RUN as u8 {
+            assert_eq!(w.iter().filter(|(_, m)| m.site == k).count(), 2, "site {k}");
+        }
     }
 }

@@ -3,7 +3,7 @@
 use anyhow::{bail, Context, Result};
 use axlewatch::npy::{Dtype, Layout, NpyWriter};
 use axlewatch::wps::FeatureConfig;
-use axlewatch_sim::dataset::{scenario_windows, DatasetSpec, WindowMeta};
+use axlewatch_sim::dataset::{scenario_windows, DatasetSpec, WindowMeta, SITES_PER_RUN};
 use axlewatch_sim::scenario::{IrregularityClass, Payload};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
@@ -32,11 +32,15 @@ pub fn run(
     speed: &str,
     payload: &str,
     irr: &str,
+    windows_per_site: usize,
     threads: Option<usize>,
     quiet: bool,
 ) -> Result<()> {
     if n < 10 {
         bail!("--n {n}: at least 10 windows (one per class)");
+    }
+    if windows_per_site == 0 {
+        bail!("--windows-per-site 0: at least 1");
     }
     let (lo, hi) = speed
         .split_once("..")
@@ -51,6 +55,7 @@ pub fn run(
         speed_mps: (lo, hi),
         payloads: parse_list::<Payload>("payload", payload)?,
         irregularity: parse_list::<IrregularityClass>("irregularity", irr)?,
+        windows_per_site,
     };
     let cfg = FeatureConfig::default();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
@@ -162,6 +167,7 @@ pub fn run(
         "seed": seed, "n": written, "per_class": counts,
         "speed_mps": [lo, hi], "payloads": spec.payloads, "irregularity": spec.irregularity,
         "shard_size": SHARD,
+        "sites_per_run": SITES_PER_RUN, "windows_per_site": windows_per_site,
     });
     std::fs::write(
         out.join("dataset.json"),

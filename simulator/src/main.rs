@@ -99,6 +99,10 @@ enum Command {
         /// Irregularity classes, comma-separated.
         #[arg(long, default_value = "good,fair")]
         irregularity: String,
+        /// Windows kept per defect site (of the four axles' one or two each): the windows of
+        /// one site are near copies, so more sites with fewer windows each teach more.
+        #[arg(long, default_value_t = 2)]
+        windows_per_site: usize,
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
@@ -150,6 +154,7 @@ fn main() -> ExitCode {
             speed_mps,
             payload,
             irregularity,
+            windows_per_site,
             threads,
             quiet,
         } => dataset_cmd::run(
@@ -159,6 +164,7 @@ fn main() -> ExitCode {
             &speed_mps,
             &payload,
             &irregularity,
+            windows_per_site,
             threads,
             quiet,
         )

@@ -279,6 +279,38 @@ fn dataset_is_balanced_and_the_same_whatever_the_thread_count() {
     let doc: serde_json::Value =
         serde_json::from_slice(&std::fs::read(a.join("dataset.json")).unwrap()).unwrap();
     assert_eq!(doc["feature_hash"].as_str().unwrap().len(), 16);
+    assert_eq!(doc["windows_per_site"], 2);
+    // At most two windows of any one defect site (run, site).
+    let mut per_site = std::collections::BTreeMap::new();
+    for line in std::fs::read_to_string(a.join("meta.jsonl"))
+        .unwrap()
+        .lines()
+    {
+        let m: serde_json::Value = serde_json::from_str(line).unwrap();
+        let key = (
+            m["meta"]["scenario"].as_u64().unwrap(),
+            m["meta"]["site"].as_u64().unwrap(),
+        );
+        *per_site.entry(key).or_insert(0) += 1;
+    }
+    assert!(per_site.values().all(|&c| c <= 2), "{per_site:?}");
+    assert!(per_site.len() >= 10, "{per_site:?}");
+    let st = sim()
+        .args([
+            "dataset",
+            "--n",
+            "20",
+            "--seed",
+            "1",
+            "--windows-per-site",
+            "0",
+            "--out",
+        ])
+        .arg(dir.path().join("d"))
+        .output()
+        .unwrap();
+    assert_eq!(st.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&st.stderr).contains("--windows-per-site 0"));
     let st = sim()
         .args([
             "dataset",
