@@ -144,7 +144,8 @@ def predict(model, x, bf16, bs=128):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--train", type=pathlib.Path, required=True)
+    ap.add_argument("--train", type=pathlib.Path, nargs="+", required=True,
+                    help="one or more dataset directories (each made with its own seed)")
     ap.add_argument("--test", type=pathlib.Path, required=True)
     ap.add_argument("--arch", choices=["paper", "compact", "compact-wide"], default="compact")
     ap.add_argument("--epochs", type=int, default=25)
@@ -153,7 +154,7 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("models"))
-    ap.add_argument("--version", default="3", help="model version written into the ONNX metadata")
+    ap.add_argument("--version", default="4", help="model version written into the ONNX metadata")
     ap.add_argument("--precision", choices=["auto", "bf16", "fp32"], default="auto",
                     help="auto: bf16 autocast where the CPU has native bf16, else float32")
     a = ap.parse_args()
@@ -165,12 +166,23 @@ def main():
     torch.set_num_threads(a.threads)
     torch.use_deterministic_algorithms(True, warn_only=True)
 
-    x, y, scen, meta = load(a.train)
+    sets = [load(d) for d in a.train]
     xt, yt, _, meta_t = load(a.test)
-    if meta["feature_hash"] != meta_t["feature_hash"]:
-        raise SystemExit(f"feature hashes differ: train {meta['feature_hash']} vs test {meta_t['feature_hash']}")
-    if meta["seed"] == meta_t["seed"]:
-        raise SystemExit("the test set must be generated with another seed")
+    for d, (_, _, _, m) in zip(a.train, sets):
+        if m["feature_hash"] != meta_t["feature_hash"]:
+            raise SystemExit(f"feature hashes differ: train {d} {m['feature_hash']} vs test {meta_t['feature_hash']}")
+        if m["seed"] == meta_t["seed"]:
+            raise SystemExit(f"the test set must be generated with another seed than {d} (seed {m['seed']})")
+    seeds = [m["seed"] for *_, m in sets]
+    if len(set(seeds)) != len(seeds):
+        raise SystemExit(f"training sets with the same seed repeat each other: seeds {seeds}")
+    meta = sets[0][3]
+    x = np.concatenate([s[0] for s in sets])
+    y = np.concatenate([s[1] for s in sets])
+    # Scenario numbers restart in every set: offset them so the validation split keeps each
+    # run whole (the first set's numbers unchanged, so a one-set run is as before).
+    scen = np.concatenate([s[2].astype(np.int64) + k * 10**9 for k, s in enumerate(sets)])
+    del sets
     # Validation: 10% of the training scenarios (windows of one scenario stay together).
     rng = np.random.default_rng(a.seed)
     us = np.unique(scen)
@@ -226,14 +238,14 @@ def main():
 
     om = onnx.load(onnx_path)
     for k, v in {
-        "classes": json.dumps(CLASSES), "feature_hash": meta["feature_hash"], "train_seed": str(meta["seed"]),
+        "classes": json.dumps(CLASSES), "feature_hash": meta["feature_hash"], "train_seed": ",".join(str(s) for s in seeds),
         "test_seed": str(meta_t["seed"]), "arch": a.arch, "version": a.version,
     }.items():
         p = om.metadata_props.add()
         p.key, p.value = k, v
     onnx.save(om, onnx_path)
     report = {
-        "arch": a.arch, "train": str(a.train), "test": str(a.test), "train_windows": int(len(xtr)),
+        "arch": a.arch, "train": ",".join(str(d) for d in a.train), "test": str(a.test), "train_windows": int(len(xtr)),
         "test_windows": int(len(xt)), "epochs": a.epochs, "train_seconds": train_s,
         "torch_ms_per_window_1thread": ms, "precision": "bf16" if bf16 else "fp32", "feature_hash": meta["feature_hash"], **m,
     }
