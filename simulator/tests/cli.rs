@@ -295,36 +295,19 @@ fn dataset_is_balanced_and_the_same_whatever_the_thread_count() {
     }
     assert!(per_site.values().all(|&c| c <= 2), "{per_site:?}");
     assert!(per_site.len() >= 10, "{per_site:?}");
-    let st = sim()
-        .args([
-            "dataset",
-            "--n",
-            "20",
-            "--seed",
-            "1",
-            "--windows-per-site",
-            "0",
-            "--out",
-        ])
-        .arg(dir.path().join("d"))
-        .output()
-        .unwrap();
-    assert_eq!(st.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&st.stderr).contains("--windows-per-site 0"));
-    let st = sim()
-        .args([
-            "dataset",
-            "--n",
-            "20",
-            "--seed",
-            "1",
-            "--payload",
-            "aw9",
-            "--out",
-        ])
-        .arg(dir.path().join("c"))
-        .output()
-        .unwrap();
-    assert_eq!(st.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&st.stderr).contains("aw9"));
+    // Bad options: exit 2, the message names the value.
+    let refused = |option: &str, value: &str, name: &str, needle: &str| {
+        let st = sim()
+            .args([
+                "dataset", "--n", "20", "--seed", "1", option, value, "--out",
+            ])
+            .arg(dir.path().join(name))
+            .output()
+            .unwrap();
+        assert_eq!(st.status.code(), Some(2), "{option} {value}");
+        let err = String::from_utf8_lossy(&st.stderr);
+        assert!(err.contains(needle), "{option} {value}: {err}");
+    };
+    refused("--windows-per-site", "0", "d", "--windows-per-site 0");
+    refused("--payload", "aw9", "c", "aw9");
 }
