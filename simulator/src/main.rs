@@ -110,7 +110,7 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
-    /// Run the physics checks; exit 1 when one fails.
+    /// Run the physics checks; exit 1 when a graded one fails.
     Validate {
         /// Print the checks as JSON.
         #[arg(long)]
@@ -349,14 +349,19 @@ fn write_json_atomic(path: &Path, value: &impl serde::Serialize) -> Result<()> {
 
 fn validate(json: bool) -> Result<bool> {
     let checks = validation::all_checks();
-    let ok = checks.iter().all(|c| c.pass);
+    let ok = checks.iter().all(|c| c.pass || !c.graded);
     if json {
         println!("{}", serde_json::to_string_pretty(&checks)?);
     } else {
         for c in &checks {
             println!(
                 "{} {:<34} {:>11.4} {:<4} vs {:>11.4} {:<4} ({}) — {}; ref: {}",
-                if c.pass { "PASS" } else { "FAIL" },
+                match (c.graded, c.pass) {
+                    (true, true) => "PASS",
+                    (true, false) => "FAIL",
+                    (false, true) => "info",
+                    (false, false) => "DEV ",
+                },
                 c.name,
                 c.value,
                 c.unit,
@@ -367,8 +372,16 @@ fn validate(json: bool) -> Result<bool> {
                 c.source
             );
         }
-        let failed = checks.iter().filter(|c| !c.pass).count();
-        println!("{} passed, {} failed", checks.len() - failed, failed);
+        let graded = checks.iter().filter(|c| c.graded).count();
+        let failed = checks.iter().filter(|c| c.graded && !c.pass).count();
+        let deviations = checks.iter().filter(|c| !c.graded && !c.pass).count();
+        println!(
+            "{} passed, {} failed; {} figures reported ungraded (info: as the study, DEV: deviates from it), {} deviating",
+            graded - failed,
+            failed,
+            checks.len() - graded,
+            deviations
+        );
     }
     Ok(ok)
 }

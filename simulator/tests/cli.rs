@@ -154,7 +154,12 @@ fn validate_json_lists_every_check_and_exit_code_follows_them() {
             "{c}"
         );
     }
-    let all_pass = checks.iter().all(|c| c["pass"] == true);
+    // Only graded checks decide the exit code; at least the signatures' dominant
+    // frequencies are reported ungraded.
+    assert!(checks.iter().any(|c| c["graded"] == false));
+    let all_pass = checks
+        .iter()
+        .all(|c| c["pass"] == true || c["graded"] == false);
     assert_eq!(st.status.code(), Some(if all_pass { 0 } else { 1 }));
 }
 

@@ -44,28 +44,69 @@ fn recycled_rail_windows_leave_no_step_or_spike() {
     assert_all(&validation::continuity_check());
 }
 
-/// The study's signatures that this model reproduces. The joint signature is the one it
-/// does not: see `joint_signature_is_at_500_to_1200_hz`.
-#[test]
-fn study_signatures_squat_weld_fastener() {
-    let checks: Vec<Check> = validation::signature_checks()
+fn signatures(keep: impl Fn(&Check) -> bool) -> Vec<Check> {
+    validation::signature_checks()
         .into_iter()
-        .filter(|c| c.name != "joint_peak")
-        .collect();
+        .filter(keep)
+        .collect()
+}
+
+/// The study's signatures as issue 2 words them, band-energy ratios against healthy track
+/// (threshold `EXCITES_RATIO` = 2 for every band, fixed before measuring), and its "much
+/// weaker than joints" for fastener defects. The one that fails is tested below, ignored.
+#[test]
+fn study_signatures_as_band_energy_ratios() {
+    let checks = signatures(|c| c.graded && c.name != "fastener_band_ratio");
     assert_eq!(checks.len(), 6);
+    assert_all(&checks);
+}
+
+/// Known deviation, kept visible rather than loosened: two missing fasteners raise the
+/// 40–60 Hz energy to 1.5× healthy track's, short of the 2× that "excites" means for every
+/// band here (most of a fastener defect's energy lies below 20 Hz: `fastener_probe`).
+#[test]
+#[ignore = "known deviation: two missing fasteners give 1.5x healthy 40-60 Hz energy, threshold 2x (see simulator/README.md)"]
+fn fastener_defect_excites_40_to_60_hz() {
+    assert_all(&signatures(|c| c.name == "fastener_band_ratio"));
+}
+
+/// Where the response is largest (ungraded in `validate`, reported beside the ratios): as
+/// the study for squats, welds and fastener defects.
+#[test]
+fn dominant_frequencies_squat_weld_fastener() {
+    let checks = signatures(|c| !c.graded && c.name != "joint_peak");
+    assert_eq!(checks.len(), 4);
     assert_all(&checks);
 }
 
 /// Known deviation, kept visible rather than loosened: with the study's dip geometry (0.4 m,
 /// 2 mm) the wheel follows the dip itself, and the largest excess wavelet power sits at the
-/// dip's passing frequency (~50 Hz at 20 m/s), not at 500–1200 Hz as the study reports.
+/// dip's passing frequency (~50 Hz at 20 m/s), not at 500–1200 Hz as the study's figure
+/// shows (the joint does excite 500–1200 Hz, 15× healthy: graded above).
 /// Run with `cargo test -- --ignored` to see the figure.
 #[test]
 #[ignore = "known deviation from the study: joint response peaks near 50 Hz (see simulator/README.md)"]
-fn joint_signature_is_at_500_to_1200_hz() {
-    let checks: Vec<Check> = validation::signature_checks()
-        .into_iter()
-        .filter(|c| c.name == "joint_peak")
-        .collect();
-    assert_all(&checks);
+fn joint_dominant_frequency_is_500_to_1200_hz() {
+    assert_all(&signatures(|c| c.name == "joint_peak"));
+}
+
+/// A ratio check can fail: healthy track against itself is 1×, not "excited".
+#[test]
+fn band_ratio_check_fails_for_healthy_track() {
+    let healthy = validation::axle1_window(
+        &validation::check_scenario(20.0, 20.0, "good", ""),
+        8.0,
+        14.0,
+    );
+    let c = validation::band_ratio_check(
+        "self",
+        "healthy",
+        &healthy,
+        &healthy,
+        10240.0,
+        (40.0, 60.0),
+        "-",
+    );
+    assert!((c.value - 1.0).abs() < 1e-12, "{}", c.value);
+    assert!(!c.pass && c.graded);
 }
