@@ -30,7 +30,7 @@ fn main() {
                 )
             };
             let healthy = window("");
-            for (count, factor) in [(1, 0.0), (2, 0.0), (3, 0.0), (2, 0.3)] {
+            for (count, factor) in [(1, 0.0), (1, 0.3), (1, 0.45), (2, 0.0), (2, 0.3), (3, 0.0)] {
                 let d = window(&format!(
                     "[[defect]]\nkind = \"fastener\"\nat_m = {at}\nrail = \"left\"\ncount = {count}\n\
                      stiffness_factor = {factor}\ndamping_factor = {factor}\n"
