@@ -4,7 +4,9 @@ buy before writing it. Per input sample it counts each scale's inverse FFT (m·l
 power points it turns out (m), divided by the samples a block yields (n − 2·half support),
 plus the forward FFT, weighted by the profile of the column-sum bench (perf, docs/features.md:
 ~45% FFTs, ~25% power points and clearing, ~14% run sums, ~16% the rest, which no layout
-changes). Prints the speed-up over today's one 16384-point layout for:
+changes). Prints the speed-up over the one 16384-point layout that src/wps.rs had before its
+frames of 6144 and 2048 points for the high scales (predicted ~1.27x with three lengths;
+measured 1.32x, docs/features.md) for:
   - two or three block lengths (low scales in long blocks, high scales in short ones),
   - the spectral support cut at |sω − ω0| = 4.5 instead of 5.
 

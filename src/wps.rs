@@ -8,21 +8,24 @@
 //! Streaming form ([`StreamingWps`]): overlap-save. Each block of B new samples is
 //! transformed together with the N − B before it (N = [`FFT_LEN`]); the wavelet's support
 //! (±5 s, beyond which its envelope is below 4e-6) keeps the middle B outputs free of
-//! wrap-around, so they equal the whole-signal transform. Per scale only the DFT bins where
-//! ψ̂ is non-negligible (|sω − ω0| ≤ 5) are inverse-transformed, in a short IFFT that yields
-//! the scale's output at a reduced rate (≥ 3 points per bin of its band); power at the other
-//! samples is a cubic (Catmull–Rom) through the four points around it. The windows need only
-//! each distance column's sum of power, so a [`PowerSink`] receives the power summed over
-//! runs of samples it chooses, computed in closed form from the points (the sums of the cubic's
-//! weights over a run) rather than sample by sample; [`StreamingWps::push`] gives every
-//! sample's power. Cost per sample and memory are constant.
+//! wrap-around, so they equal the whole-signal transform. That margin is set by the lowest
+//! scale; the higher scales, whose wavelets are far shorter, are transformed in shorter
+//! frames (tiers, `TIER_LENS`) that tile the same B outputs with margins of their own, so
+//! their inverse transforms are not spent on the lowest scale's margin. Per scale only the
+//! DFT bins where ψ̂ is non-negligible (|sω − ω0| ≤ 5) are inverse-transformed, in a short
+//! IFFT that yields the scale's output at a reduced rate (≥ 3 points per bin of its band);
+//! power at the other samples is a cubic (Catmull–Rom) through the four points around it.
+//! The windows need only each distance column's sum of power, so a [`PowerSink`] receives the
+//! power summed over runs of samples it chooses, computed in closed form from the points (the
+//! sums of the cubic's weights over a run) rather than sample by sample;
+//! [`StreamingWps::push`] gives every sample's power. Cost per sample and memory are constant.
 
 use rustfft::{num_complex::Complex, Fft, FftPlanner};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 use std::sync::Arc;
 
-/// Length of the streaming transform's FFT.
+/// Length of the streaming transform's longest frame (its first tier's FFT).
 pub const FFT_LEN: usize = 16384;
 /// Wavelet envelope support kept, in scales (e^{−12.5} ≈ 4e-6 beyond).
 const SUPPORT_SCALES: f64 = 5.0;
@@ -259,21 +262,51 @@ struct Scale {
     weights: Vec<f32>,
     m: usize,
     ifft: Arc<dyn Fft<f32>>,
-    buf: Vec<Complex<f32>>,
 }
 
-/// Consecutive scales with the same reduced rate. Their power is interleaved, `[point][scale]`,
-/// so that interpolating to the full rate writes each output row's run of them at once (no
-/// transpose of a `[scale][sample]` block).
+/// Runs summed per pass over the groups (their rows: 139 KB at 128 scales, in L2).
+const RUN_CHUNK: usize = 256;
+
+/// Scales interleaved per point in a group: eight f32, two SSE registers.
+const LANES: usize = 8;
+
+/// A frame length and the scales transformed in frames of it. The lowest scales need the
+/// longest frames (their wavelet spans thousands of samples), which set the block; the high
+/// scales' short wavelets are transformed in shorter frames inside the same block, so that
+/// their inverse transforms are not spent on a wide wrap-around margin they do not need.
+struct Tier {
+    len: usize,
+    fwd: Arc<dyn Fft<f32>>,
+    /// Start of each frame in the block's history (the first tier: one frame, at 0).
+    offsets: Vec<usize>,
+    /// Positions in the history assigned to each frame: frame i gives bounds[i]..bounds[i+1].
+    bounds: Vec<usize>,
+}
+
+/// Frame lengths of the tiers after the first. A scale goes to the shortest of them that
+/// leaves at least [`TIER_MIN_SHARE`] of its frame to outputs once the scale's support is
+/// kept out on both sides (measured, `benches/wps.rs`: 6144 and 2048 beat one tier of 3072,
+/// 4096, 6144 or 12288 and the pairs 6144+1536, 6144+3072, 12288+3072).
+const TIER_LENS: [usize; 2] = [6144, 2048];
+/// See [`TIER_LENS`].
+const TIER_MIN_SHARE: f64 = 0.93;
+/// The most of the block given up to fit a tier's frames to it.
+const BLOCK_GIVE: f64 = 0.05;
+
+/// Up to [`LANES`] consecutive scales of one tier with the same reduced rate. Their power is
+/// interleaved, `[point][lane]`, so that summing a run adds whole points of them at once (no
+/// transpose of a `[scale][sample]` block), and a group's points stay small enough for the
+/// cache.
 struct RateGroup {
     first: usize,
     count: usize,
-    /// Samples per reduced-rate point: a power of two, `1 << shift`.
+    tier: usize,
+    /// Samples per reduced-rate point (the frame length over the scales' IFFT length).
     step: usize,
-    shift: u32,
-    /// Power at the block's reduced-rate points −1..=m+1, point p at index p + 1 (the
-    /// transform is circular: point −1 is point m − 1, m is 0, m + 1 is 1).
-    power: Vec<f32>,
+    /// Per frame of the tier: power at the frame's reduced-rate points −1..=m+1, point p at
+    /// index p + 1 (the transform is circular: point −1 is point m − 1, m is 0, m + 1 is 1).
+    /// Lanes past `count` stay zero.
+    power: Vec<Vec<[f32; LANES]>>,
     /// Sums of the cubic (Catmull–Rom) interpolation weights of points j−1, j, j+1, j+2
     /// over the samples 0..q after point j, q = 0..=step: a run's power is a sum of weighted
     /// points, never sample by sample. In f64: a run's weights are differences of them.
@@ -281,38 +314,50 @@ struct RateGroup {
 }
 
 impl RateGroup {
-    /// Adds the power of the block positions `a..b`, summed, to `row` (the group's scales).
-    fn add_run(&self, a: usize, b: usize, row: &mut [f32]) {
-        let c = self.count;
+    /// Adds the power of the frame positions `a..b` of `points`, summed, to `acc`.
+    fn add_run(&self, points: &[[f32; LANES]], a: usize, b: usize, acc: &mut [f32; LANES]) {
         if self.step == 1 {
-            for pts in self.power[(a + 1) * c..(b + 1) * c].chunks_exact(c) {
-                for (o, &v) in row.iter_mut().zip(pts) {
+            for pt in &points[a + 1..b + 1] {
+                for (o, &v) in acc.iter_mut().zip(pt) {
                     *o += v;
                 }
             }
             return;
         }
+        let mut j = a / self.step;
         let mut pos = a;
         while pos < b {
-            let j = pos >> self.shift;
-            let base = j << self.shift;
+            let base = j * self.step;
             let end = (base + self.step).min(b);
             let (lo, hi) = (&self.cum_weights[pos - base], &self.cum_weights[end - base]);
-            let (w0, w1, w2, w3) = (
+            let w = [
                 (hi[0] - lo[0]) as f32,
                 (hi[1] - lo[1]) as f32,
                 (hi[2] - lo[2]) as f32,
                 (hi[3] - lo[3]) as f32,
-            );
-            let pts = &self.power[j * c..(j + 4) * c];
-            let (p0, rest) = pts.split_at(c);
-            let (p1, rest) = rest.split_at(c);
-            let (p2, p3) = rest.split_at(c);
-            for ((((o, &a), &b), &d), &e) in row.iter_mut().zip(p0).zip(p1).zip(p2).zip(p3) {
-                *o += w0 * a + w1 * b + w2 * d + w3 * e;
+            ];
+            for (pt, w) in points[j..j + 4].iter().zip(w) {
+                for (o, &v) in acc.iter_mut().zip(pt) {
+                    *o += w * v;
+                }
             }
             pos = end;
+            j += 1;
         }
+    }
+
+    /// The power of the history positions `a..b` (within the tier's frame `frame`'s share or
+    /// beyond it), summed, per lane.
+    fn run_sum(&self, tier: &Tier, mut frame: usize, mut a: usize, b: usize) -> [f32; LANES] {
+        let mut acc = [0.0f32; LANES];
+        while a < b {
+            let end = b.min(tier.bounds[frame + 1]);
+            let off = tier.offsets[frame];
+            self.add_run(&self.power[frame], a - off, end - off, &mut acc);
+            a = end;
+            frame += 1;
+        }
+        acc
     }
 }
 
@@ -378,31 +423,57 @@ impl<S: PowerSink> PowerSink for Until<'_, S> {
 /// Streaming wavelet power of one channel.
 pub struct StreamingWps {
     scales: Vec<Scale>,
+    tiers: Vec<Tier>,
     groups: Vec<RateGroup>,
-    fwd: Arc<dyn Fft<f32>>,
     half: usize,
     block: usize,
     history: Vec<f64>,
     filled: usize,
     spectrum: Vec<Complex<f32>>,
+    /// One scale's bins and then its inverse transform (the longest scale's length).
+    buf: Vec<Complex<f32>>,
     scratch: Vec<Complex<f32>>,
     /// Global index of the next output sample to emit.
     next_out: i64,
     /// Global index of the next input sample.
     next_in: u64,
-    /// Power of one run, per scale.
-    row: Vec<f32>,
+    /// Power of up to [`RUN_CHUNK`] runs, `[run][scale]`, each row padded by [`LANES`].
+    rows: Vec<f32>,
     /// Run lengths of the current block, from the sink.
     runs: Vec<usize>,
+    /// Per tier, the frame holding the current run's start.
+    frames: Vec<usize>,
     /// Samples the first block is short of a whole one.
     #[cfg(test)]
     phase: usize,
 }
 
+/// The wavelet support of a scale of Fourier frequency `f_hz` on each side of an output
+/// sample, in samples.
+fn support_samples(cfg: &FeatureConfig, f_hz: f64) -> usize {
+    (SUPPORT_SCALES / (f_hz * fourier_factor(cfg.omega0)) * cfg.sample_rate_hz).ceil() as usize
+}
+
 /// The wavelet support kept on each side of an output sample, in samples (largest scale).
 fn half_support(cfg: &FeatureConfig) -> usize {
-    let s_max = 1.0 / (cfg.frequencies_hz()[0] * fourier_factor(cfg.omega0));
-    (SUPPORT_SCALES * s_max * cfg.sample_rate_hz).ceil() as usize
+    support_samples(cfg, cfg.frequencies_hz()[0])
+}
+
+/// The smallest length ≥ `need` of the form 2^a·3^b that divides `n` (`n` if none).
+fn ifft_len(need: usize, n: usize) -> usize {
+    let mut best = n;
+    let mut p3 = 1;
+    while p3 <= n {
+        let mut m = p3;
+        while m <= n {
+            if m >= need && n.is_multiple_of(m) && m < best {
+                best = m;
+            }
+            m *= 2;
+        }
+        p3 *= 3;
+    }
+    best
 }
 
 impl StreamingWps {
@@ -415,7 +486,7 @@ impl StreamingWps {
     /// spread over a block's time, so their windows reach the classifier in `count` small
     /// bursts instead of one large one. See `StreamingWps::with_phase`.
     pub fn staggered(cfg: &FeatureConfig, index: usize, count: usize) -> StreamingWps {
-        let block = FFT_LEN - 2 * half_support(cfg);
+        let block = StreamingWps::new(cfg).block;
         StreamingWps::with_phase(cfg, index % count.max(1) * block / count.max(1))
     }
 
@@ -430,52 +501,110 @@ impl StreamingWps {
         let lambda = fourier_factor(cfg.omega0);
         let freqs = cfg.frequencies_hz();
         let half = half_support(cfg);
-        let block = n - 2 * half;
         let mut planner = FftPlanner::<f32>::new();
-        let dw = 2.0 * PI / (n as f64 * dt);
+        // Each scale's tier: the shortest frame that leaves TIER_MIN_SHARE of its length to the
+        // outputs once the scale's support is kept out on both sides.
+        let lens: Vec<usize> = std::iter::once(n).chain(TIER_LENS).collect();
+        let tier_of = |f: f64| {
+            let need = support_samples(cfg, f);
+            (1..lens.len())
+                .filter(|&t| {
+                    lens[t] < n && 2.0 * need as f64 <= (1.0 - TIER_MIN_SHARE) * lens[t] as f64
+                })
+                .min_by_key(|&t| lens[t])
+                .unwrap_or(0)
+        };
+        let scale_tiers: Vec<usize> = freqs.iter().map(|&f| tier_of(f)).collect();
         let scales: Vec<Scale> = freqs
             .iter()
-            .map(|&f| {
+            .zip(&scale_tiers)
+            .map(|(&f, &t)| {
+                let len = lens[t];
+                let dw = 2.0 * PI / (len as f64 * dt);
                 let s = 1.0 / (f * lambda);
                 let lo = (((cfg.omega0 - SPECTRAL_HALF_WIDTH) / s / dw)
                     .floor()
                     .max(1.0)) as usize;
-                let hi = (((cfg.omega0 + SPECTRAL_HALF_WIDTH) / s / dw).ceil() as usize).min(n / 2);
+                let hi =
+                    (((cfg.omega0 + SPECTRAL_HALF_WIDTH) / s / dw).ceil() as usize).min(len / 2);
                 let weights: Vec<f32> = (lo..=hi)
                     .map(|k| psi_hat(s, k as f64 * dw, cfg.omega0, dt) as f32)
                     .collect();
-                let span = hi - lo + 1;
-                let m = (OVERSAMPLE * span).next_power_of_two().min(n);
+                let m = if t == 0 {
+                    (OVERSAMPLE * weights.len()).next_power_of_two().min(len)
+                } else {
+                    ifft_len(OVERSAMPLE * weights.len(), len)
+                };
                 Scale {
                     lo,
                     weights,
                     m,
                     ifft: planner.plan_fft_inverse(m),
-                    buf: vec![Complex::new(0.0, 0.0); m],
+                }
+            })
+            .collect();
+        // Kept out of a tier's share on each side: the support of its scales and two of their
+        // reduced-rate points (the cubic reaches that far).
+        let margins: Vec<usize> = (0..lens.len())
+            .map(|t| {
+                if t == 0 {
+                    return half;
+                }
+                (0..freqs.len())
+                    .filter(|&k| scale_tiers[k] == t)
+                    .map(|k| support_samples(cfg, freqs[k]) + 2 * lens[t] / scales[k].m)
+                    .max()
+                    .unwrap_or(0)
+            })
+            .collect();
+        // The block is shortened (by at most BLOCK_GIVE) where that makes it a whole number of
+        // a shorter tier's shares: a frame more for a few samples would cost a whole frame.
+        let mut block = n - 2 * half;
+        for t in 1..lens.len() {
+            let share = lens[t] - 2 * margins[t];
+            let whole = (block / share).max(1) * share;
+            if whole <= block && whole as f64 >= (1.0 - BLOCK_GIVE) * block as f64 {
+                block = whole;
+            }
+        }
+        let tiers: Vec<Tier> = lens
+            .iter()
+            .zip(&margins)
+            .map(|(&len, &margin)| {
+                debug_assert!(margin <= half, "a tier's margin fits the block's");
+                let share = (len - 2 * margin).min(block);
+                let frames = block.div_ceil(share);
+                let offsets: Vec<usize> = (0..frames)
+                    .map(|i| half + (i * share).min(block - share) - margin)
+                    .collect();
+                let mut bounds: Vec<usize> = (0..frames).map(|i| half + i * share).collect();
+                bounds.push(half + block);
+                Tier {
+                    len,
+                    fwd: planner.plan_fft_forward(len),
+                    offsets,
+                    bounds,
                 }
             })
             .collect();
         let mut groups: Vec<RateGroup> = Vec::new();
-        for (k, sc) in scales.iter().enumerate() {
-            let step = n / sc.m;
+        for (k, (sc, &t)) in scales.iter().zip(&scale_tiers).enumerate() {
+            let step = lens[t] / sc.m;
             match groups.last_mut() {
-                Some(g) if g.step == step => g.count += 1,
+                Some(g) if g.tier == t && g.step == step && g.count < LANES => g.count += 1,
                 _ => groups.push(RateGroup {
                     first: k,
                     count: 1,
+                    tier: t,
                     step,
-                    shift: step.trailing_zeros(),
                     power: Vec::new(),
                     cum_weights: Vec::new(),
                 }),
             }
         }
         for g in &mut groups {
-            debug_assert!(
-                g.step.is_power_of_two(),
-                "FFT_LEN and every m are powers of two"
-            );
-            g.power = vec![0.0; (n / g.step + 3) * g.count];
+            let frames = tiers[g.tier].offsets.len();
+            g.power = vec![vec![[0.0; LANES]; lens[g.tier] / g.step + 3]; frames];
             let mut cum = [0.0f64; 4];
             g.cum_weights = vec![cum];
             for q in 0..g.step {
@@ -493,10 +622,12 @@ impl StreamingWps {
                 g.cum_weights.push(cum);
             }
         }
+        let longest = scales.iter().map(|sc| sc.m).max().unwrap_or(1);
+        let tier_count = tiers.len();
         StreamingWps {
             scales,
+            tiers,
             groups,
-            fwd: planner.plan_fft_forward(n),
             half,
             block,
             history: vec![0.0; n],
@@ -506,11 +637,13 @@ impl StreamingWps {
             #[cfg(test)]
             phase: phase % block,
             spectrum: vec![Complex::new(0.0f32, 0.0); n],
+            buf: vec![Complex::new(0.0f32, 0.0); longest],
             scratch: Vec::new(),
             next_out: 0,
             next_in: 0,
-            row: vec![0.0; freqs.len()],
+            rows: vec![0.0; RUN_CHUNK * (freqs.len() + LANES)],
             runs: Vec::new(),
+            frames: vec![0; tier_count],
         }
     }
 
@@ -564,41 +697,56 @@ impl StreamingWps {
 
     fn process(&mut self, sink: &mut impl PowerSink) {
         let n = FFT_LEN;
-        for (c, &v) in self.spectrum.iter_mut().zip(&self.history) {
-            *c = Complex::new(v as f32, 0.0);
-        }
-        self.fwd.process(&mut self.spectrum);
-        let norm = 1.0 / (n as f32).powi(2);
-        for sc in &mut self.scales {
-            // The scale's bins, shifted down to 0 (the output comes out demodulated, its
-            // magnitude unchanged); m ≥ the bin span, so nothing wraps.
-            let span = sc.weights.len();
-            let bins = &self.spectrum[sc.lo..sc.lo + span];
-            for ((b, &x), &w) in sc.buf[..span].iter_mut().zip(bins).zip(&sc.weights) {
-                *b = x * w;
-            }
-            sc.buf[span..].fill(Complex::new(0.0, 0.0));
-            if self.scratch.len() < sc.ifft.get_inplace_scratch_len() {
-                self.scratch
-                    .resize(sc.ifft.get_inplace_scratch_len(), Complex::new(0.0, 0.0));
-            }
-            sc.ifft.process_with_scratch(&mut sc.buf, &mut self.scratch);
-        }
-        // Each group's power at the reduced-rate points the block's valid outputs need (from
-        // the one before the first to the second after the last), interleaved
-        // `[point][scale]`, eight scales at a time so that every store fills a run of eight.
-        let (first_pos, last_pos) = (self.half, self.half + self.block - 1);
-        for grp in &mut self.groups {
-            let (c, m) = (grp.count, FFT_LEN / grp.step);
-            // Point p at index p + 1 of `power`, p from j0 − 1.
-            let (i0, i1) = (first_pos >> grp.shift, (last_pos >> grp.shift) + 3);
-            for s0 in (0..c).step_by(8) {
-                let chunk = &self.scales[grp.first + s0..grp.first + (s0 + 8).min(c)];
-                for i in i0..=i1 {
-                    let src = (i + m - 1) & (m - 1);
-                    let point = &mut grp.power[i * c + s0..i * c + s0 + chunk.len()];
-                    for (p, sc) in point.iter_mut().zip(chunk) {
-                        *p = sc.buf[src].norm_sqr() * norm;
+        for (t, tier) in self.tiers.iter().enumerate() {
+            let len = tier.len;
+            let norm = 1.0 / (len as f32).powi(2);
+            for (frame, (&off, share)) in
+                tier.offsets.iter().zip(tier.bounds.windows(2)).enumerate()
+            {
+                let spectrum = &mut self.spectrum[..len];
+                for (c, &v) in spectrum.iter_mut().zip(&self.history[off..off + len]) {
+                    *c = Complex::new(v as f32, 0.0);
+                }
+                tier.fwd.process(spectrum);
+                // The frame positions whose outputs this frame gives.
+                let (first_pos, last_pos) = (share[0] - off, share[1] - 1 - off);
+                // Scale by scale through one buffer, which stays in cache: its bins, shifted
+                // down to 0 (the output comes out demodulated, its magnitude unchanged; m ≥ the
+                // bin span, so nothing wraps), inverse-transformed, and its power at the
+                // reduced-rate points those outputs need (from the one before the first to the
+                // second after the last) written into the group's `[point][lane]` array.
+                for grp in self.groups.iter_mut().filter(|g| g.tier == t) {
+                    let m = len / grp.step;
+                    // Point p at index p + 1 of `power`, p from j0 − 1.
+                    let (i0, i1) = (first_pos / grp.step, last_pos / grp.step + 3);
+                    let power = &mut grp.power[frame];
+                    for (k, sc) in self.scales[grp.first..grp.first + grp.count]
+                        .iter()
+                        .enumerate()
+                    {
+                        let span = sc.weights.len();
+                        let buf = &mut self.buf[..m];
+                        let bins = &self.spectrum[sc.lo..sc.lo + span];
+                        for ((b, &x), &w) in buf[..span].iter_mut().zip(bins).zip(&sc.weights) {
+                            *b = x * w;
+                        }
+                        buf[span..].fill(Complex::new(0.0, 0.0));
+                        if self.scratch.len() < sc.ifft.get_inplace_scratch_len() {
+                            self.scratch
+                                .resize(sc.ifft.get_inplace_scratch_len(), Complex::new(0.0, 0.0));
+                        }
+                        sc.ifft.process_with_scratch(buf, &mut self.scratch);
+                        let points = power[i0..=i1].iter_mut();
+                        if i0 >= 1 && i1 <= m {
+                            // No wrap-around (every block but those of an unusual configuration).
+                            for (pt, z) in points.zip(&buf[i0 - 1..i1]) {
+                                pt[k] = z.norm_sqr() * norm;
+                            }
+                        } else {
+                            for (pt, i) in points.zip(i0..) {
+                                pt[k] = buf[(i + m - 1) % m].norm_sqr() * norm;
+                            }
+                        }
                     }
                 }
             }
@@ -613,19 +761,43 @@ impl StreamingWps {
             runs.clear();
             sink.runs((g0 + first as i64) as u64, count, &mut runs);
             debug_assert_eq!(runs.iter().sum::<usize>(), count, "runs cover the stretch");
+            // Group by group over a chunk of runs, each group's points and weights staying in
+            // cache, into `rows` (`[run][scale]`); then the chunk's rows go to the sink.
+            let nsc = self.scales.len();
+            let stride = nsc + LANES;
+            let end = first + count;
             let mut a = first;
-            for &len in &runs {
-                let b = (a + len).min(first + count);
-                self.row.fill(0.0);
+            self.frames.fill(0);
+            for chunk in runs.chunks(RUN_CHUNK) {
+                // Runs come in order: each tier's frame only moves on.
+                for (f, tier) in self.frames.iter_mut().zip(&self.tiers) {
+                    while a >= tier.bounds[*f + 1] {
+                        *f += 1;
+                    }
+                }
                 for grp in &self.groups {
-                    grp.add_run(a, b, &mut self.row[grp.first..grp.first + grp.count]);
+                    let tier = &self.tiers[grp.tier];
+                    let mut frame = self.frames[grp.tier];
+                    let mut ra = a;
+                    for (row, &len) in self.rows.chunks_exact_mut(stride).zip(chunk) {
+                        let rb = (ra + len).min(end);
+                        while ra >= tier.bounds[frame + 1] {
+                            frame += 1;
+                        }
+                        let sums = grp.run_sum(tier, frame, ra, rb);
+                        // Clamped at 0: the cubic may undershoot near a zero of power. All
+                        // lanes are stored (one vector store); those past `count` fall on the
+                        // next group's scales, written after, or on the row's padding.
+                        for (o, &v) in row[grp.first..grp.first + LANES].iter_mut().zip(&sums) {
+                            *o = v.max(0.0);
+                        }
+                        ra = rb;
+                    }
                 }
-                // Clamped at 0: the cubic may undershoot near a zero of power.
-                for v in &mut self.row {
-                    *v = v.max(0.0);
+                for (row, &len) in self.rows.chunks_exact(stride).zip(chunk) {
+                    sink.power(&row[..nsc]);
+                    a = (a + len).min(end);
                 }
-                sink.power(&self.row);
-                a = b;
             }
             self.runs = runs;
         }
@@ -636,9 +808,21 @@ impl StreamingWps {
     #[cfg(test)]
     fn exact_at(&self, scale: usize, sample: u64) -> bool {
         let phase = self.phase as i64;
-        let b = (sample as i64 + self.half as i64 + phase) / self.block as i64 + 1;
-        let pos = sample as i64 - (b * self.block as i64 - phase - FFT_LEN as i64);
-        pos % (FFT_LEN / self.scales[scale].m) as i64 == 0
+        // The block whose valid positions half..half + block hold the sample.
+        let b = (sample as i64 + FFT_LEN as i64 + phase - self.half as i64) / self.block as i64;
+        let pos = (sample as i64 - (b * self.block as i64 - phase - FFT_LEN as i64)) as usize;
+        let grp = self
+            .groups
+            .iter()
+            .find(|g| (g.first..g.first + g.count).contains(&scale))
+            .expect("every scale is in a group");
+        let tier = &self.tiers[grp.tier];
+        let frame = tier
+            .bounds
+            .windows(2)
+            .position(|w| pos < w[1])
+            .expect("the sample is in the block");
+        (pos - tier.offsets[frame]).is_multiple_of(grp.step)
     }
 }
 
