@@ -500,21 +500,32 @@ impl StreamingWps {
         let dt = 1.0 / cfg.sample_rate_hz;
         let lambda = fourier_factor(cfg.omega0);
         let freqs = cfg.frequencies_hz();
-        let half = half_support(cfg);
         let mut planner = FftPlanner::<f32>::new();
         // Each scale's tier: the shortest frame that leaves TIER_MIN_SHARE of its length to the
         // outputs once the scale's support is kept out on both sides.
-        let lens: Vec<usize> = std::iter::once(n).chain(TIER_LENS).collect();
+        let all_lens: Vec<usize> = std::iter::once(n).chain(TIER_LENS).collect();
         let tier_of = |f: f64| {
             let need = support_samples(cfg, f);
-            (1..lens.len())
+            (1..all_lens.len())
                 .filter(|&t| {
-                    lens[t] < n && 2.0 * need as f64 <= (1.0 - TIER_MIN_SHARE) * lens[t] as f64
+                    all_lens[t] < n
+                        && 2.0 * need as f64 <= (1.0 - TIER_MIN_SHARE) * all_lens[t] as f64
                 })
-                .min_by_key(|&t| lens[t])
+                .min_by_key(|&t| all_lens[t])
                 .unwrap_or(0)
         };
-        let scale_tiers: Vec<usize> = freqs.iter().map(|&f| tier_of(f)).collect();
+        let raw_tiers: Vec<usize> = freqs.iter().map(|&f| tier_of(f)).collect();
+        // Tiers without a scale (a band of low scales only) are dropped: their frames would be
+        // transformed for nothing.
+        let kept: Vec<usize> = (0..all_lens.len())
+            .filter(|&t| t == 0 || raw_tiers.contains(&t))
+            .collect();
+        let mut kept_index = vec![0; all_lens.len()];
+        for (i, &t) in kept.iter().enumerate() {
+            kept_index[t] = i;
+        }
+        let lens: Vec<usize> = kept.iter().map(|&t| all_lens[t]).collect();
+        let scale_tiers: Vec<usize> = raw_tiers.iter().map(|&t| kept_index[t]).collect();
         let scales: Vec<Scale> = freqs
             .iter()
             .zip(&scale_tiers)
@@ -545,11 +556,8 @@ impl StreamingWps {
             .collect();
         // Kept out of a tier's share on each side: the support of its scales and two of their
         // reduced-rate points (the cubic reaches that far).
-        let margins: Vec<usize> = (0..lens.len())
+        let mut margins: Vec<usize> = (0..lens.len())
             .map(|t| {
-                if t == 0 {
-                    return half;
-                }
                 (0..freqs.len())
                     .filter(|&k| scale_tiers[k] == t)
                     .map(|k| support_samples(cfg, freqs[k]) + 2 * lens[t] / scales[k].m)
@@ -557,6 +565,14 @@ impl StreamingWps {
                     .unwrap_or(0)
             })
             .collect();
+        // The first tier's margin, the block's, is the lowest scale's support (the overlap-save
+        // margin of the whole block), or a shorter frame's margin where that is wider (a band of
+        // high scales only, whose lowest scale is in a short frame too).
+        let half = margins[1..]
+            .iter()
+            .copied()
+            .fold(half_support(cfg), usize::max);
+        margins[0] = half;
         // The block is shortened (by at most BLOCK_GIVE) where that makes it a whole number of
         // a shorter tier's shares: a frame more for a few samples would cost a whole frame.
         let mut block = n - 2 * half;
@@ -867,7 +883,24 @@ mod tests {
 
     #[test]
     fn streaming_equals_batch_within_1e_4_away_from_edges() {
-        let cfg = FeatureConfig::default();
+        streaming_equals_batch(&FeatureConfig::default());
+    }
+
+    /// Bands whose scales all fall in the shorter frames, or none of them do.
+    #[test]
+    fn streaming_equals_batch_for_high_and_low_bands() {
+        for (f_min_hz, f_max_hz) in [(700.0, 2000.0), (1000.0, 2700.0), (20.0, 150.0)] {
+            streaming_equals_batch(&FeatureConfig {
+                f_min_hz,
+                f_max_hz,
+                scales: 16,
+                ..FeatureConfig::default()
+            });
+        }
+    }
+
+    fn streaming_equals_batch(cfg: &FeatureConfig) {
+        let cfg = cfg.clone();
         let fs = cfg.sample_rate_hz;
         let x = test_signal(40_000, fs);
         let b = batch_power(&x, &cfg);
