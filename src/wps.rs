@@ -477,25 +477,34 @@ fn ifft_len(need: usize, n: usize) -> usize {
 }
 
 impl StreamingWps {
-    /// A transform for a validated configuration.
-    pub fn new(cfg: &FeatureConfig) -> StreamingWps {
-        StreamingWps::with_phase(cfg, 0)
-    }
-
     /// Transform `index` of `count` (e.g. the channels of one car): their blocks end evenly
     /// spread over a block's time, so their windows reach the classifier in `count` small
     /// bursts instead of one large one. See `StreamingWps::with_phase`.
     pub fn staggered(cfg: &FeatureConfig, index: usize, count: usize) -> StreamingWps {
-        let block = StreamingWps::new(cfg).block;
-        StreamingWps::with_phase(cfg, index % count.max(1) * block / count.max(1))
+        let w = StreamingWps::new(cfg);
+        let count = count.max(1);
+        let phase = index % count * w.block / count;
+        w.with_phase(phase)
     }
 
-    /// A transform whose first block is `phase` samples shorter (modulo the block length):
+    /// This transform with its first block `phase` samples shorter (modulo the block length):
     /// its blocks end `phase` samples earlier than those of [`StreamingWps::new`]. The output is
     /// the same transform; only the grid of the interpolated scales moves. Channels given
     /// different phases finish their blocks at different moments, so their windows do not
     /// all reach the classifier in one burst (which would make the last wait for all others).
-    fn with_phase(cfg: &FeatureConfig, phase: usize) -> StreamingWps {
+    /// The history is zeros: `phase` zero samples before the start, as the batch transform's
+    /// padding has.
+    fn with_phase(mut self, phase: usize) -> StreamingWps {
+        self.filled = phase % self.block;
+        #[cfg(test)]
+        {
+            self.phase = self.filled;
+        }
+        self
+    }
+
+    /// A transform for a validated configuration.
+    pub fn new(cfg: &FeatureConfig) -> StreamingWps {
         let n = FFT_LEN;
         let dt = 1.0 / cfg.sample_rate_hz;
         let lambda = fourier_factor(cfg.omega0);
@@ -647,11 +656,9 @@ impl StreamingWps {
             half,
             block,
             history: vec![0.0; n],
-            // The history is zeros: `phase` zero samples before the start, as the batch
-            // transform's padding has.
-            filled: phase % block,
+            filled: 0,
             #[cfg(test)]
-            phase: phase % block,
+            phase: 0,
             spectrum: vec![Complex::new(0.0f32, 0.0); n],
             buf: vec![Complex::new(0.0f32, 0.0); longest],
             scratch: Vec::new(),
@@ -851,7 +858,7 @@ mod tests {
     }
 
     fn stream_with_phase(x: &[f64], cfg: &FeatureConfig, phase: usize) -> Vec<Vec<f32>> {
-        let mut w = StreamingWps::with_phase(cfg, phase);
+        let mut w = StreamingWps::new(cfg).with_phase(phase);
         let mut rows = Vec::new();
         let mut expect = 0u64;
         let mut sink = |i: u64, p: &[f32]| {
@@ -908,7 +915,7 @@ mod tests {
         // gives its channels).
         for phase in [0, 4321] {
             let s = stream_with_phase(&x, &cfg, phase);
-            let w = StreamingWps::with_phase(&cfg, phase);
+            let w = StreamingWps::new(&cfg).with_phase(phase);
             let edge = w.delay_samples();
             for (k, row) in b.iter().enumerate() {
                 let peak = row[edge..x.len() - edge]
@@ -974,7 +981,7 @@ mod tests {
             got: Vec::new(),
             carry: 0,
         };
-        let mut w = StreamingWps::with_phase(&cfg, 1234);
+        let mut w = StreamingWps::new(&cfg).with_phase(1234);
         for chunk in x.chunks(3001) {
             w.push_runs(chunk, &mut cut);
         }
@@ -1031,7 +1038,7 @@ mod tests {
         let x = test_signal(30_000, cfg.sample_rate_hz);
         // The sample index at which each block's outputs arrive.
         let bursts = |phase: usize| {
-            let mut w = StreamingWps::with_phase(&cfg, phase);
+            let mut w = StreamingWps::new(&cfg).with_phase(phase);
             let mut at = Vec::new();
             for (i, v) in x.iter().enumerate() {
                 let mut got = false;
