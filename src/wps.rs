@@ -441,8 +441,6 @@ pub struct StreamingWps {
     rows: Vec<f32>,
     /// Run lengths of the current block, from the sink.
     runs: Vec<usize>,
-    /// Per tier, the frame holding the current run's start.
-    frames: Vec<usize>,
     /// Samples the first block is short of a whole one.
     #[cfg(test)]
     phase: usize,
@@ -512,29 +510,26 @@ impl StreamingWps {
         let mut planner = FftPlanner::<f32>::new();
         // Each scale's tier: the shortest frame that leaves TIER_MIN_SHARE of its length to the
         // outputs once the scale's support is kept out on both sides.
-        let all_lens: Vec<usize> = std::iter::once(n).chain(TIER_LENS).collect();
-        let tier_of = |f: f64| {
-            let need = support_samples(cfg, f);
-            (1..all_lens.len())
-                .filter(|&t| {
-                    all_lens[t] < n
-                        && 2.0 * need as f64 <= (1.0 - TIER_MIN_SHARE) * all_lens[t] as f64
-                })
-                .min_by_key(|&t| all_lens[t])
-                .unwrap_or(0)
-        };
-        let raw_tiers: Vec<usize> = freqs.iter().map(|&f| tier_of(f)).collect();
-        // Tiers without a scale (a band of low scales only) are dropped: their frames would be
-        // transformed for nothing.
-        let kept: Vec<usize> = (0..all_lens.len())
-            .filter(|&t| t == 0 || raw_tiers.contains(&t))
+        let frame_lens: Vec<usize> = freqs
+            .iter()
+            .map(|&f| {
+                let need = support_samples(cfg, f) as f64;
+                TIER_LENS
+                    .into_iter()
+                    .filter(|&l| l < n && 2.0 * need <= (1.0 - TIER_MIN_SHARE) * l as f64)
+                    .min()
+                    .unwrap_or(n)
+            })
             .collect();
-        let mut kept_index = vec![0; all_lens.len()];
-        for (i, &t) in kept.iter().enumerate() {
-            kept_index[t] = i;
-        }
-        let lens: Vec<usize> = kept.iter().map(|&t| all_lens[t]).collect();
-        let scale_tiers: Vec<usize> = raw_tiers.iter().map(|&t| kept_index[t]).collect();
+        // The tiers: the whole frame, then the shorter lengths some scale uses (one no scale
+        // uses would have its frames transformed for nothing).
+        let lens: Vec<usize> = std::iter::once(n)
+            .chain(TIER_LENS.into_iter().filter(|l| frame_lens.contains(l)))
+            .collect();
+        let scale_tiers: Vec<usize> = frame_lens
+            .iter()
+            .map(|l| lens.iter().position(|x| x == l).unwrap_or(0))
+            .collect();
         let scales: Vec<Scale> = freqs
             .iter()
             .zip(&scale_tiers)
@@ -550,11 +545,7 @@ impl StreamingWps {
                 let weights: Vec<f32> = (lo..=hi)
                     .map(|k| psi_hat(s, k as f64 * dw, cfg.omega0, dt) as f32)
                     .collect();
-                let m = if t == 0 {
-                    (OVERSAMPLE * weights.len()).next_power_of_two().min(len)
-                } else {
-                    ifft_len(OVERSAMPLE * weights.len(), len)
-                };
+                let m = ifft_len(OVERSAMPLE * weights.len(), len);
                 Scale {
                     lo,
                     weights,
@@ -648,7 +639,6 @@ impl StreamingWps {
             }
         }
         let longest = scales.iter().map(|sc| sc.m).max().unwrap_or(1);
-        let tier_count = tiers.len();
         StreamingWps {
             scales,
             tiers,
@@ -666,7 +656,6 @@ impl StreamingWps {
             next_in: 0,
             rows: vec![0.0; RUN_CHUNK * (freqs.len() + LANES)],
             runs: Vec::new(),
-            frames: vec![0; tier_count],
         }
     }
 
@@ -740,7 +729,7 @@ impl StreamingWps {
                 // second after the last) written into the group's `[point][lane]` array.
                 for grp in self.groups.iter_mut().filter(|g| g.tier == t) {
                     let m = len / grp.step;
-                    // Point p at index p + 1 of `power`, p from j0 − 1.
+                    // Point p at index p + 1 of `power`, p from i0 − 1.
                     let (i0, i1) = (first_pos / grp.step, last_pos / grp.step + 3);
                     let power = &mut grp.power[frame];
                     for (k, sc) in self.scales[grp.first..grp.first + grp.count]
@@ -790,17 +779,11 @@ impl StreamingWps {
             let stride = nsc + LANES;
             let end = first + count;
             let mut a = first;
-            self.frames.fill(0);
             for chunk in runs.chunks(RUN_CHUNK) {
-                // Runs come in order: each tier's frame only moves on.
-                for (f, tier) in self.frames.iter_mut().zip(&self.tiers) {
-                    while a >= tier.bounds[*f + 1] {
-                        *f += 1;
-                    }
-                }
                 for grp in &self.groups {
                     let tier = &self.tiers[grp.tier];
-                    let mut frame = self.frames[grp.tier];
+                    // Runs come in order: the frame holding a run's start only moves on.
+                    let mut frame = 0;
                     let mut ra = a;
                     for (row, &len) in self.rows.chunks_exact_mut(stride).zip(chunk) {
                         let rb = (ra + len).min(end);
