@@ -19,6 +19,8 @@
 //! power summed over runs of samples it chooses, computed in closed form from the points (the
 //! sums of the cubic's weights over a run) rather than sample by sample;
 //! [`StreamingWps::push`] gives every sample's power. Cost per sample and memory are constant.
+//! On x86-64 CPUs with AVX2 the block processing runs in an AVX2 build of the same code
+//! (chosen at run time), which gives the baseline build's output to the bit.
 
 use rustfft::{num_complex::Complex, Fft, FftPlanner};
 use serde::{Deserialize, Serialize};
@@ -267,7 +269,7 @@ struct Scale {
 /// Runs summed per pass over the groups (their rows: 139 KB at 128 scales, in L2).
 const RUN_CHUNK: usize = 256;
 
-/// Scales interleaved per point in a group: eight f32, two SSE registers.
+/// Scales interleaved per point in a group: eight f32, one AVX register (two SSE2 ones).
 const LANES: usize = 8;
 
 /// A frame length and the scales transformed in frames of it. The lowest scales need the
@@ -313,8 +315,81 @@ struct RateGroup {
     cum_weights: Vec<[f64; 4]>,
 }
 
+/// `rows` (`[lane][point]`, [`LANES`] rows of `out.len()` points) into `out` (`[point][lane]`).
+#[inline(always)]
+fn interleave(rows: &[f32], out: &mut [[f32; LANES]]) {
+    let count = out.len();
+    for (p, point) in out.iter_mut().enumerate() {
+        *point = std::array::from_fn(|k| rows[k * count + p]);
+    }
+}
+
+/// [`interleave`] eight points at a time, an 8 × 8 transpose in AVX registers (the compiler
+/// makes the plain loop a store per value, which was an eighth of the whole transform's time).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn interleave_avx2(rows: &[f32], out: &mut [[f32; LANES]]) {
+    use std::arch::x86_64::*;
+    let count = out.len();
+    let whole = count / LANES * LANES;
+    for p0 in (0..whole).step_by(LANES) {
+        let r: [__m256; LANES] = std::array::from_fn(|k| {
+            let lane = &rows[k * count + p0..k * count + p0 + LANES];
+            // SAFETY: `lane` holds eight f32; the load needs no alignment.
+            unsafe { _mm256_loadu_ps(lane.as_ptr()) }
+        });
+        let t = [
+            _mm256_unpacklo_ps(r[0], r[1]),
+            _mm256_unpackhi_ps(r[0], r[1]),
+            _mm256_unpacklo_ps(r[2], r[3]),
+            _mm256_unpackhi_ps(r[2], r[3]),
+            _mm256_unpacklo_ps(r[4], r[5]),
+            _mm256_unpackhi_ps(r[4], r[5]),
+            _mm256_unpacklo_ps(r[6], r[7]),
+            _mm256_unpackhi_ps(r[6], r[7]),
+        ];
+        // u[i]: lanes 0..4 of points i (low half) and i + 4 (high half); v[i]: lanes 4..8.
+        let u = [
+            _mm256_shuffle_ps::<0x44>(t[0], t[2]),
+            _mm256_shuffle_ps::<0xEE>(t[0], t[2]),
+            _mm256_shuffle_ps::<0x44>(t[1], t[3]),
+            _mm256_shuffle_ps::<0xEE>(t[1], t[3]),
+        ];
+        let v = [
+            _mm256_shuffle_ps::<0x44>(t[4], t[6]),
+            _mm256_shuffle_ps::<0xEE>(t[4], t[6]),
+            _mm256_shuffle_ps::<0x44>(t[5], t[7]),
+            _mm256_shuffle_ps::<0xEE>(t[5], t[7]),
+        ];
+        for i in 0..4 {
+            let (lo, hi) = (
+                _mm256_permute2f128_ps::<0x20>(u[i], v[i]),
+                _mm256_permute2f128_ps::<0x31>(u[i], v[i]),
+            );
+            // SAFETY: points p0 + i and p0 + i + 4 are within `out` (p0 + 8 <= whole); a point
+            // is eight f32; the store needs no alignment.
+            unsafe {
+                _mm256_storeu_ps(out[p0 + i].as_mut_ptr(), lo);
+                _mm256_storeu_ps(out[p0 + i + 4].as_mut_ptr(), hi);
+            }
+        }
+    }
+    for (p, point) in out.iter_mut().enumerate().skip(whole) {
+        *point = std::array::from_fn(|k| rows[k * count + p]);
+    }
+}
+
+/// `acc += w · point`, lane by lane.
+#[inline(always)]
+fn add_point(acc: &mut [f32; LANES], point: &[f32; LANES], w: f32) {
+    for (o, &v) in acc.iter_mut().zip(point) {
+        *o += w * v;
+    }
+}
+
 impl RateGroup {
     /// Adds the power of the frame positions `a..b` of `points`, summed, to `acc`.
+    #[inline(always)]
     fn add_run(&self, points: &[[f32; LANES]], a: usize, b: usize, acc: &mut [f32; LANES]) {
         if self.step == 1 {
             for pt in &points[a + 1..b + 1] {
@@ -324,30 +399,35 @@ impl RateGroup {
             }
             return;
         }
+        // Segment j (samples j·step.. of the frame) weighs points j−1..=j+2 (indices j..j+4):
+        // the weights of a run's segments are added per point, and each point is multiplied
+        // once, when the segments have moved past it (a run of k segments: k + 3 points
+        // instead of 4k).
         let mut j = a / self.step;
         let mut pos = a;
+        let mut w = [0.0f64; 4];
         while pos < b {
             let base = j * self.step;
             let end = (base + self.step).min(b);
             let (lo, hi) = (&self.cum_weights[pos - base], &self.cum_weights[end - base]);
-            let w = [
-                (hi[0] - lo[0]) as f32,
-                (hi[1] - lo[1]) as f32,
-                (hi[2] - lo[2]) as f32,
-                (hi[3] - lo[3]) as f32,
-            ];
-            for (pt, w) in points[j..j + 4].iter().zip(w) {
-                for (o, &v) in acc.iter_mut().zip(pt) {
-                    *o += w * v;
-                }
+            for ((w, hi), lo) in w.iter_mut().zip(hi).zip(lo) {
+                *w += hi - lo;
             }
             pos = end;
-            j += 1;
+            if pos < b {
+                add_point(acc, &points[j], w[0] as f32);
+                w = [w[1], w[2], w[3], 0.0];
+                j += 1;
+            }
+        }
+        for (pt, w) in points[j..j + 4].iter().zip(w) {
+            add_point(acc, pt, w as f32);
         }
     }
 
     /// The power of the history positions `a..b` (within the tier's frame `frame`'s share or
     /// beyond it), summed, per lane.
+    #[inline(always)]
     fn run_sum(&self, tier: &Tier, mut frame: usize, mut a: usize, b: usize) -> [f32; LANES] {
         let mut acc = [0.0f32; LANES];
         while a < b {
@@ -433,6 +513,9 @@ pub struct StreamingWps {
     /// One scale's bins and then its inverse transform (the longest scale's length).
     buf: Vec<Complex<f32>>,
     scratch: Vec<Complex<f32>>,
+    /// One group's power points of one frame, scale by scale (`[lane][point]`), before they
+    /// are interleaved into the group's `[point][lane]` array.
+    lane_rows: Vec<f32>,
     /// Global index of the next output sample to emit.
     next_out: i64,
     /// Global index of the next input sample.
@@ -441,6 +524,9 @@ pub struct StreamingWps {
     rows: Vec<f32>,
     /// Run lengths of the current block, from the sink.
     runs: Vec<usize>,
+    /// Whether the CPU has AVX2 ([`StreamingWps::process_avx2`]).
+    #[cfg(target_arch = "x86_64")]
+    avx2: bool,
     /// Samples the first block is short of a whole one.
     #[cfg(test)]
     phase: usize,
@@ -652,10 +738,13 @@ impl StreamingWps {
             spectrum: vec![Complex::new(0.0f32, 0.0); n],
             buf: vec![Complex::new(0.0f32, 0.0); longest],
             scratch: Vec::new(),
+            lane_rows: vec![0.0; LANES * (longest + 3)],
             next_out: 0,
             next_in: 0,
             rows: vec![0.0; RUN_CHUNK * (freqs.len() + LANES)],
             runs: Vec::new(),
+            #[cfg(target_arch = "x86_64")]
+            avx2: std::arch::is_x86_feature_detected!("avx2"),
         }
     }
 
@@ -708,6 +797,28 @@ impl StreamingWps {
     }
 
     fn process(&mut self, sink: &mut impl PowerSink) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: the CPU has AVX2 (detected in `new`).
+            return unsafe { self.process_avx2(sink) };
+        }
+        self.process_on_any_cpu::<false>(sink);
+    }
+
+    /// [`Self::process`] compiled for AVX2: its loops (the bins' weighting, the power points,
+    /// the run sums, all on eight lanes) take half the instructions of the SSE2 baseline.
+    /// The same operations in the same order, so the same output to the bit (nothing is fused
+    /// into FMAs).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn process_avx2(&mut self, sink: &mut impl PowerSink) {
+        self.process_on_any_cpu::<true>(sink);
+    }
+
+    /// The block processing; `AVX2`: inlined into [`Self::process_avx2`] (which may call AVX2
+    /// code).
+    #[inline(always)]
+    fn process_on_any_cpu<const AVX2: bool>(&mut self, sink: &mut impl PowerSink) {
         let n = FFT_LEN;
         for (t, tier) in self.tiers.iter().enumerate() {
             let len = tier.len;
@@ -726,15 +837,17 @@ impl StreamingWps {
                 // down to 0 (the output comes out demodulated, its magnitude unchanged; m ≥ the
                 // bin span, so nothing wraps), inverse-transformed, and its power at the
                 // reduced-rate points those outputs need (from the one before the first to the
-                // second after the last) written into the group's `[point][lane]` array.
+                // second after the last) in a row of its own; the group's rows are then
+                // interleaved into its `[point][lane]` array.
                 for grp in self.groups.iter_mut().filter(|g| g.tier == t) {
                     let m = len / grp.step;
                     // Point p at index p + 1 of `power`, p from i0 − 1.
                     let (i0, i1) = (first_pos / grp.step, last_pos / grp.step + 3);
-                    let power = &mut grp.power[frame];
-                    for (k, sc) in self.scales[grp.first..grp.first + grp.count]
-                        .iter()
-                        .enumerate()
+                    let count = i1 - i0 + 1;
+                    let rows = &mut self.lane_rows[..LANES * count];
+                    for (row, sc) in rows
+                        .chunks_exact_mut(count)
+                        .zip(&self.scales[grp.first..grp.first + grp.count])
                     {
                         let span = sc.weights.len();
                         let buf = &mut self.buf[..m];
@@ -748,18 +861,27 @@ impl StreamingWps {
                                 .resize(sc.ifft.get_inplace_scratch_len(), Complex::new(0.0, 0.0));
                         }
                         sc.ifft.process_with_scratch(buf, &mut self.scratch);
-                        let points = power[i0..=i1].iter_mut();
                         if i0 >= 1 && i1 <= m {
                             // No wrap-around (every block but those of an unusual configuration).
-                            for (pt, z) in points.zip(&buf[i0 - 1..i1]) {
-                                pt[k] = z.norm_sqr() * norm;
+                            for (o, z) in row.iter_mut().zip(&buf[i0 - 1..i1]) {
+                                *o = z.norm_sqr() * norm;
                             }
                         } else {
-                            for (pt, i) in points.zip(i0..) {
-                                pt[k] = buf[(i + m - 1) % m].norm_sqr() * norm;
+                            for (o, i) in row.iter_mut().zip(i0..) {
+                                *o = buf[(i + m - 1) % m].norm_sqr() * norm;
                             }
                         }
                     }
+                    rows[grp.count * count..].fill(0.0);
+                    let points = &mut grp.power[frame][i0..=i1];
+                    #[cfg(target_arch = "x86_64")]
+                    if AVX2 {
+                        // SAFETY: AVX2 is true only inside `process_avx2`, run when the CPU
+                        // has AVX2.
+                        unsafe { interleave_avx2(rows, points) };
+                        continue;
+                    }
+                    interleave(rows, points);
                 }
             }
         }
@@ -1013,6 +1135,49 @@ mod tests {
             worst < 1e-3,
             "worst mean relative deviation from batch {worst:e}"
         );
+    }
+
+    /// The AVX2 build of the block processing and the baseline one: the same power, to the
+    /// bit, sample by sample and summed per run.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx2_path_gives_the_baseline_paths_power_to_the_bit() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 on this CPU: nothing to compare");
+            return;
+        }
+        let cfg = FeatureConfig::default();
+        let x = test_signal(30_000, cfg.sample_rate_hz);
+        let run = |avx2: bool| {
+            let mut w = StreamingWps::new(&cfg).with_phase(777);
+            w.avx2 = avx2;
+            let mut rows: Vec<Vec<u32>> = Vec::new();
+            let mut sink = |_: u64, p: &[f32]| rows.push(p.iter().map(|v| v.to_bits()).collect());
+            w.push(&x, &mut sink);
+            w.flush(&mut sink);
+            let mut w = StreamingWps::new(&cfg).with_phase(777);
+            w.avx2 = avx2;
+            let mut cut = Cut {
+                len: |k: usize| 1 + (k * 7919) % 40,
+                k: 0,
+                starts: Default::default(),
+                got: Vec::new(),
+                carry: 0,
+            };
+            w.push_runs(&x, &mut cut);
+            w.flush_runs(&mut cut);
+            let runs: Vec<Vec<u32>> = cut
+                .got
+                .iter()
+                .map(|(_, p)| p.iter().map(|v| v.to_bits()).collect())
+                .collect();
+            (rows, runs)
+        };
+        let (fast, base) = (run(true), run(false));
+        assert_eq!(fast.0.len(), x.len());
+        assert!(fast.1.len() > 1000, "{} runs", fast.1.len());
+        assert!(fast.0 == base.0, "every sample's power differs");
+        assert!(fast.1 == base.1, "the runs' power differs");
     }
 
     #[test]
