@@ -119,11 +119,17 @@ impl FeatureConfig {
         if !(self.f_min_hz > 0.0 && self.f_min_hz < self.f_max_hz) {
             return bad("f_min_hz", self.f_min_hz, "must be > 0 and below f_max_hz");
         }
-        if self.f_max_hz > 0.45 * self.sample_rate_hz {
+        // The top scale's kept band, up to |sω − ω0| = SPECTRAL_HALF_WIDTH, must lie below the
+        // Nyquist frequency: a wavelet cut there rings past the support the stream keeps.
+        let band_top_hz =
+            self.f_max_hz * (self.omega0 + SPECTRAL_HALF_WIDTH) * fourier_factor(self.omega0)
+                / (2.0 * PI);
+        if band_top_hz > 0.5 * self.sample_rate_hz {
             return bad(
                 "f_max_hz",
                 self.f_max_hz,
-                "must be below 0.45 × sample_rate_hz",
+                "its Morlet band (to f_max_hz·(ω0 + 5)·λ/2π, 1.81 × f_max_hz at ω0 = 6) must \
+                 stay below the Nyquist frequency, sample_rate_hz / 2",
             );
         }
         let s_max = 1.0 / (self.f_min_hz * fourier_factor(self.omega0));
@@ -1001,7 +1007,8 @@ mod tests {
     /// Bands whose scales all fall in the shorter frames, or none of them do.
     #[test]
     fn streaming_equals_batch_for_high_and_low_bands() {
-        for (f_min_hz, f_max_hz) in [(700.0, 2000.0), (1000.0, 2700.0), (20.0, 150.0)] {
+        // 2830 Hz: the highest `validate` accepts at 10240 Hz (its band reaches 5118 Hz).
+        for (f_min_hz, f_max_hz) in [(700.0, 2000.0), (1000.0, 2830.0), (20.0, 150.0)] {
             streaming_equals_batch(&FeatureConfig {
                 f_min_hz,
                 f_max_hz,
@@ -1364,11 +1371,18 @@ mod tests {
 
     #[test]
     fn bad_configs_name_the_field() {
+        for f_max_hz in [2840.0, 9000.0] {
+            let c = FeatureConfig {
+                f_max_hz,
+                ..FeatureConfig::default()
+            };
+            assert_eq!(c.validate().unwrap_err().field, "f_max_hz", "{f_max_hz}");
+        }
         let c = FeatureConfig {
-            f_max_hz: 9000.0,
+            f_max_hz: 2830.0,
             ..FeatureConfig::default()
         };
-        assert_eq!(c.validate().unwrap_err().field, "f_max_hz");
+        assert_eq!(c.validate(), Ok(()));
         let c = FeatureConfig {
             hop_m: 1.01,
             ..FeatureConfig::default()
