@@ -1080,19 +1080,23 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_runs_power_is_the_sum_of_its_samples_power() {
-        let cfg = FeatureConfig::default();
-        let x = test_signal(40_000, cfg.sample_rate_hz);
-        let per_sample = stream_with_phase(&x, &cfg, 1234);
-        // Runs of 1..=40 samples, as distance columns at any speed make them.
-        let mut cut = Cut {
+    /// Runs of 1..=40 samples, as distance columns at any speed make them.
+    fn varied_runs() -> Cut<impl Fn(usize) -> usize> {
+        Cut {
             len: |k: usize| 1 + (k * 7919) % 40,
             k: 0,
             starts: Default::default(),
             got: Vec::new(),
             carry: 0,
-        };
+        }
+    }
+
+    #[test]
+    fn a_runs_power_is_the_sum_of_its_samples_power() {
+        let cfg = FeatureConfig::default();
+        let x = test_signal(40_000, cfg.sample_rate_hz);
+        let per_sample = stream_with_phase(&x, &cfg, 1234);
+        let mut cut = varied_runs();
         let mut w = StreamingWps::new(&cfg).with_phase(1234);
         for chunk in x.chunks(3001) {
             w.push_runs(chunk, &mut cut);
@@ -1164,13 +1168,7 @@ mod tests {
             w.flush(&mut sink);
             let mut w = StreamingWps::new(&cfg).with_phase(777);
             w.avx2 = avx2;
-            let mut cut = Cut {
-                len: |k: usize| 1 + (k * 7919) % 40,
-                k: 0,
-                starts: Default::default(),
-                got: Vec::new(),
-                carry: 0,
-            };
+            let mut cut = varied_runs();
             w.push_runs(&x, &mut cut);
             w.flush_runs(&mut cut);
             let runs: Vec<Vec<u32>> = cut
