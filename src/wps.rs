@@ -321,16 +321,17 @@ struct RateGroup {
     cum_weights: Vec<[f64; 4]>,
 }
 
-/// `rows` (`[lane][point]`, [`LANES`] rows of `out.len()` points) into `out` (`[point][lane]`).
+/// `rows` (`[lane][point]`, [`LANES`] rows of `out.len()` points) into `out` (`[point][lane]`),
+/// from point `from` on.
 #[inline(always)]
-fn interleave(rows: &[f32], out: &mut [[f32; LANES]]) {
+fn interleave(rows: &[f32], out: &mut [[f32; LANES]], from: usize) {
     let count = out.len();
-    for (p, point) in out.iter_mut().enumerate() {
+    for (p, point) in out.iter_mut().enumerate().skip(from) {
         *point = std::array::from_fn(|k| rows[k * count + p]);
     }
 }
 
-/// [`interleave`] eight points at a time, an 8 × 8 transpose in AVX registers (the compiler
+/// [`interleave`] (from point 0) eight points at a time, an 8 × 8 transpose in AVX registers (the compiler
 /// makes the plain loop a store per value, which was an eighth of the whole transform's time).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
@@ -380,9 +381,7 @@ fn interleave_avx2(rows: &[f32], out: &mut [[f32; LANES]]) {
             }
         }
     }
-    for (p, point) in out.iter_mut().enumerate().skip(whole) {
-        *point = std::array::from_fn(|k| rows[k * count + p]);
-    }
+    interleave(rows, out, whole);
 }
 
 /// `acc += w · point`, lane by lane.
@@ -887,7 +886,7 @@ impl StreamingWps {
                         unsafe { interleave_avx2(rows, points) };
                         continue;
                     }
-                    interleave(rows, points);
+                    interleave(rows, points, 0);
                 }
             }
         }
