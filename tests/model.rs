@@ -83,16 +83,39 @@ fn fresh_held_out_set_meets_the_model_card_and_tract_matches_onnxruntime() {
 }
 
 #[test]
-fn the_shipped_model_loads_and_says_what_it_is() {
-    let m = Classifier::load(&repo().join(MODEL), &FeatureConfig::default()).unwrap();
-    let info = m.info();
-    assert_eq!(info.arch, "compact");
-    assert_eq!(info.feature_hash, FeatureConfig::default().hash());
+fn both_shipped_models_load_and_say_what_they_are() {
     let cfg = FeatureConfig::default();
-    let p = m.classify(&vec![0.0; cfg.scales * cfg.columns]).unwrap();
-    assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-4, "{p:?}");
-    let e = m.classify(&[0.0; 10]).unwrap_err().to_string();
-    assert!(e.contains("10 values") && e.contains("32768"), "{e}");
+    for arch in ["compact", "paper"] {
+        let path = repo().join(format!("models/axlewatch-{arch}.onnx"));
+        let m = Classifier::load(&path, &cfg).unwrap();
+        let info = m.info();
+        assert_eq!(info.arch, arch);
+        assert_eq!(info.feature_hash, cfg.hash());
+        let p = m.classify(&vec![0.0; cfg.scales * cfg.columns]).unwrap();
+        assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-4, "{arch}: {p:?}");
+        let e = m.classify(&[0.0; 10]).unwrap_err().to_string();
+        assert!(e.contains("10 values") && e.contains("32768"), "{e}");
+    }
+}
+
+/// The card compares the two architectures trained on the same windows and scored on the
+/// same held-out set: their metrics files must say so.
+#[test]
+fn both_models_figures_come_from_the_same_training_and_test_sets() {
+    let metrics = |arch: &str| -> serde_json::Value {
+        let path = repo().join(format!("models/metrics-{arch}.json"));
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    };
+    let (compact, paper) = (metrics("compact"), metrics("paper"));
+    for key in [
+        "train",
+        "train_windows",
+        "test",
+        "test_windows",
+        "feature_hash",
+    ] {
+        assert_eq!(compact[key], paper[key], "{key}");
+    }
 }
 
 #[test]
