@@ -14,6 +14,12 @@ fn python() -> String {
     std::env::var("AXLEWATCH_PYTHON").unwrap_or_else(|_| "python3".into())
 }
 
+/// The figures `train.py` wrote for a shipped model (`models/metrics-<arch>.json`).
+fn metrics(arch: &str) -> serde_json::Value {
+    let path = repo().join(format!("models/metrics-{arch}.json"));
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
 #[test]
 fn fresh_held_out_set_meets_the_model_card_and_tract_matches_onnxruntime() {
     let dir = tempfile::tempdir().unwrap();
@@ -52,11 +58,7 @@ fn fresh_held_out_set_meets_the_model_card_and_tract_matches_onnxruntime() {
     // The gate: the accuracy the model card reports, less three standard errors of a
     // 300-window estimate. (The 99% target is not met by the shipped model; see
     // models/MODEL_CARD.md.)
-    let card: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(repo().join("models/metrics-compact.json")).unwrap(),
-    )
-    .unwrap();
-    let claimed = card["accuracy"].as_f64().unwrap();
+    let claimed = metrics("compact")["accuracy"].as_f64().unwrap();
     let gate = claimed - 3.0 * (claimed * (1.0 - claimed) / 300.0).sqrt();
     assert!(
         acc >= gate,
@@ -102,10 +104,6 @@ fn both_shipped_models_load_and_say_what_they_are() {
 /// same held-out set: their metrics files must say so.
 #[test]
 fn both_models_figures_come_from_the_same_training_and_test_sets() {
-    let metrics = |arch: &str| -> serde_json::Value {
-        let path = repo().join(format!("models/metrics-{arch}.json"));
-        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-    };
     let (compact, paper) = (metrics("compact"), metrics("paper"));
     for key in [
         "train",
