@@ -52,6 +52,7 @@ fn vcan_suite() {
 /// and this one may take different SIMD paths in the FFT and the model.
 fn replay_of_the_recording_is_the_live_run() {
     let dir = work_dir();
+    live_windows_are_the_rendered_runs(&dir);
     let journal = tempfile::tempdir().unwrap();
     let st = Command::new(bin("axlewatch"))
         .args(["replay", "--quiet", "--json"])
@@ -115,6 +116,72 @@ fn replay_of_the_recording_is_the_live_run() {
                     <= 1e-3
             });
         assert!(same, "live {l}\nreplay of the recording {r}");
+    }
+}
+
+/// Window indices per channel (`axlewatch features` of a log).
+fn windows_per_channel(log: &Path) -> std::collections::BTreeMap<u64, Vec<u64>> {
+    let out = tempfile::tempdir().unwrap();
+    let st = Command::new(bin("axlewatch"))
+        .arg("features")
+        .arg(log)
+        .arg("--out")
+        .arg(out.path())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success(), "axlewatch features {}", log.display());
+    let index: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("index.json")).unwrap())
+            .unwrap();
+    let mut per = std::collections::BTreeMap::<u64, Vec<u64>>::new();
+    for w in index["windows"].as_array().unwrap() {
+        per.entry(w["channel"].as_u64().unwrap())
+            .or_default()
+            .push(w["window"].as_u64().unwrap());
+    }
+    per
+}
+
+/// The windows the daemon closed live (those of its recording, which step 5 shows is the live
+/// run) against those of the rendered log, channel by channel. Each sensor clock is mapped onto
+/// the receive times taking the least latency seen as none, so a stream's extra latency
+/// against the odometry's (here: the VM's scheduling of the player, the two buses and the
+/// daemon) moves its samples by speed × latency, 2 cm per ms at 20 m/s. Windows are fixed in
+/// chainage; a channel's first is the first to begin at or after its first sample and its last
+/// closes once a sample passes its end, so that shift can gain or lose one window at either
+/// end of a channel, never one in between. Shifting one bus's accelerometer frames of the
+/// rendered log by -20 to +40 ms gives 114 to 124 windows against its 120.
+fn live_windows_are_the_rendered_runs(dir: &Path) {
+    let rendered = windows_per_channel(&dir.join("run.log"));
+    let live = windows_per_channel(&dir.join("live-record.log"));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("live-summary.json")).unwrap())
+            .unwrap();
+    let total: usize = live.values().map(Vec::len).sum();
+    assert_eq!(
+        total as u64,
+        summary["windows"].as_u64().unwrap(),
+        "the recording's windows are those closed live: {summary}"
+    );
+    assert_eq!(
+        rendered.keys().collect::<Vec<_>>(),
+        live.keys().collect::<Vec<_>>(),
+        "channels"
+    );
+    for (ch, r) in &rendered {
+        let l = &live[ch];
+        let contiguous = |v: &[u64]| v.windows(2).all(|p| p[1] == p[0] + 1);
+        assert!(
+            contiguous(r) && contiguous(l),
+            "channel {ch}: rendered {r:?}, live {l:?}"
+        );
+        let ends = |v: &[u64]| (v[0] as i64, *v.last().unwrap() as i64);
+        let ((r0, r1), (l0, l1)) = (ends(r), ends(l));
+        assert!(
+            (l0 - r0).abs() <= 1 && (l1 - r1).abs() <= 1,
+            "channel {ch}: live windows {l0}..={l1}, rendered {r0}..={r1}"
+        );
     }
 }
 
@@ -463,14 +530,15 @@ fn daemon_over_vcan(run: &Path) {
         n(expected, "frames"),
         "every frame received"
     );
-    // A channel's last window closes only once the odometry shows it passed; live arrival
-    // times may leave that one window per channel open when the run ends.
-    let (live_w, replay_w) = (n(&summary, "windows"), n(expected, "windows"));
-    assert!(
-        live_w <= replay_w && live_w + 8 >= replay_w,
-        "windows: live {summary}\nreplay {expected}"
+    // Which windows live closed, against the replay's, is step 5's check (channel by channel,
+    // on the daemon's recording): the count alone cannot say, as live timing can move a
+    // channel's first and last window either way.
+    assert!(n(&summary, "windows") > 0, "{summary}");
+    assert_eq!(
+        n(&summary, "classified"),
+        n(&summary, "windows"),
+        "{summary}"
     );
-    assert_eq!(n(&summary, "classified"), live_w, "{summary}");
     for key in ["lost_blocks", "decode_errors", "flagged_windows"] {
         assert_eq!(summary[key], 0, "{key}: {summary}");
     }
