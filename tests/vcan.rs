@@ -52,7 +52,6 @@ fn vcan_suite() {
 /// and this one may take different SIMD paths in the FFT and the model.
 fn replay_of_the_recording_is_the_live_run() {
     let dir = work_dir();
-    live_windows_are_the_rendered_runs(&dir);
     let journal = tempfile::tempdir().unwrap();
     let st = Command::new(bin("axlewatch"))
         .args(["replay", "--quiet", "--json"])
@@ -70,6 +69,7 @@ fn replay_of_the_recording_is_the_live_run() {
     let live_summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("live-summary.json")).unwrap())
             .unwrap();
+    live_windows_are_the_rendered_runs(&dir, &live_summary);
     for key in ["frames", "windows", "classified"] {
         assert_eq!(
             replay["summary"][key], live_summary[key],
@@ -152,12 +152,9 @@ fn windows_per_channel(log: &Path) -> std::collections::BTreeMap<u64, Vec<u64>> 
 /// closes once a sample passes its end, so that shift can gain or lose one window at either
 /// end of a channel, never one in between. Shifting one bus's accelerometer frames of the
 /// rendered log by -20 to +40 ms gives 114 to 124 windows against its 120.
-fn live_windows_are_the_rendered_runs(dir: &Path) {
+fn live_windows_are_the_rendered_runs(dir: &Path, summary: &serde_json::Value) {
     let rendered = windows_per_channel(&dir.join("run.log"));
     let live = windows_per_channel(&dir.join("live-record.log"));
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("live-summary.json")).unwrap())
-            .unwrap();
     let total: usize = live.values().map(Vec::len).sum();
     assert_eq!(
         total as u64,
