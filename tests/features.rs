@@ -2,7 +2,7 @@
 //! Every impact-type defect must show up in the window that holds it, at its chainage.
 
 mod common;
-use common::bin;
+use common::{bin, features_index};
 
 use std::process::Command;
 
@@ -25,25 +25,6 @@ fn npy_f32(path: &std::path::Path) -> (Vec<usize>, Vec<f32>) {
         .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
         .collect();
     (shape, data)
-}
-
-/// `axlewatch features LOG --quiet ARGS --out OUT`: its index.json (asserts success).
-fn features_index(
-    log: &std::path::Path,
-    out: &std::path::Path,
-    args: &[&str],
-) -> serde_json::Value {
-    let r = Command::new(bin("axlewatch"))
-        .arg("features")
-        .arg(log)
-        .arg("--quiet")
-        .args(args)
-        .arg("--out")
-        .arg(out)
-        .output()
-        .unwrap();
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    serde_json::from_slice(&std::fs::read(out.join("index.json")).unwrap()).unwrap()
 }
 
 #[test]

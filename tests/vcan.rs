@@ -122,18 +122,7 @@ fn replay_of_the_recording_is_the_live_run() {
 /// Window indices per channel (`axlewatch features` of a log).
 fn windows_per_channel(log: &Path) -> std::collections::BTreeMap<u64, Vec<u64>> {
     let out = tempfile::tempdir().unwrap();
-    let st = Command::new(bin("axlewatch"))
-        .arg("features")
-        .arg(log)
-        .arg("--out")
-        .arg(out.path())
-        .stderr(Stdio::null())
-        .status()
-        .unwrap();
-    assert!(st.success(), "axlewatch features {}", log.display());
-    let index: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.path().join("index.json")).unwrap())
-            .unwrap();
+    let index = common::features_index(log, out.path(), &[]);
     let mut per = std::collections::BTreeMap::<u64, Vec<u64>>::new();
     for w in index["windows"].as_array().unwrap() {
         per.entry(w["channel"].as_u64().unwrap())

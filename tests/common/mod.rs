@@ -45,3 +45,18 @@ pub fn walk(dir: &Path) -> BTreeSet<PathBuf> {
     }
     v
 }
+
+/// `axlewatch features LOG --quiet ARGS --out OUT`: its index.json (asserts success).
+pub fn features_index(log: &Path, out: &Path, args: &[&str]) -> serde_json::Value {
+    let r = std::process::Command::new(bin("axlewatch"))
+        .arg("features")
+        .arg(log)
+        .arg("--quiet")
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    serde_json::from_slice(&std::fs::read(out.join("index.json")).unwrap()).unwrap()
+}
