@@ -698,7 +698,7 @@ fn the_demo_runs_the_whole_chain() {
 }
 
 /// The detection targets on the demo run: ≥ 95% of defects found, ≤ 1 false alarm
-/// per km of healthy track, localisation p95 ≤ 1 m (README, model v6: 100%, 0.71/km, 0.10 m).
+/// per km of healthy track, localisation p95 ≤ 1 m (README, model v7: 100%, 0.71/km, 0.10 m).
 #[test]
 fn replay_meets_the_detection_targets() {
     let dir = tempfile::tempdir().unwrap();

@@ -24,7 +24,7 @@ fn metrics(arch: &str) -> serde_json::Value {
 fn fresh_held_out_set_meets_the_model_card_and_tract_matches_onnxruntime() {
     let dir = tempfile::tempdir().unwrap();
     let ds = dir.path().join("heldout");
-    // A seed used neither for training (1) nor for the card's test set (2).
+    // A seed used neither for training (23, 24, 21) nor for the card's test set (2).
     let st = Command::new(bin("axlewatch-sim"))
         .args([
             "dataset", "--n", "300", "--seed", "1009", "--quiet", "--out",
