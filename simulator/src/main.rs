@@ -348,30 +348,29 @@ fn write_json_atomic(path: &Path, value: &impl serde::Serialize) -> Result<()> {
 }
 
 fn validate(json: bool) -> Result<bool> {
-    let checks = validation::all_checks();
+    let groups = validation::check_groups();
+    // Hidden off a terminal, so piped or JSON output stays clean.
+    let bar = ProgressBar::new(groups.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:20}] {pos}/{len} groups ({elapsed})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    let mut checks = Vec::new();
+    for (name, run) in groups {
+        bar.set_message(name);
+        let group = run();
+        if !json {
+            bar.suspend(|| group.iter().for_each(print_check));
+        }
+        checks.extend(group);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
     let ok = checks.iter().all(|c| c.pass || !c.graded);
     if json {
         println!("{}", serde_json::to_string_pretty(&checks)?);
     } else {
-        for c in &checks {
-            println!(
-                "{} {:<34} {:>11.4} {:<4} vs {:>11.4} {:<4} ({}) — {}; ref: {}",
-                match (c.graded, c.pass) {
-                    (true, true) => "PASS",
-                    (true, false) => "FAIL",
-                    (false, true) => "info",
-                    (false, false) => "DEV ",
-                },
-                c.name,
-                c.value,
-                c.unit,
-                c.reference,
-                c.unit,
-                c.tolerance,
-                c.what,
-                c.source
-            );
-        }
         let graded = checks.iter().filter(|c| c.graded).count();
         let failed = checks.iter().filter(|c| c.graded && !c.pass).count();
         let deviations = checks.iter().filter(|c| !c.graded && !c.pass).count();
@@ -384,6 +383,26 @@ fn validate(json: bool) -> Result<bool> {
         );
     }
     Ok(ok)
+}
+
+fn print_check(c: &validation::Check) {
+    println!(
+        "{} {:<34} {:>11.4} {:<4} vs {:>11.4} {:<4} ({}) — {}; ref: {}",
+        match (c.graded, c.pass) {
+            (true, true) => "PASS",
+            (true, false) => "FAIL",
+            (false, true) => "info",
+            (false, false) => "DEV ",
+        },
+        c.name,
+        c.value,
+        c.unit,
+        c.reference,
+        c.unit,
+        c.tolerance,
+        c.what,
+        c.source
+    );
 }
 
 fn bench_scenario(length_m: f64) -> Scenario {

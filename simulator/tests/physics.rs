@@ -51,31 +51,48 @@ fn signatures(keep: impl Fn(&Check) -> bool) -> Vec<Check> {
         .collect()
 }
 
+fn fastener_signatures(keep: impl Fn(&Check) -> bool) -> Vec<Check> {
+    validation::fastener_signature_checks(validation::FASTENER_ENSEMBLE_SEEDS)
+        .into_iter()
+        .filter(keep)
+        .collect()
+}
+
 /// The study's signatures as issue 2 words them, band-energy ratios against healthy track
-/// (threshold `EXCITES_RATIO` = 2 for every band, fixed before measuring), and its "much
-/// weaker than joints" for fastener defects. The one that fails is tested below, ignored.
+/// (threshold `EXCITES_RATIO` = 2 for every band, fixed before measuring), for the squat,
+/// joint and welds.
 #[test]
 fn study_signatures_as_band_energy_ratios() {
-    let checks = signatures(|c| c.graded && c.name != "fastener_band_ratio");
-    assert_eq!(checks.len(), 6);
+    let checks = signatures(|c| c.graded);
+    assert_eq!(checks.len(), 5);
+    assert_all(&checks);
+}
+
+/// The fastener defect over an ensemble of random profiles: "much weaker than joints" and
+/// its response largest at 40–60 Hz, as the study says. The 40–60 Hz ratio fails, below.
+#[test]
+fn fastener_defect_much_weaker_than_joints_and_largest_at_40_to_60_hz() {
+    let checks = fastener_signatures(|c| c.name != "fastener_band_ratio");
+    assert_eq!(checks.len(), 2);
     assert_all(&checks);
 }
 
 /// Known deviation, kept visible rather than loosened: two missing fasteners raise the
-/// 40–60 Hz energy to 1.5× healthy track's, short of the 2× that "excites" means for every
-/// band here (most of a fastener defect's energy lies below 20 Hz: `fastener_probe`).
+/// 40–60 Hz energy to 1.3× healthy track's (over 32 profiles), short of the 2× that
+/// "excites" means for every band here (most of a fastener defect's energy lies below 20 Hz:
+/// `fastener_probe`).
 #[test]
-#[ignore = "known deviation: two missing fasteners give 1.5x healthy 40-60 Hz energy, threshold 2x (see simulator/README.md)"]
+#[ignore = "known deviation: two missing fasteners give 1.3x healthy 40-60 Hz energy, threshold 2x (see simulator/README.md)"]
 fn fastener_defect_excites_40_to_60_hz() {
-    assert_all(&signatures(|c| c.name == "fastener_band_ratio"));
+    assert_all(&fastener_signatures(|c| c.name == "fastener_band_ratio"));
 }
 
 /// Where the response is largest (ungraded in `validate`, reported beside the ratios): as
-/// the study for squats, welds and fastener defects.
+/// the study for squats and welds.
 #[test]
-fn dominant_frequencies_squat_weld_fastener() {
+fn dominant_frequencies_squat_weld() {
     let checks = signatures(|c| !c.graded && c.name != "joint_peak");
-    assert_eq!(checks.len(), 4);
+    assert_eq!(checks.len(), 3);
     assert_all(&checks);
 }
 
@@ -88,6 +105,18 @@ fn dominant_frequencies_squat_weld_fastener() {
 #[ignore = "known deviation from the study: joint response peaks near 50 Hz (see simulator/README.md)"]
 fn joint_dominant_frequency_is_500_to_1200_hz() {
     assert_all(&signatures(|c| c.name == "joint_peak"));
+}
+
+/// The ensemble ratio is the ratio of sums, and its jackknife error is zero when every run
+/// has the same ratio and grows with their spread.
+#[test]
+fn ensemble_ratio_of_sums_and_its_standard_error() {
+    let (r, se) = validation::ensemble_ratio(&[2.0, 4.0, 6.0], &[1.0, 2.0, 3.0]);
+    assert!((r - 2.0).abs() < 1e-12 && se < 1e-12, "{r} {se}");
+    let (r, se) = validation::ensemble_ratio(&[1.0, 3.0], &[1.0, 1.0]);
+    assert!((r - 2.0).abs() < 1e-12, "{r}");
+    // Leave-one-out ratios 3 and 1: jackknife SE = sqrt((n-1)/n · Σ(r_i − r̄)²) = 1.
+    assert!((se - 1.0).abs() < 1e-12, "{se}");
 }
 
 /// A ratio check can fail: healthy track against itself is 1×, not "excited".
