@@ -32,6 +32,18 @@ pub mod route;
 pub mod window;
 pub mod wps;
 
+/// Lets a closed standard output (`axlewatch-sim validate | head`) end a command-line tool
+/// quietly, as it ends other Unix tools, instead of a panic in `println!`. Rust starts
+/// programs with SIGPIPE ignored; this restores the default. Not for the service (`run`),
+/// which must see a write to a closed pipe as an error it can report, not die of it.
+pub fn end_quietly_on_closed_stdout() {
+    // SAFETY: setting a signal's disposition to its default installs no handler; called
+    // before any thread is started.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 /// The ten track service states (TSS1..TSS10) the classifier distinguishes.
 pub const TRACK_SERVICE_STATES: [&str; 10] = [
     "none",

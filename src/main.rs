@@ -134,6 +134,9 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if !matches!(cli.command, Command::Run { .. }) {
+        axlewatch::end_quietly_on_closed_stdout();
+    }
     let default_level = if matches!(cli.command, Command::Run { .. }) {
         "info"
     } else {

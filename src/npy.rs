@@ -69,8 +69,31 @@ impl NpyWriter {
         })
     }
 
+    /// Refuses a record whose type or length disagrees with the declared array, which would
+    /// otherwise leave a file whose header does not describe its data.
+    fn check_record(&self, dtype: Dtype, len: usize) -> std::io::Result<()> {
+        let expected = match &self.layout {
+            Layout::Columns(c) => *c,
+            Layout::Records(shape) => shape.iter().product(),
+        };
+        if dtype.descr() != self.dtype.descr() || len != expected {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!(
+                    "{}: record {} is {len} values of {}, the array takes {expected} of {}",
+                    self.path.display(),
+                    self.rows,
+                    dtype.descr(),
+                    self.dtype.descr()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// Appends one record of f32 values.
     pub fn push_f32(&mut self, v: &[f32]) -> std::io::Result<()> {
+        self.check_record(Dtype::F32, v.len())?;
         let out = self.out.as_mut().expect("not finished");
         for x in v {
             out.write_all(&x.to_le_bytes())?;
@@ -81,6 +104,7 @@ impl NpyWriter {
 
     /// Appends one record of bytes.
     pub fn push_u8(&mut self, v: &[u8]) -> std::io::Result<()> {
+        self.check_record(Dtype::U8, v.len())?;
         self.out.as_mut().expect("not finished").write_all(v)?;
         self.rows += 1;
         Ok(())
@@ -88,6 +112,7 @@ impl NpyWriter {
 
     /// Appends one record of f64 values.
     pub fn push_f64(&mut self, v: &[f64]) -> std::io::Result<()> {
+        self.check_record(Dtype::F64, v.len())?;
         let out = self.out.as_mut().expect("not finished");
         for x in v {
             out.write_all(&x.to_le_bytes())?;
@@ -275,6 +300,28 @@ pub fn read_npy(path: &Path) -> Result<NpyArray, NpyError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn refuses_a_record_the_header_would_not_describe() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("w.npy");
+        let mut w = NpyWriter::create(&p, Dtype::F32, Layout::Records(vec![2, 3])).unwrap();
+        w.push_f32(&[0.0; 6]).unwrap();
+        let e = w.push_f32(&[0.0; 5]).unwrap_err().to_string();
+        assert!(
+            e.contains("w.npy") && e.contains("record 1 is 5 values") && e.contains("takes 6"),
+            "{e}"
+        );
+        let e = w.push_f64(&[0.0; 6]).unwrap_err().to_string();
+        assert!(e.contains("<f8") && e.contains("<f4"), "{e}");
+        // What was refused was not written: the file holds the one good record.
+        w.finish().unwrap();
+        assert_eq!(read_npy(&p).unwrap().shape, vec![1, 2, 3]);
+        let q = dir.path().join("c.npy");
+        let mut w = NpyWriter::create(&q, Dtype::F64, Layout::Columns(4)).unwrap();
+        assert!(w.push_f64(&[1.0; 3]).is_err());
+        w.push_f64(&[1.0; 4]).unwrap();
+    }
 
     #[test]
     fn reads_back_what_it_writes_and_names_bad_files() {

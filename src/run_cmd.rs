@@ -6,6 +6,7 @@ use axlewatch::alarm::Alarm;
 use axlewatch::can_bus::{run_source, Received, SourceStats};
 use axlewatch::candump::{LogRecord, Recorder};
 use axlewatch::pipeline::{self, Counters};
+use std::io::Write;
 use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
@@ -141,6 +142,10 @@ pub fn run(config: &Path, max_s: Option<f64>) -> Result<()> {
     });
     let summary = pipeline::run(&settings, classifier, &source, frames, 1, sinks, counters)?;
     tracing::info!(?summary, "axlewatch stopped");
-    println!("{}", serde_json::to_string(&summary)?);
+    // The summary is in the log too: a closed stdout (journald restarted) is no failure of
+    // the run, and `run` keeps SIGPIPE ignored so that it comes back here as an error.
+    if let Err(e) = writeln!(std::io::stdout(), "{}", serde_json::to_string(&summary)?) {
+        tracing::warn!(error = %e, "cannot print the run summary to stdout");
+    }
     Ok(())
 }

@@ -467,6 +467,22 @@ fn alarms_command_prints_table_json_and_geojson() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         String::from_utf8(o.stdout).unwrap()
     };
+    // A closed standard output (`axlewatch alarms … | head`) ends it by SIGPIPE, no panic.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = Command::new(bin("axlewatch"))
+        .args(["alarms", "--db", db.to_str().unwrap()])
+        .stdout(writer)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(
+        std::os::unix::process::ExitStatusExt::signal(&o.status),
+        Some(13),
+        "{:?} {stderr}",
+        o.status
+    );
     let geo: serde_json::Value = serde_json::from_str(&run(&["--format", "geojson"])).unwrap();
     assert_eq!(geo["type"], "FeatureCollection");
     let f = geo["features"].as_array().unwrap();

@@ -132,6 +132,7 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    axlewatch::end_quietly_on_closed_stdout();
     let result = match cli.command {
         Command::Signals {
             scenario,

@@ -316,3 +316,21 @@ fn dataset_is_balanced_and_the_same_whatever_the_thread_count() {
     refused("--windows-per-site", "0", "d", "--windows-per-site 0");
     refused("--payload", "aw9", "c", "aw9");
 }
+
+/// A closed standard output (`axlewatch-sim … | head`) ends the tool as it ends other Unix
+/// tools, by SIGPIPE, not with a panic and a backtrace from `println!`.
+#[test]
+fn closed_stdout_ends_the_tool_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    // The reading end is closed before the tool starts: no race with its first write.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let st = sim()
+        .args(["bench", "--length-m", "50"])
+        .stdout(writer)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&st.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(st.status.signal(), Some(13), "{:?} {stderr}", st.status);
+}
