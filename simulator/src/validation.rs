@@ -151,26 +151,163 @@ pub fn check_scenario(
 pub fn static_deflection() -> Vec<Check> {
     let rail = RailParams::rail_60kg();
     let p = VehicleParams::metro_b(crate::scenario::Payload::Aw2).static_wheel_load_n();
-    let healthy = |_: i64| Fastener::HEALTHY;
     let s = Fastener::HEALTHY.stiffness_n_per_m / 0.6;
     let beta = (s / (4.0 * rail.ei())).powf(0.25);
     let hand = p * beta / (2.0 * s);
-    let mut out = Vec::new();
-    for (label, x) in [("midspan", 20.3), ("above a fastener", 20.4)] {
-        let mut seg = RailSegment::new(&rail, &healthy, 0.6, 0.0, 40.8, DT_S);
-        seg.relax_static(&[(x, p)], 20_000);
-        let w = seg.deflection_at(x);
-        out.push(rel_check(
-            &format!("static_deflection_{}", label.replace(' ', "_")),
-            &format!("rail deflection under the static wheel load ({label})"),
-            w * 1e3,
-            hand * 1e3,
-            "mm",
-            0.10,
-            "hand calculation, beam on continuous elastic foundation (Zimmermann/Winkler)",
-        ));
+    // Fasteners sit at multiples of 0.6 m: 20.4 m is one, 20.1 m the middle of a bay.
+    [("midspan", 20.1), ("above a fastener", 20.4)]
+        .into_iter()
+        .map(|(label, x)| {
+            rel_check(
+                &format!("static_deflection_{}", label.replace(' ', "_")),
+                &format!("rail deflection under the static wheel load ({label})"),
+                simulated_static_deflection_m(&[], x, p) * 1e3,
+                hand * 1e3,
+                "mm",
+                0.10,
+                "hand calculation, beam on continuous elastic foundation (Zimmermann/Winkler)",
+            )
+        })
+        .collect()
+}
+
+/// The simulator's static rail deflection at `x_m` under `load_n` there, 40.8 m of rail on
+/// fasteners every 0.6 m (index i at i·0.6 m), those in `missing` removed.
+fn simulated_static_deflection_m(missing: &[i64], x_m: f64, load_n: f64) -> f64 {
+    let rail = RailParams::rail_60kg();
+    let fasteners = |i: i64| {
+        if missing.contains(&i) {
+            Fastener {
+                stiffness_n_per_m: 0.0,
+                damping_ns_per_m: 0.0,
+            }
+        } else {
+            Fastener::HEALTHY
+        }
+    };
+    let mut seg = RailSegment::new(&rail, &fasteners, 0.6, 0.0, 40.8, DT_S);
+    seg.relax_static(&[(x_m, load_n)], 20_000);
+    seg.deflection_at(x_m)
+}
+
+/// Exact static deflection under a point load of a free-ended Timoshenko beam on discrete
+/// springs (`supports`: position and stiffness), by the direct stiffness method: the
+/// two-node Timoshenko element (Przemieniecki, *Theory of Matrix Structural Analysis*, 1968)
+/// is exact for loads at its nodes, so nodes at the supports and the load make the solution
+/// exact. Independent of the simulator's finite differences and dynamic relaxation.
+pub fn discrete_support_deflection_m(
+    rail: &RailParams,
+    supports: &[(f64, f64)],
+    (load_x_m, load_n): (f64, f64),
+) -> f64 {
+    let mut xs: Vec<f64> = supports.iter().map(|s| s.0).collect();
+    xs.push(load_x_m);
+    xs.sort_by(f64::total_cmp);
+    xs.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+    let node = |x: f64| {
+        xs.iter()
+            .position(|v| (v - x).abs() < 1e-9)
+            .expect("every support and the load is a node")
+    };
+    let dof = 2 * xs.len();
+    let mut k = vec![vec![0.0; dof]; dof];
+    let (ei, kga) = (rail.ei(), rail.kga());
+    for e in 0..xs.len() - 1 {
+        let l = xs[e + 1] - xs[e];
+        let phi = 12.0 * ei / (kga * l * l);
+        let c = ei / (l * l * l * (1.0 + phi));
+        let ke = [
+            [12.0, 6.0 * l, -12.0, 6.0 * l],
+            [6.0 * l, (4.0 + phi) * l * l, -6.0 * l, (2.0 - phi) * l * l],
+            [-12.0, -6.0 * l, 12.0, -6.0 * l],
+            [6.0 * l, (2.0 - phi) * l * l, -6.0 * l, (4.0 + phi) * l * l],
+        ];
+        for (a, row) in ke.iter().enumerate() {
+            for (b, v) in row.iter().enumerate() {
+                k[2 * e + a][2 * e + b] += c * v;
+            }
+        }
     }
-    out
+    for &(x, stiffness) in supports {
+        let i = node(x);
+        k[2 * i][2 * i] += stiffness;
+    }
+    let mut f = vec![0.0; dof];
+    let loaded = 2 * node(load_x_m);
+    f[loaded] = load_n;
+    // Gaussian elimination with partial pivoting: a few hundred unknowns at most.
+    for c in 0..dof {
+        let p = (c..dof)
+            .max_by(|a, b| k[*a][c].abs().total_cmp(&k[*b][c].abs()))
+            .expect("non-empty");
+        k.swap(c, p);
+        f.swap(c, p);
+        for r in c + 1..dof {
+            let m = k[r][c] / k[c][c];
+            if m != 0.0 {
+                for j in c..dof {
+                    k[r][j] -= m * k[c][j];
+                }
+                f[r] -= m * f[c];
+            }
+        }
+    }
+    let mut u = vec![0.0; dof];
+    for r in (0..dof).rev() {
+        let s: f64 = (r + 1..dof).map(|j| k[r][j] * u[j]).sum();
+        u[r] = (f[r] - s) / k[r][r];
+    }
+    u[loaded]
+}
+
+/// The fastener defect's mechanics: static rail deflection on healthy track and over one, two
+/// and three missing fasteners vs the exact solution of a Timoshenko beam on discrete
+/// springs ([`discrete_support_deflection_m`]). ±5%, as for the analytic pinned-pinned
+/// frequency: the simulator's rail is finite differences with a node every 0.1 m.
+pub fn missing_fastener_deflection() -> Vec<Check> {
+    let rail = RailParams::rail_60kg();
+    let p = VehicleParams::metro_b(crate::scenario::Payload::Aw2).static_wheel_load_n();
+    let k = Fastener::HEALTHY.stiffness_n_per_m;
+    let cases: [(&str, &str, &[i64], f64); 5] = [
+        (
+            "healthy_above",
+            "healthy track, above a fastener",
+            &[],
+            20.4,
+        ),
+        ("healthy_midspan", "healthy track, midspan", &[], 20.7),
+        ("one_missing", "one missing fastener, above it", &[34], 20.4),
+        (
+            "two_missing",
+            "two missing fasteners, mid-gap",
+            &[34, 35],
+            20.7,
+        ),
+        (
+            "three_missing",
+            "three missing, above the middle one",
+            &[33, 34, 35],
+            20.4,
+        ),
+    ];
+    cases
+        .into_iter()
+        .map(|(name, what, missing, x)| {
+            let supports: Vec<(f64, f64)> = (0..=68)
+                .filter(|j| !missing.contains(j))
+                .map(|j| (j as f64 * 0.6, k))
+                .collect();
+            rel_check(
+                &format!("deflection_{name}"),
+                &format!("static rail deflection under the wheel load, {what}"),
+                simulated_static_deflection_m(missing, x, p) * 1e3,
+                discrete_support_deflection_m(&rail, &supports, (x, p)) * 1e3,
+                "mm",
+                0.05,
+                "exact Timoshenko beam on discrete springs (direct stiffness method)",
+            )
+        })
+        .collect()
 }
 
 /// Mean wheel–rail force on smooth track vs the static wheel load from the masses.
@@ -787,6 +924,7 @@ pub fn check_groups() -> Vec<(&'static str, CheckGroup)> {
     vec![
         ("static wheel load", || vec![static_wheel_load()]),
         ("static deflection", static_deflection),
+        ("missing-fastener deflection", missing_fastener_deflection),
         ("track resonances", track_resonances),
         ("Jenkins P2 force", jenkins_checks),
         ("rail-profile defect signatures", signature_checks),

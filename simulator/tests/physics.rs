@@ -29,6 +29,35 @@ fn static_rail_deflection_matches_beam_on_elastic_foundation() {
     assert_all(&validation::static_deflection());
 }
 
+/// The fastener defect's mechanics: the rail over missing fasteners deflects as an exact
+/// beam-on-discrete-springs solution says.
+#[test]
+fn deflection_over_missing_fasteners_matches_the_exact_discrete_support_solution() {
+    let checks = validation::missing_fastener_deflection();
+    assert_eq!(checks.len(), 5);
+    assert_all(&checks);
+    // Each missing fastener deepens the dip the wheel rolls through.
+    let w: Vec<f64> = checks.iter().map(|c| c.value).collect();
+    assert!(w[0] < w[2] && w[2] < w[4], "{w:?}");
+}
+
+/// The reference itself, against closed forms: a single span on rigid supports under a
+/// central load deflects PL³/48EI + PL/4κGA, and springs alone (a stiff short beam on two
+/// springs) give P/2k.
+#[test]
+fn discrete_support_reference_matches_closed_forms() {
+    use axlewatch_sim::rail::RailParams;
+    let rail = RailParams::rail_60kg();
+    let (p, l) = (1e5, 1.8);
+    let w =
+        validation::discrete_support_deflection_m(&rail, &[(0.0, 1e16), (l, 1e16)], (l / 2.0, p));
+    let closed = p * l.powi(3) / (48.0 * rail.ei()) + p * l / (4.0 * rail.kga());
+    assert!((w / closed - 1.0).abs() < 1e-6, "{w} vs {closed}");
+    let k = 1e6; // so soft that the rail's own bending is negligible
+    let w = validation::discrete_support_deflection_m(&rail, &[(0.0, k), (0.2, k)], (0.1, p));
+    assert!((w / (p / (2.0 * k)) - 1.0).abs() < 1e-3, "{w}");
+}
+
 #[test]
 fn pinned_pinned_and_rail_on_pad_resonances() {
     assert_all(&validation::track_resonances());
