@@ -5,10 +5,10 @@
 //!
 //!     cargo run --release -p axlewatch-sim --example signature_seeds
 
-use axlewatch_sim::validation::{axle1_window, band_sum, check_scenario, wps_signature};
+use axlewatch_sim::validation::{band_sum, signature_run, wps_signature};
 
 fn main() {
-    let (at, fs, speed) = (50.0, 10240.0, 20.0);
+    let (at, fs) = (50.0, 10240.0);
     let cases = [
         (
             "70 mm squat",
@@ -36,17 +36,12 @@ fn main() {
             (40.0, 60.0),
         ),
     ];
-    let run = |seed: u64, defect: &str| {
-        let mut sc = check_scenario(80.0, speed, "good", defect);
-        sc.seed = seed;
-        axle1_window(&sc, at - 2.0, at + 4.0)
-    };
-    let healthy: Vec<Vec<f64>> = (1..=16).map(|s| run(s, "")).collect();
+    let healthy: Vec<Vec<f64>> = (1..=16).map(|s| signature_run(s, "")).collect();
     println!("defect                  band Hz      ratio min..max     dominant Hz min..max");
     for (name, fields, (lo, hi)) in cases {
         let (mut ratios, mut peaks) = (Vec::new(), Vec::new());
         for (i, h) in healthy.iter().enumerate() {
-            let d = run(
+            let d = signature_run(
                 i as u64 + 1,
                 &format!("[[defect]]\n{fields}\nat_m = {at}\nrail = \"left\"\n"),
             );

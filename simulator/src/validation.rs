@@ -110,15 +110,25 @@ pub fn band_ratio_check(
     let n = defect.len().min(healthy.len());
     let value =
         band_sum(&defect[..n], fs_hz, lo_hz, hi_hz) / band_sum(&healthy[..n], fs_hz, lo_hz, hi_hz);
+    excites_check(
+        name,
+        &format!("{what}: energy {lo_hz:.0}–{hi_hz:.0} Hz / healthy track's"),
+        value,
+        source,
+    )
+}
+
+/// A band-energy ratio graded against [`EXCITES_RATIO`].
+fn excites_check(name: &str, what: &str, ratio: f64, source: &str) -> Check {
     Check {
         name: name.into(),
-        what: format!("{what}: energy {lo_hz:.0}–{hi_hz:.0} Hz / healthy track's"),
-        value,
+        what: what.into(),
+        value: ratio,
         reference: EXCITES_RATIO,
         unit: "×".into(),
         tolerance: format!("≥ {EXCITES_RATIO}"),
         source: source.into(),
-        pass: value >= EXCITES_RATIO,
+        pass: ratio >= EXCITES_RATIO,
         graded: true,
     }
 }
@@ -151,7 +161,7 @@ pub fn check_scenario(
 pub fn static_deflection() -> Vec<Check> {
     let rail = RailParams::rail_60kg();
     let p = VehicleParams::metro_b(crate::scenario::Payload::Aw2).static_wheel_load_n();
-    let s = Fastener::HEALTHY.stiffness_n_per_m / 0.6;
+    let s = Fastener::HEALTHY.stiffness_n_per_m / STATIC_BAY_M;
     let beta = (s / (4.0 * rail.ei())).powf(0.25);
     let hand = p * beta / (2.0 * s);
     // Fasteners sit at multiples of 0.6 m: 20.4 m is one, 20.1 m the middle of a bay.
@@ -171,8 +181,12 @@ pub fn static_deflection() -> Vec<Check> {
         .collect()
 }
 
-/// The simulator's static rail deflection at `x_m` under `load_n` there, 40.8 m of rail on
-/// fasteners every 0.6 m (index i at i·0.6 m), those in `missing` removed.
+/// Rail the static checks load: 68 bays of 0.6 m, fastener i at i·0.6 m, i = 0..=68.
+const STATIC_RAIL_M: f64 = 40.8;
+const STATIC_BAY_M: f64 = 0.6;
+
+/// The simulator's static rail deflection at `x_m` under `load_n` there, on the static
+/// checks' rail with the fasteners in `missing` removed.
 fn simulated_static_deflection_m(missing: &[i64], x_m: f64, load_n: f64) -> f64 {
     let rail = RailParams::rail_60kg();
     let fasteners = |i: i64| {
@@ -185,7 +199,7 @@ fn simulated_static_deflection_m(missing: &[i64], x_m: f64, load_n: f64) -> f64 
             Fastener::HEALTHY
         }
     };
-    let mut seg = RailSegment::new(&rail, &fasteners, 0.6, 0.0, 40.8, DT_S);
+    let mut seg = RailSegment::new(&rail, &fasteners, STATIC_BAY_M, 0.0, STATIC_RAIL_M, DT_S);
     seg.relax_static(&[(x_m, load_n)], 20_000);
     seg.deflection_at(x_m)
 }
@@ -293,9 +307,10 @@ pub fn missing_fastener_deflection() -> Vec<Check> {
     cases
         .into_iter()
         .map(|(name, what, missing, x)| {
-            let supports: Vec<(f64, f64)> = (0..=68)
+            let bays = (STATIC_RAIL_M / STATIC_BAY_M).round() as i64;
+            let supports: Vec<(f64, f64)> = (0..=bays)
                 .filter(|j| !missing.contains(j))
-                .map(|j| (j as f64 * 0.6, k))
+                .map(|j| (j as f64 * STATIC_BAY_M, k))
                 .collect();
             rel_check(
                 &format!("deflection_{name}"),
@@ -661,9 +676,9 @@ const SIGNATURE_FS_HZ: f64 = 10240.0;
 const STUDY_SECTION_5: &str = "Yin et al. 2024, section 5";
 const DOMINANT: &str = "frequency of the largest excess rectified wavelet power";
 
-/// Axle 1's signal over the signature window, with `defect` (TOML, may be empty) on track
-/// whose random profile is drawn from `seed`.
-fn signature_run(seed: u64, defect: &str) -> Vec<f64> {
+/// Axle 1's signal over the signature checks' window (48–54 m at 20 m/s on good track), with
+/// `defect` (TOML, may be empty) on track whose random profile is drawn from `seed`.
+pub fn signature_run(seed: u64, defect: &str) -> Vec<f64> {
     let mut sc = check_scenario(80.0, SIGNATURE_SPEED_MPS, "good", defect);
     sc.seed = seed;
     let (from, to) = SIGNATURE_WINDOW_M;
@@ -812,19 +827,14 @@ pub fn fastener_signature_checks(seeds: u64) -> Vec<Check> {
     let fast = format!("two missing fasteners, {seeds} random profiles");
     let src = STUDY_SECTION_5;
     vec![
-        Check {
-            name: "fastener_band_ratio".into(),
-            what: format!(
+        excites_check(
+            "fastener_band_ratio",
+            &format!(
                 "{fast}: energy {lo:.0}–{hi:.0} Hz / healthy track's (±{ratio_se:.2} standard error)"
             ),
-            value: ratio,
-            reference: EXCITES_RATIO,
-            unit: "×".into(),
-            tolerance: format!("≥ {EXCITES_RATIO}"),
-            source: src.into(),
-            pass: ratio >= EXCITES_RATIO,
-            graded: true,
-        },
+            ratio,
+            src,
+        ),
         range_check(
             "fastener_vs_joint",
             &format!(
