@@ -58,6 +58,10 @@ fn main() {
                 .env(
                     "AXLEWATCH__ICEORYX2__STATUS_SERVICE",
                     format!("{svc}-status"),
+                )
+                .env(
+                    "AXLEWATCH__ICEORYX2__VEHICLE_SERVICE",
+                    format!("{svc}-vehicle"),
                 );
         } else {
             c.env("AXLEWATCH__ICEORYX2__ENABLED", "false");

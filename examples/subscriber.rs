@@ -18,6 +18,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let settings = ServiceSettings {
         alarm_service: service,
         status_service: "axlewatch/status".into(),
+        vehicle_service: "axlewatch/vehicle".into(),
         subscriber_buffer: buffer,
         root_path,
     };

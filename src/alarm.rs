@@ -15,6 +15,13 @@
 //! fastener defects, 30–60 Hz over ~0.1 s, are not at stake). Each defect yields at most one
 //! alarm.
 //!
+//! A defect on the track is under every axle of its rail. So one axle alone raises no alarm
+//! when another axle over that rail passed the spot with a clean window (no lost samples) and
+//! saw nothing there: what one wheel alone sees is that wheel's (a flat, an out-of-round
+//! tread) or the model's error. A single window still raises one where the other axles'
+//! channels are dead (no window there), degraded (lost samples) or masked by a known wheel
+//! defect ([`AlarmLogic::mask_channel`]).
+//!
 //! The wheelset is rigid: an impact on one rail also shakes the other rail's axle box, and the
 //! model may call that a defect too. A defect with, on the other rail within
 //! `merge_radius_m`, one whose impact power is [`CROSSTALK_RATIO`] times its own is that
@@ -44,6 +51,10 @@ pub const CROSSTALK_RATIO: f64 = 4.0;
 
 /// Closed candidates remembered for the echo test of the other rail's.
 const CLOSED_MEMORY: usize = 32;
+
+/// How far behind a channel's latest window its clean coverage is remembered, m: past the
+/// last axle (14.8 m behind the first) with room for a candidate that waits on a silent one.
+const COVERAGE_MEMORY_M: f64 = 2000.0;
 
 /// Whether class `k` (0-based) is located in [`LOCATE_LOW_HZ`]: TSS6 welds, TSS7 fasteners.
 pub fn located_low(k: usize) -> bool {
@@ -155,6 +166,17 @@ pub struct Alarm {
     pub confirmations: u32,
     /// The model that classified it.
     pub model: String,
+}
+
+/// A line of the JSON-lines alarm log: `"target": "track"` for a track defect, `"vehicle"`
+/// for a defective wheel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "target", rename_all = "lowercase")]
+pub enum Record {
+    /// A defect on the track.
+    Track(Alarm),
+    /// A defect of the car's own wheels.
+    Vehicle(crate::wheel::VehicleAlarm),
 }
 
 /// The best sighting of one axle.
@@ -284,8 +306,15 @@ pub struct AlarmLogic {
     closed: std::collections::VecDeque<(Rail, f64, f64)>,
     /// Latest window start per channel.
     progress_m: Vec<Option<f64>>,
+    /// Per channel, the stretches its clean windows covered, in chainage order.
+    coverage: Vec<std::collections::VecDeque<(f64, f64)>>,
+    /// Per channel, the classes (bit k: 0-based class k) whose sightings a known wheel
+    /// defect masks; a masked channel is no witness that the track is healthy.
+    masked: Vec<u16>,
     /// Defects dropped as the echo of a stronger one on the other rail.
     pub echoes: u64,
+    /// Single-axle defects dropped because another axle passed the spot clean.
+    pub lone_sightings: u64,
 }
 
 impl AlarmLogic {
@@ -300,8 +329,51 @@ impl AlarmLogic {
             open: Vec::new(),
             closed: std::collections::VecDeque::new(),
             echoes: 0,
+            lone_sightings: 0,
             progress_m: vec![None; crate::protocol::MAX_CHANNELS as usize],
+            coverage: vec![Default::default(); crate::protocol::MAX_CHANNELS as usize],
+            masked: vec![0; crate::protocol::MAX_CHANNELS as usize],
         }
+    }
+
+    /// From now on, `channel`'s sightings of the classes in `classes` (bit k: 0-based class
+    /// k) are its wheel's, not the track's: they make no candidate, and the channel is no
+    /// witness of healthy track. Masks add up.
+    pub fn mask_channel(&mut self, channel: u8, classes: u16) {
+        if let Some(m) = self.masked.get_mut(channel as usize) {
+            *m |= classes;
+        }
+    }
+
+    /// Remembers that `channel` looked at `start_m..end_m` with a clean window.
+    fn cover(&mut self, channel: usize, start_m: f64, end_m: f64) {
+        let Some(c) = self.coverage.get_mut(channel) else {
+            return;
+        };
+        match c.back_mut() {
+            Some(last) if start_m <= last.1 && end_m >= last.0 => {
+                *last = (last.0.min(start_m), last.1.max(end_m));
+            }
+            _ => c.push_back((start_m, end_m)),
+        }
+        while c
+            .front()
+            .is_some_and(|f| f.1 < end_m - COVERAGE_MEMORY_M && c.len() > 1)
+        {
+            c.pop_front();
+        }
+    }
+
+    /// Whether an axle other than `except` (0-based) over `rail` passed `at_m` with a clean,
+    /// unmasked window.
+    fn witnessed_clean(&self, rail: Rail, at_m: f64, except: usize) -> bool {
+        (0..4).filter(|&a| a != except).any(|axle| {
+            let ch = 2 * axle + usize::from(rail == Rail::Right);
+            self.masked[ch] == 0
+                && self.coverage[ch]
+                    .iter()
+                    .any(|&(a, b)| a <= at_m && at_m <= b)
+        })
     }
 
     /// Candidates not yet closed.
@@ -315,9 +387,16 @@ impl AlarmLogic {
         if ch < self.progress_m.len() {
             self.progress_m[ch] = Some(self.progress_m[ch].map_or(v.start_m, |p| p.max(v.start_m)));
         }
+        if !v.bridged {
+            self.cover(ch, v.start_m, v.end_m);
+        }
         let (k, p) = crate::model::argmax(&v.probabilities);
         let axle = (v.channel / 2) as usize;
-        if k != 0 && p as f64 >= self.settings.min_confidence[k] && axle < 4 {
+        let masked = self
+            .masked
+            .get(ch)
+            .is_some_and(|m| m & (1 << k as u16) != 0);
+        if k != 0 && !masked && p as f64 >= self.settings.min_confidence[k] && axle < 4 {
             let rail = Rail::of_channel(v.channel);
             let r = self.settings.merge_radius_m;
             let time_s = v.time_s;
@@ -392,8 +471,21 @@ impl AlarmLogic {
                     echo,
                     "defect closed"
                 );
+                let lone = c.axles.iter().flatten().count() == 1;
+                let lone_axle = c.axles.iter().position(Option::is_some).unwrap_or(0);
                 if echo {
                     self.echoes += 1;
+                } else if lone
+                    && self.settings.min_confirmations > 1
+                    && self.witnessed_clean(rail, at, lone_axle)
+                {
+                    tracing::debug!(
+                        ?rail,
+                        chainage_m = at,
+                        axle = lone_axle + 1,
+                        "one axle alone, the others passed clean"
+                    );
+                    self.lone_sightings += 1;
                 } else if let Some(a) = self.alarm_of(&c) {
                     out.push(a);
                 }
@@ -442,6 +534,14 @@ impl AlarmLogic {
             }
         }
         let (k, confidence) = best_defect_class(&mean);
+        if (confidence as f64) < self.settings.min_alarm_confidence[k] {
+            tracing::debug!(
+                tss = k + 1,
+                confidence,
+                "below the class's alarm confidence"
+            );
+            return None;
+        }
         let first = seen
             .iter()
             .map(|(_, s)| &s.verdict)
@@ -573,11 +673,67 @@ mod tests {
     }
 
     #[test]
-    fn one_axle_is_not_enough_unless_very_sure() {
+    fn one_axle_is_not_enough_unless_very_sure_and_alone_on_its_rail() {
         assert!(run(&mut logic(2), &[3], 0.8).is_empty());
-        let a = run(&mut logic(2), &[3], 0.99);
-        assert_eq!((a.len(), a[0].confirmations), (1, 1));
+        // Sure, but the other three axles passed the spot with clean windows: the wheel's.
+        let mut l = logic(2);
+        assert!(run(&mut l, &[3], 0.99).is_empty());
+        assert_eq!(l.lone_sightings, 1);
+        // Alone on its rail (the others dead): one sure window is enough.
+        let mut l = logic(2);
+        let mut out = Vec::new();
+        l.push(verdict(4, 98.0, 100.2, 2, 0.99, 1.0), &mut out);
+        l.push(verdict(4, 200.0, 203.0, 1, 0.9, 2.0), &mut out);
+        l.finish(&mut out);
+        assert_eq!((out.len(), out[0].confirmations), (1, 1));
+        // An operator asking for one confirmation gets single-axle alarms.
         assert_eq!(run(&mut logic(1), &[3], 0.8).len(), 1);
+    }
+
+    /// Axle 3 alone sees a sure defect at 100.2 m; the other axles' windows over the spot are
+    /// `bridged` (lost samples) or the axles are `masked`.
+    fn lone_sighting_with(bridged: bool, masked: bool) -> Vec<Alarm> {
+        let mut l = logic(2);
+        if masked {
+            for ch in [0, 2, 6] {
+                l.mask_channel(ch, u16::MAX);
+            }
+        }
+        let mut out = Vec::new();
+        for (i, ch) in [0u8, 2, 4, 6].into_iter().enumerate() {
+            let mut v = if ch == 4 {
+                verdict(ch, 97.0, 100.2, 2, 0.99, 1.0 + i as f64)
+            } else {
+                verdict(ch, 97.0, 100.0, 1, 0.9, 1.0 + i as f64)
+            };
+            v.bridged = bridged && ch != 4;
+            l.push(v, &mut out);
+        }
+        for ch in [0u8, 2, 4, 6] {
+            l.push(verdict(ch, 200.0, 203.0, 1, 0.9, 10.0), &mut out);
+        }
+        l.finish(&mut out);
+        out
+    }
+
+    #[test]
+    fn a_lone_sure_window_counts_where_the_other_axles_are_degraded_or_masked() {
+        assert!(lone_sighting_with(false, false).is_empty());
+        assert_eq!(lone_sighting_with(true, false).len(), 1, "others degraded");
+        assert_eq!(lone_sighting_with(false, true).len(), 1, "others masked");
+    }
+
+    #[test]
+    fn a_masked_channel_makes_no_candidate_of_the_classes_its_wheel_masks() {
+        let squat_bit = 1 << 1;
+        for (mask, expected) in [(0u16, 1usize), (squat_bit, 0), (1 << 5, 1)] {
+            let mut l = logic(1);
+            l.mask_channel(4, mask);
+            let mut out = Vec::new();
+            l.push(verdict(4, 98.0, 100.0, 2, 0.9, 1.0), &mut out);
+            l.finish(&mut out);
+            assert_eq!(out.len(), expected, "mask {mask:#b}");
+        }
     }
 
     #[test]

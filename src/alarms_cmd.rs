@@ -6,6 +6,15 @@ use axlewatch::journal::Journal;
 use serde_json::json;
 use std::path::Path;
 
+/// Which alarms.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Target {
+    /// Track defects.
+    Track,
+    /// Defective wheels of the car.
+    Vehicle,
+}
+
 /// Output formats.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum Format {
@@ -70,12 +79,15 @@ pub fn geojson(alarms: &[Alarm]) -> serde_json::Value {
     json!({"type": "FeatureCollection", "features": features})
 }
 
-pub fn run(db: &Path, since: Option<&str>, format: Format) -> Result<()> {
+pub fn run(db: &Path, since: Option<&str>, format: Format, target: Target) -> Result<()> {
     if !db.exists() {
         bail!("no journal at {} (set --db or journal.path)", db.display());
     }
     let since_s = since.map(parse_time).transpose()?.unwrap_or(f64::MIN);
     let j = Journal::open_existing(db)?;
+    if target == Target::Vehicle {
+        return vehicle(&j, db, since_s, format);
+    }
     let alarms = j
         .since(since_s)
         .with_context(|| format!("cannot read {}", db.display()))?;
@@ -102,6 +114,40 @@ pub fn run(db: &Path, since: Option<&str>, format: Format) -> Result<()> {
                 );
             }
             println!("{} alarms in {}", alarms.len(), db.display());
+        }
+    }
+    Ok(())
+}
+
+/// The journal's vehicle alarms (defective wheels): a table or JSON; they have no position of
+/// their own (a wheel is everywhere the car is), so no GeoJSON.
+fn vehicle(j: &Journal, db: &Path, since_s: f64, format: Format) -> Result<()> {
+    let alarms = j
+        .vehicle_since(since_s)
+        .with_context(|| format!("cannot read {}", db.display()))?;
+    match format {
+        Format::Json => println!("{}", serde_json::to_string_pretty(&alarms)?),
+        Format::Geojson => {
+            bail!("--target vehicle --format geojson: a wheel defect has no place on the track")
+        }
+        Format::Table => {
+            println!(
+                "{:<24} {:>4} {:<5} {:<12} {:>10} {:>15} {:>9}",
+                "time_utc", "axle", "side", "defect", "chainage_m", "circumference_m", "coherence"
+            );
+            for v in &alarms {
+                println!(
+                    "{:<24} {:>4} {:<5} {:<12} {:>10.1} {:>15.4} {:>9.2}",
+                    v.time_utc,
+                    v.axle,
+                    serde_json::to_value(v.rail)?.as_str().unwrap_or(""),
+                    v.defect.name(),
+                    v.chainage_m,
+                    v.circumference_m,
+                    v.coherence
+                );
+            }
+            println!("{} vehicle alarms in {}", alarms.len(), db.display());
         }
     }
     Ok(())

@@ -11,6 +11,7 @@
 
 use crate::alarm::{Alarm, Rail};
 use crate::model::CLASSES;
+use crate::wheel::{VehicleAlarm, WheelDefect};
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
 use iceoryx2::service::builder::publish_subscribe::{
@@ -57,6 +58,64 @@ pub struct AlarmPayload {
     pub id: [u8; ID_BYTES],
     /// The model's label.
     pub model: [u8; MODEL_BYTES],
+}
+
+/// A vehicle alarm (a defective wheel) as published on the vehicle service.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("AxlewatchVehicleAlarm")]
+pub struct VehiclePayload {
+    /// Unix seconds when raised.
+    pub time_s: f64,
+    /// Unix seconds when the wheel first looked defective.
+    pub first_seen_s: f64,
+    /// The axle's chainage when raised, m.
+    pub chainage_m: f64,
+    /// Measured rolling circumference, m.
+    pub circumference_m: f64,
+    /// Out-of-round: acceleration amplitude at the order; flat: impact peak; m/s².
+    pub strength_mps2: f64,
+    /// Coherence of the wheel's channel.
+    pub coherence: f64,
+    /// Confidence (a strength, not a probability).
+    pub confidence: f32,
+    /// Out-of-round: harmonic order; flat: 0.
+    pub order: u32,
+    /// Axle 1..=4.
+    pub axle: u8,
+    /// 0 left, 1 right.
+    pub rail: u8,
+    /// 1 wheel flat, 2 out-of-round.
+    pub defect: u8,
+    /// Layout padding, zero.
+    pub reserved: [u8; 5],
+    /// The alarm's id (as in the journal).
+    pub id: [u8; ID_BYTES],
+}
+
+impl From<&VehicleAlarm> for VehiclePayload {
+    fn from(v: &VehicleAlarm) -> Self {
+        let mut p = VehiclePayload {
+            time_s: v.time_s,
+            first_seen_s: v.first_seen_s,
+            chainage_m: v.chainage_m,
+            circumference_m: v.circumference_m,
+            strength_mps2: v.amplitude_mps2.or(v.impact_mps2).unwrap_or(0.0),
+            coherence: v.coherence,
+            confidence: v.confidence,
+            order: v.order.unwrap_or(0),
+            axle: v.axle,
+            rail: u8::from(v.rail == Rail::Right),
+            defect: match v.defect {
+                WheelDefect::WheelFlat => 1,
+                WheelDefect::OutOfRound => 2,
+            },
+            reserved: [0; 5],
+            id: [0; ID_BYTES],
+        };
+        fill(&mut p.id, &v.id);
+        p
+    }
 }
 
 /// The daemon's health, once per period.
@@ -159,6 +218,8 @@ pub struct ServiceSettings {
     pub alarm_service: String,
     /// Status service.
     pub status_service: String,
+    /// Vehicle alarm service.
+    pub vehicle_service: String,
     /// Samples a subscriber may hold unread.
     pub subscriber_buffer: usize,
     /// iceoryx2's directory of node and service files; empty: iceoryx2's own setting (its
@@ -425,27 +486,40 @@ fn iox2_file(config: &iceoryx2::config::Config, parts: &[&[u8]]) -> std::ffi::Os
     std::ffi::OsStr::from_bytes(&name).to_owned()
 }
 
-/// Opens (or creates) the alarm publish-subscribe service with the shared settings.
-pub fn alarm_service(
+/// A publish-subscribe service's port factory.
+pub type PubSub<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+
+/// Opens (or creates) the publish-subscribe service `service` of `T`. Every process opening
+/// it asks for the same buffer, history and overflow (the creator fixes them).
+fn open_pubsub<T: std::fmt::Debug + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
-    s: &ServiceSettings,
-) -> Result<
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, AlarmPayload, ()>,
-    BusError,
-> {
-    let e = bus_err(&s.alarm_service);
-    let name = service_name(&s.alarm_service)?;
+    service: &str,
+    buffer: usize,
+    history: usize,
+    safe_overflow: bool,
+) -> Result<PubSub<T>, BusError> {
+    let e = bus_err(service);
+    let name = service_name(service)?;
     open_or_repair(node, &name, MessagingPattern::PublishSubscribe, || {
         node.service_builder(&name)
-            .publish_subscribe::<AlarmPayload>()
-            .enable_safe_overflow(false)
-            .subscriber_max_buffer_size(s.subscriber_buffer)
-            .history_size(0)
+            .publish_subscribe::<T>()
+            .enable_safe_overflow(safe_overflow)
+            .subscriber_max_buffer_size(buffer)
+            .history_size(history)
             .max_publishers(4)
             .max_subscribers(MAX_SUBSCRIBERS)
             .open_or_create()
     })
     .map_err(|x| e(&x))
+}
+
+/// Opens (or creates) the alarm publish-subscribe service with the shared settings.
+pub fn alarm_service(
+    node: &Node<ipc::Service>,
+    s: &ServiceSettings,
+) -> Result<PubSub<AlarmPayload>, BusError> {
+    open_pubsub(node, &s.alarm_service, s.subscriber_buffer, 0, false)
 }
 
 /// Opens (or creates) the alarm event service.
@@ -461,43 +535,33 @@ pub fn alarm_event(
     .map_err(|x| e(&x))
 }
 
-/// Opens (or creates) the status service (subscribers keep the newest sample).
+/// Opens (or creates) the status service (subscribers keep the newest sample; safe overflow,
+/// iceoryx2's default: a full subscriber loses its oldest status, not the newest).
 pub fn status_service(
     node: &Node<ipc::Service>,
     s: &ServiceSettings,
-) -> Result<
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-        ipc::Service,
-        StatusPayload,
-        (),
-    >,
-    BusError,
-> {
-    let e = bus_err(&s.status_service);
-    let name = service_name(&s.status_service)?;
-    open_or_repair(node, &name, MessagingPattern::PublishSubscribe, || {
-        node.service_builder(&name)
-            .publish_subscribe::<StatusPayload>()
-            .subscriber_max_buffer_size(4)
-            .history_size(1)
-            .max_publishers(4)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .open_or_create()
-    })
-    .map_err(|x| e(&x))
+) -> Result<PubSub<StatusPayload>, BusError> {
+    open_pubsub(node, &s.status_service, 4, 1, true)
+}
+
+/// Opens (or creates) the vehicle alarm service (defective wheels). As for track alarms, the
+/// journal is the record: a subscriber that connects late reads them with `axlewatch alarms
+/// --target vehicle`.
+pub fn vehicle_service(
+    node: &Node<ipc::Service>,
+    s: &ServiceSettings,
+) -> Result<PubSub<VehiclePayload>, BusError> {
+    open_pubsub(node, &s.vehicle_service, s.subscriber_buffer, 0, false)
 }
 
 /// The daemon's publishers.
 pub struct AlarmBus {
     _node: Node<ipc::Service>,
-    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-        ipc::Service,
-        AlarmPayload,
-        (),
-    >,
+    service: PubSub<AlarmPayload>,
     alarms: iceoryx2::port::publisher::Publisher<ipc::Service, AlarmPayload, ()>,
     notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
     status: iceoryx2::port::publisher::Publisher<ipc::Service, StatusPayload, ()>,
+    vehicle: iceoryx2::port::publisher::Publisher<ipc::Service, VehiclePayload, ()>,
 }
 
 impl AlarmBus {
@@ -519,12 +583,18 @@ impl AlarmBus {
             .publisher_builder()
             .create()
             .map_err(|x| bus_err("status publisher")(&x))?;
+        let vehicle = vehicle_service(&node, s)?
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|x| bus_err("vehicle alarm publisher")(&x))?;
         Ok(AlarmBus {
             _node: node,
             service,
             alarms,
             notifier,
             status,
+            vehicle,
         })
     }
 
@@ -544,6 +614,16 @@ impl AlarmBus {
 
     fn alarm_subscribers(&self) -> usize {
         self.service.dynamic_config().number_of_subscribers()
+    }
+
+    /// Publishes one vehicle alarm; returns the subscribers that received it.
+    pub fn publish_vehicle(&self, v: &VehicleAlarm) -> Result<usize, BusError> {
+        let e = bus_err("vehicle alarm publish");
+        let sample = self.vehicle.loan_uninit().map_err(|x| e(&x))?;
+        sample
+            .write_payload(VehiclePayload::from(v))
+            .send()
+            .map_err(|x| e(&x))
     }
 
     /// Publishes a status sample.
@@ -568,6 +648,52 @@ mod tests {
         assert_eq!(std::mem::size_of::<StatusPayload>(), 152);
         assert_eq!(std::mem::offset_of!(AlarmPayload, tss), 96);
         assert_eq!(std::mem::offset_of!(AlarmPayload, id), 104);
+        assert_eq!(std::mem::size_of::<VehiclePayload>(), 160);
+        assert_eq!(std::mem::offset_of!(VehiclePayload, axle), 56);
+        assert_eq!(std::mem::offset_of!(VehiclePayload, id), 64);
+    }
+
+    #[test]
+    fn a_vehicle_alarm_reaches_a_subscriber_of_the_vehicle_service() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = ServiceSettings {
+            alarm_service: "axlewatch-test/v-alarms".into(),
+            status_service: "axlewatch-test/v-status".into(),
+            vehicle_service: "axlewatch-test/v-vehicle".into(),
+            subscriber_buffer: 4,
+            root_path: format!("{}/", dir.path().display()),
+        };
+        let bus = AlarmBus::open(&s).unwrap();
+        let v = VehicleAlarm {
+            id: "run:wheel:3L:wheel_flat".into(),
+            time_utc: String::new(),
+            time_s: 10.0,
+            first_seen_s: 8.0,
+            chainage_m: 120.0,
+            axle: 3,
+            rail: Rail::Left,
+            defect: WheelDefect::WheelFlat,
+            circumference_m: 2.639,
+            order: None,
+            amplitude_mps2: None,
+            amplitude_mm: None,
+            speed_mps: 18.0,
+            impact_mps2: Some(60.0),
+            coherence: 0.9,
+            others_coherence: 0.05,
+            confidence: 1.0,
+        };
+        let node = node("vehicle-subscriber", &s.root_path).unwrap();
+        let sub = vehicle_service(&node, &s)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        assert_eq!(bus.publish_vehicle(&v).unwrap(), 1);
+        let got = sub.receive().unwrap().expect("delivered");
+        assert_eq!((got.axle, got.rail, got.defect), (3, 0, 1));
+        assert_eq!(got.strength_mps2, 60.0);
+        assert_eq!(text(&got.id), v.id);
     }
 
     /// Leaves the status service as a creator killed while creating it would: its static
@@ -600,6 +726,7 @@ mod tests {
             let s = ServiceSettings {
                 alarm_service: "axlewatch-test/half-created".into(),
                 status_service: "axlewatch-test/half-created-status".into(),
+                vehicle_service: "axlewatch-test/half-created-vehicle".into(),
                 subscriber_buffer: 4,
                 root_path: format!("{}/", dir.path().display()),
             };

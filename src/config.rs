@@ -67,12 +67,17 @@ impl Default for CanSettings {
 pub struct VehicleSettings {
     /// Offsets of axles 1..4 behind the odometer's reference point (axle 1), m.
     pub axle_offsets_m: [f64; 4],
+    /// Nominal diameter of new wheels, m: wheel defects are searched for at a circumference
+    /// within 4% of it (worn and re-profiled wheels).
+    pub wheel_diameter_m: f64,
 }
 
 impl Default for VehicleSettings {
     fn default() -> Self {
+        let g = VehicleGeometry::default();
         VehicleSettings {
-            axle_offsets_m: VehicleGeometry::default().axle_offsets_m,
+            axle_offsets_m: g.axle_offsets_m,
+            wheel_diameter_m: g.wheel_diameter_m,
         }
     }
 }
@@ -127,11 +132,22 @@ pub struct AlarmSettings {
     /// Axles that must see a candidate (same rail, within `merge_radius_m`) before it is an
     /// alarm...
     pub min_confirmations: u32,
-    /// ...unless one window alone is at least this sure.
+    /// ...unless one window alone is at least this sure — and, when `min_confirmations` is
+    /// above 1, no other axle over that rail passed the spot with a clean window.
     pub high_confidence: f64,
     /// Candidates on one rail closer than this are one defect, m.
     pub merge_radius_m: f64,
+    /// A defect becomes an alarm only when its confidence (the mean probability of its class
+    /// over the axles that saw it) is at least this, per class TSS1..TSS10 (TSS1's unused):
+    /// chosen on the development routes (`axlewatch score --choose`, docs/results.md).
+    pub min_alarm_confidence: [f64; CLASSES],
 }
+
+/// [`AlarmSettings::min_alarm_confidence`]'s default: per class the highest threshold that
+/// lost no defect site on the development routes (`scripts/route_bench.sh dev`, `axlewatch
+/// score --choose`; docs/results.md).
+pub const DEFAULT_MIN_ALARM_CONFIDENCE: [f64; CLASSES] =
+    [0.0, 0.6, 0.0, 0.0, 0.0, 0.7, 0.7, 0.6, 0.6, 0.0];
 
 impl Default for AlarmSettings {
     fn default() -> Self {
@@ -144,6 +160,7 @@ impl Default for AlarmSettings {
             min_confirmations: 3,
             high_confidence: 0.95,
             merge_radius_m: 1.0,
+            min_alarm_confidence: DEFAULT_MIN_ALARM_CONFIDENCE,
         }
     }
 }
@@ -190,6 +207,8 @@ pub struct BusSettings {
     pub alarm_service: String,
     /// Publish-subscribe service of the 1 Hz status.
     pub status_service: String,
+    /// Publish-subscribe service of the vehicle alarms (defective wheels).
+    pub vehicle_service: String,
     /// Samples each subscriber may hold unread; every subscriber must open the service with
     /// the same value (a smaller buffer silently drops the oldest samples).
     pub subscriber_buffer: usize,
@@ -207,6 +226,7 @@ impl Default for BusSettings {
             enabled: true,
             alarm_service: "axlewatch/alarms".into(),
             status_service: "axlewatch/status".into(),
+            vehicle_service: "axlewatch/vehicle".into(),
             subscriber_buffer: 1024,
             status_period_s: 1.0,
             root_path: String::new(),
@@ -404,6 +424,7 @@ impl Settings {
             .with_list_parse_key("can.interfaces")
             .with_list_parse_key("vehicle.axle_offsets_m")
             .with_list_parse_key("alarms.min_confidence")
+            .with_list_parse_key("alarms.min_alarm_confidence")
             .source(Some(overrides));
         let c = b
             .add_source(env_source)
@@ -461,6 +482,14 @@ impl Settings {
                 "axle 1 is the reference (0.0), the others follow in order, within 100 m",
             );
         }
+        let d = self.vehicle.wheel_diameter_m;
+        if !(0.3..=1.5).contains(&d) {
+            return bad(
+                "vehicle.wheel_diameter_m",
+                d.to_string(),
+                "a rail wheel is 0.3 to 1.5 m across",
+            );
+        }
         let w = &self.windows;
         if !(w.min_speed_mps >= 0.0 && w.min_speed_mps < 100.0) {
             return bad(
@@ -480,6 +509,17 @@ impl Settings {
         if let Some(c) = a.min_confidence.iter().find(|c| !(0.0..=1.0).contains(*c)) {
             return bad(
                 "alarms.min_confidence",
+                c.to_string(),
+                "every threshold is a probability in [0, 1]",
+            );
+        }
+        if let Some(c) = a
+            .min_alarm_confidence
+            .iter()
+            .find(|c| !(0.0..=1.0).contains(*c))
+        {
+            return bad(
+                "alarms.min_alarm_confidence",
                 c.to_string(),
                 "every threshold is a probability in [0, 1]",
             );
@@ -510,6 +550,7 @@ impl Settings {
             for (key, name) in [
                 ("iceoryx2.alarm_service", &i.alarm_service),
                 ("iceoryx2.status_service", &i.status_service),
+                ("iceoryx2.vehicle_service", &i.vehicle_service),
             ] {
                 if name.is_empty() || name.len() > 200 {
                     return bad(key, format!("{name:?}"), "1 to 200 characters");
@@ -570,6 +611,7 @@ impl Settings {
     pub fn geometry(&self) -> VehicleGeometry {
         VehicleGeometry {
             axle_offsets_m: self.vehicle.axle_offsets_m,
+            wheel_diameter_m: self.vehicle.wheel_diameter_m,
         }
     }
 }

@@ -1,7 +1,7 @@
 //! What `run`, `replay` and `demo` share: settings, model, sinks, shutdown, truth scoring.
 
 use anyhow::{Context, Result};
-use axlewatch::alarm::{Alarm, Rail};
+use axlewatch::alarm::{Alarm, Rail, Record};
 use axlewatch::bus::ServiceSettings;
 use axlewatch::config::Settings;
 use axlewatch::journal::Journal;
@@ -25,7 +25,7 @@ pub fn classifier(s: &Settings, config: Option<&Path>) -> Result<Classifier> {
 }
 
 /// Opens the sinks: the journal (its directory is created), the JSON-lines log, iceoryx2.
-pub fn sinks(s: &Settings, on_alarm: Box<dyn FnMut(&Alarm) + Send>) -> Result<Sinks> {
+pub fn sinks(s: &Settings, on_alarm: Box<dyn FnMut(&Record) + Send>) -> Result<Sinks> {
     if let Some(dir) = s
         .journal
         .path
@@ -62,6 +62,7 @@ pub fn bus_settings(s: &Settings) -> ServiceSettings {
     ServiceSettings {
         alarm_service: s.iceoryx2.alarm_service.clone(),
         status_service: s.iceoryx2.status_service.clone(),
+        vehicle_service: s.iceoryx2.vehicle_service.clone(),
         subscriber_buffer: s.iceoryx2.subscriber_buffer,
         root_path: s.iceoryx2.root_path.clone(),
     }
@@ -108,6 +109,26 @@ pub struct TruthDefect {
     pub end_m: f64,
 }
 
+/// A defective wheel of `RUN.truth.json`.
+#[derive(Debug, Clone, Deserialize)]
+pub struct TruthWheel {
+    /// 1..=4 from the leading end.
+    pub axle: u8,
+    /// left or right.
+    pub rail: Rail,
+    /// `wheel_flat` or `out_of_round`.
+    pub defect: String,
+    /// Out-of-round: harmonic order.
+    #[serde(default)]
+    pub order: Option<u32>,
+    /// Out-of-round: radial amplitude, mm.
+    #[serde(default)]
+    pub amplitude_mm: Option<f64>,
+    /// Flat: length, mm.
+    #[serde(default)]
+    pub flat_length_mm: Option<f64>,
+}
+
 /// What the simulator knows about a run (`RUN.truth.json`).
 #[derive(Debug, Clone, Deserialize)]
 pub struct Truth {
@@ -115,6 +136,9 @@ pub struct Truth {
     pub length_m: f64,
     /// Defects.
     pub defects: Vec<TruthDefect>,
+    /// Defective wheels.
+    #[serde(default)]
+    pub wheels: Vec<TruthWheel>,
     /// (time, chainage, lat, lon) of axle 1, when the scenario recorded it.
     #[serde(default)]
     pub trajectory: Option<Vec<[f64; 4]>>,
@@ -176,6 +200,11 @@ pub struct Score {
     pub localisation_p95_m: Option<f64>,
     /// Every defect, rail by rail.
     pub findings: Vec<Finding>,
+    /// Km of defect-free track (both rails together) the false alarms are counted over.
+    pub healthy_km: f64,
+    /// Indices (into the alarms scored) of the false alarms.
+    #[serde(skip)]
+    pub false_alarm_index: Vec<usize>,
 }
 
 /// Scores alarms against truth: each defect (a `both` defect is one per rail) is found when an
@@ -240,7 +269,7 @@ pub fn score(alarms: &[Alarm], truth: &Truth) -> Score {
     }
     // Alarms near a defect already served (the other half of a long corrugation) are not
     // false: they point at a real defect.
-    let false_alarms = alarms
+    let false_alarm_index: Vec<usize> = alarms
         .iter()
         .enumerate()
         .filter(|(i, a)| {
@@ -249,7 +278,9 @@ pub fn score(alarms: &[Alarm], truth: &Truth) -> Score {
                     .iter()
                     .any(|(d, r)| *r == a.rail && dist(a, d) <= MATCH_TOLERANCE_M)
         })
-        .count() as u64;
+        .map(|(i, _)| i)
+        .collect();
+    let false_alarms = false_alarm_index.len() as u64;
     let found: Vec<&Finding> = findings.iter().filter(|f| f.error_m.is_some()).collect();
     let mut errors: Vec<f64> = found.iter().filter_map(|f| f.error_m).collect();
     errors.sort_by(f64::total_cmp);
@@ -270,6 +301,8 @@ pub fn score(alarms: &[Alarm], truth: &Truth) -> Score {
             errors[((errors.len() as f64 * 0.95).ceil() as usize).clamp(1, errors.len()) - 1]
         }),
         findings,
+        healthy_km,
+        false_alarm_index,
     }
 }
 
@@ -330,6 +363,7 @@ mod tests {
         let truth = Truth {
             length_m: 2000.0,
             trajectory: None,
+            wheels: Vec::new(),
             defects: vec![
                 TruthDefect {
                     tss: 2,
@@ -356,6 +390,7 @@ mod tests {
         // Found: left squat, right corrugation; missed: left corrugation.
         assert!((s.recall - 2.0 / 3.0).abs() < 1e-12);
         assert_eq!(s.false_alarms, 2);
+        assert_eq!(s.false_alarm_index, vec![3, 4]);
         assert!((s.precision - 3.0 / 5.0).abs() < 1e-12);
         assert!((s.class_accuracy - 0.5).abs() < 1e-12);
         let e: Vec<Option<f64>> = s.findings.iter().map(|f| f.error_m).collect();

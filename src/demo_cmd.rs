@@ -6,7 +6,7 @@
 use crate::daemon;
 use crate::replay_cmd::{replay, ReplayArgs};
 use anyhow::{bail, Context, Result};
-use axlewatch::alarm::{Alarm, Rail};
+use axlewatch::alarm::Rail;
 use axlewatch::bus;
 use axlewatch::image::{write_strip_png, StripAlarm, StripDefect};
 use std::path::{Path, PathBuf};
@@ -147,7 +147,11 @@ pub fn run(out: &Path, scenario: &Path) -> Result<()> {
         json: Some(out.join("replay.json")),
         quiet: false,
     };
-    let r = replay(&args, settings, Box::new(|_a: &Alarm| {}))?;
+    let r = replay(
+        &args,
+        settings,
+        Box::new(|_r: &axlewatch::alarm::Record| {}),
+    )?;
     std::thread::sleep(Duration::from_millis(300));
     done.store(true, Ordering::Relaxed);
     subscriber

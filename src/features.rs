@@ -9,6 +9,7 @@ use crate::protocol::{
     odo_flags, DecodeStats, Frame, ACCEL_SCALE_MPS2, ACCEL_TIMESTAMP_MODULUS_US, MAX_CHANNELS,
     SAMPLES_PER_FRAME,
 };
+use crate::wheel::{VehicleAlarm, WheelMonitor};
 use crate::window::{FeaturePool, PlacedRun, Window, WindowRules, Windower};
 use crate::wps::{FeatureConfig, PowerSink, StreamingWps};
 use std::collections::VecDeque;
@@ -18,6 +19,8 @@ use std::collections::VecDeque;
 pub struct VehicleGeometry {
     /// Offsets of axles 1..=4.
     pub axle_offsets_m: [f64; 4],
+    /// Nominal wheel diameter (new wheels), m.
+    pub wheel_diameter_m: f64,
 }
 
 impl Default for VehicleGeometry {
@@ -25,6 +28,7 @@ impl Default for VehicleGeometry {
     fn default() -> Self {
         VehicleGeometry {
             axle_offsets_m: [0.0, 2.2, 12.6, 14.8],
+            wheel_diameter_m: 0.84,
         }
     }
 }
@@ -106,11 +110,13 @@ struct Channel {
 impl Channel {
     /// The channel's transform and the sink that places its outputs on the track (host time
     /// from the sensor clock, chainage from the fusion) and windows them.
+    #[allow(clippy::too_many_arguments)]
     fn placer<'a>(
         &'a mut self,
         ch: usize,
         fusion: &'a PositionFusion,
         axle_lag: &'a mut AxleLagScale,
+        wheels: Option<&'a mut WheelMonitor>,
         axle_offset_m: f64,
         pool: &'a mut FeaturePool,
         out: &'a mut Vec<Window>,
@@ -120,6 +126,7 @@ impl Channel {
             pending: &mut self.pending,
             fusion,
             axle_lag,
+            wheels,
             axle_offset_m,
             windower: &mut self.windower,
             pool,
@@ -152,6 +159,7 @@ struct Placer<'a> {
     pending: &'a mut VecDeque<(f64, bool, f32)>,
     fusion: &'a PositionFusion,
     axle_lag: &'a mut AxleLagScale,
+    wheels: Option<&'a mut WheelMonitor>,
     axle_offset_m: f64,
     windower: &'a mut Windower,
     pool: &'a mut FeaturePool,
@@ -182,6 +190,9 @@ impl PowerSink for Placer<'_> {
                         self.axle_lag.push(self.ch, p.odometer_m, value as f64);
                     }
                     let chainage_m = p.chainage_m - self.axle_offset_m;
+                    if let (false, false, Some(w)) = (lost, no_position, self.wheels.as_mut()) {
+                        w.push(self.ch, chainage_m, host, value as f64);
+                    }
                     RunPlace {
                         column: Some(self.windower.column_of(chainage_m)),
                         chainage_m,
@@ -277,6 +288,7 @@ pub struct FeatureExtractor {
     pool: FeaturePool,
     out: Vec<Window>,
     axle_lag: AxleLagScale,
+    wheels: Option<WheelMonitor>,
 }
 
 impl FeatureExtractor {
@@ -300,7 +312,31 @@ impl FeatureExtractor {
             stats: ExtractStats::default(),
             pool: FeaturePool::default(),
             out: Vec::new(),
+            wheels: None,
         }
+    }
+
+    /// Watches every channel for wheel defects from now on; `source` makes the vehicle
+    /// alarms' ids unique per run.
+    pub fn watch_wheels(&mut self, source: &str) {
+        self.wheels = Some(WheelMonitor::new(
+            self.geometry.wheel_diameter_m,
+            MAX_CHANNELS as usize,
+            source,
+        ));
+    }
+
+    /// Vehicle alarms raised since the last call (none unless [`Self::watch_wheels`]).
+    pub fn take_vehicle_alarms(&mut self) -> Vec<VehicleAlarm> {
+        self.wheels
+            .as_mut()
+            .map(WheelMonitor::take)
+            .unwrap_or_default()
+    }
+
+    /// The wheel monitor, when watching.
+    pub fn wheel_monitor(&self) -> Option<&WheelMonitor> {
+        self.wheels.as_ref()
     }
 
     /// Counters so far.
@@ -549,6 +585,7 @@ impl FeatureExtractor {
             channels,
             fusion,
             axle_lag,
+            wheels,
             pool,
             out,
             geometry,
@@ -560,7 +597,8 @@ impl FeatureExtractor {
         let buf = std::mem::take(&mut c.buf);
         {
             let offset_m = geometry.axle_offsets_m[ch / 2];
-            let (wps, mut place) = c.placer(ch, fusion, axle_lag, offset_m, pool, out);
+            let (wps, mut place) =
+                c.placer(ch, fusion, axle_lag, wheels.as_mut(), offset_m, pool, out);
             if flush {
                 wps.flush_runs(&mut place);
             } else {

@@ -4,6 +4,7 @@
 //! again at the next start (subscribers may see such an alarm twice, never zero times).
 
 use crate::alarm::Alarm;
+use crate::wheel::VehicleAlarm;
 use rusqlite::{params, Connection, OptionalExtension};
 use std::path::{Path, PathBuf};
 
@@ -51,6 +52,12 @@ CREATE TABLE IF NOT EXISTS alarms (
     published INTEGER NOT NULL DEFAULT 0
 );
 CREATE INDEX IF NOT EXISTS alarms_time ON alarms(time_s);
+CREATE TABLE IF NOT EXISTS vehicle_alarms (
+    seq INTEGER PRIMARY KEY AUTOINCREMENT,
+    id TEXT NOT NULL UNIQUE,
+    time_s REAL NOT NULL,
+    record TEXT NOT NULL
+);
 ";
 
 impl Journal {
@@ -127,6 +134,39 @@ impl Journal {
         Ok(n == 1)
     }
 
+    /// Commits a vehicle alarm; false when one with its id is already there.
+    pub fn commit_vehicle(&mut self, alarm: &VehicleAlarm) -> Result<bool, JournalError> {
+        let record = serde_json::to_string(alarm).expect("vehicle alarms serialise");
+        let n = self
+            .conn
+            .execute(
+                "INSERT OR IGNORE INTO vehicle_alarms (id, time_s, record) VALUES (?1, ?2, ?3)",
+                params![alarm.id, alarm.time_s, record],
+            )
+            .map_err(|e| self.err(e))?;
+        Ok(n == 1)
+    }
+
+    /// Vehicle alarms raised at or after `since_s`, in commit order (none in a journal
+    /// written before vehicle alarms existed).
+    pub fn vehicle_since(&self, since_s: f64) -> Result<Vec<VehicleAlarm>, JournalError> {
+        let exists: i64 = self
+            .conn
+            .query_row(
+                "SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = 'vehicle_alarms'",
+                [],
+                |r| r.get(0),
+            )
+            .map_err(|c| self.err(c))?;
+        if exists == 0 {
+            return Ok(Vec::new());
+        }
+        self.select(
+            "SELECT seq, record FROM vehicle_alarms WHERE time_s >= ?1 ORDER BY seq",
+            since_s,
+        )
+    }
+
     /// Marks `id` published.
     pub fn mark_published(&mut self, id: &str) -> Result<(), JournalError> {
         self.conn
@@ -148,7 +188,11 @@ impl Journal {
             .map_err(|e| self.err(e))
     }
 
-    fn select(&self, sql: &str, arg: f64) -> Result<Vec<Alarm>, JournalError> {
+    fn select<T: serde::de::DeserializeOwned>(
+        &self,
+        sql: &str,
+        arg: f64,
+    ) -> Result<Vec<T>, JournalError> {
         let mut stmt = self.conn.prepare(sql).map_err(|e| self.err(e))?;
         let rows = stmt
             .query_map(params![arg], |r| {

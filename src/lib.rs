@@ -6,7 +6,7 @@
 //! [`candump`] (recorded runs), [`can_bus`] (SocketCAN source), [`position`] (odometry and
 //! GNSS fusion), [`route`] (the track map), [`axle_lag`] (the odometer's scale from the axle spacing), [`wps`] (streaming wavelet power spectrum), [`window`] (distance windows),
 //! [`features`] (frames to windows), [`model`] (the ONNX classifier), [`alarm`] (alarm
-//! logic), [`journal`] (SQLite alarm journal), [`bus`] (iceoryx2 publication), [`config`]
+//! logic), [`wheel`] (wheel defects, which travel with the car), [`journal`] (SQLite alarm journal), [`bus`] (iceoryx2 publication), [`config`]
 //! (the daemon's settings) and [`pipeline`] (all of them in a row); [`atomic_file`] makes
 //! every output file appear whole or not at all, [`input`] reads the text files users hand
 //! over with a size limit.
@@ -29,6 +29,7 @@ pub mod pipeline;
 pub mod position;
 pub mod protocol;
 pub mod route;
+pub mod wheel;
 pub mod window;
 pub mod wps;
 

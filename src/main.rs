@@ -21,6 +21,7 @@ mod eval_cmd;
 mod features_cmd;
 mod replay_cmd;
 mod run_cmd;
+mod score_cmd;
 
 /// A progress bar for a long command (`{bar}`-style `template`), hidden with `--quiet`.
 fn progress_bar(quiet: bool, len: u64, template: &str) -> indicatif::ProgressBar {
@@ -86,6 +87,9 @@ enum Command {
         /// Output format.
         #[arg(long, value_enum, default_value = "table")]
         format: alarms_cmd::Format,
+        /// Track alarms, or vehicle alarms (defective wheels).
+        #[arg(long, value_enum, default_value = "track")]
+        target: alarms_cmd::Target,
     },
     /// Receive axlewatch frames on CAN interfaces and account for every one of them.
     Listen {
@@ -130,6 +134,10 @@ enum Command {
     /// Classify a labelled dataset (`axlewatch-sim dataset`): accuracy, per-class precision,
     /// recall and F1, confusion matrix.
     Eval(eval_cmd::EvalArgs),
+    /// Score the alarms of simulated runs against their truth, pooled over the runs:
+    /// per-class recall, right class, false alarms per km (95% interval), chainage error,
+    /// vehicle alarms against the defective wheels.
+    Score(score_cmd::ScoreArgs),
 }
 
 fn main() -> ExitCode {
@@ -168,18 +176,20 @@ fn main() -> ExitCode {
     let r = match cli.command {
         Command::Run { config, max_s } => run_cmd::run(&config, max_s),
         Command::Replay(a) => replay_cmd::run(a),
+        Command::Score(a) => score_cmd::run(&a),
         Command::Demo { out, scenario } => demo_cmd::run(&out, &scenario),
         Command::Alarms {
             db,
             config,
             since,
             format,
+            target,
         } => (|| {
             let db = match db {
                 Some(d) => d,
                 None => daemon::settings(config.as_deref())?.journal.path,
             };
-            alarms_cmd::run(&db, since.as_deref(), format)
+            alarms_cmd::run(&db, since.as_deref(), format, target)
         })(),
         Command::Listen {
             ifaces,

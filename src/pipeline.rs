@@ -9,7 +9,7 @@
 //! pipeline then drains every window in flight before it returns.
 
 use crate::alarm::{
-    peak_column, Alarm, AlarmLogic, Spot, Verdict, LOCATE_IMPACT_MIN_HZ, LOCATE_LOW_HZ,
+    peak_column, Alarm, AlarmLogic, Record, Spot, Verdict, LOCATE_IMPACT_MIN_HZ, LOCATE_LOW_HZ,
 };
 use crate::bus::{AlarmBus, ServiceSettings, StatusPayload};
 use crate::candump::LogRecord;
@@ -17,6 +17,7 @@ use crate::config::Settings;
 use crate::features::{FeatureExtractor, LocatedWindow};
 use crate::journal::Journal;
 use crate::model::Classifier;
+use crate::wheel::VehicleAlarm;
 use crate::window::FeaturePool;
 use serde::Serialize;
 use std::io::Write;
@@ -50,6 +51,11 @@ pub struct Counters {
     pub dropped_frames: AtomicU64,
     /// Alarms delivered (committed and published).
     pub alarms: AtomicU64,
+    /// Vehicle alarms (defective wheels) delivered.
+    pub vehicle_alarms: AtomicU64,
+    /// Defects one axle alone saw where the other axles over that rail passed clean: no
+    /// alarm.
+    pub lone_sightings: AtomicU64,
     /// Alarm deliveries that found a subscriber's buffer full.
     pub undelivered: AtomicU64,
     /// Alarms found already in the journal (a replay after a restart).
@@ -145,6 +151,10 @@ pub struct Summary {
     pub rejected_position: u64,
     /// Alarms delivered.
     pub alarms: u64,
+    /// Vehicle alarms delivered.
+    pub vehicle_alarms: u64,
+    /// Single-axle defects dropped because the other axles passed the spot clean.
+    pub lone_sightings: u64,
     /// Alarms already journalled.
     pub duplicate_alarms: u64,
     /// Failed classifications.
@@ -169,8 +179,8 @@ pub struct Sinks {
     pub bus: Option<ServiceSettings>,
     /// JSON-lines log.
     pub jsonl: Option<std::fs::File>,
-    /// Called with every delivered alarm (progress output, tests).
-    pub on_alarm: Box<dyn FnMut(&Alarm) + Send>,
+    /// Called with every delivered alarm, track or vehicle (progress output, tests).
+    pub on_alarm: Box<dyn FnMut(&Record) + Send>,
     /// Seconds between status samples.
     pub status_period_s: f64,
 }
@@ -222,10 +232,10 @@ pub fn run(
     let cfg = settings.features.clone();
     let batch = batch.max(1);
     let (frame_tx, frame_rx) = sync_channel::<Vec<LogRecord>>((FRAME_QUEUE / batch).max(1));
-    let (win_tx, win_rx) = sync_channel::<Located>(WINDOW_QUEUE);
+    let (win_tx, win_rx) = sync_channel::<Staged>(WINDOW_QUEUE);
     // Feature buffers of classified windows go back to the feature thread for reuse.
     let (spent_tx, spent_rx) = sync_channel::<Vec<f32>>(FEATURE_BUFFERS);
-    let (alarm_tx, alarm_rx) = sync_channel::<(Alarm, Option<Instant>)>(1024);
+    let (alarm_tx, alarm_rx) = sync_channel::<(Record, Option<Instant>)>(1024);
     let model_label = classifier.info().label();
     let result = std::thread::scope(|s| {
         let c = counters.clone();
@@ -236,6 +246,7 @@ pub fn run(
             let _span = tracing::info_span!("features").entered();
             lower_priority();
             let mut ex = FeatureExtractor::new(&cfg_f, rules, geometry);
+            ex.watch_wheels(source);
             if let Some(r) = route {
                 ex.set_route(r);
             }
@@ -244,10 +255,17 @@ pub fn run(
                 cfg_f.scales * cfg_f.columns,
             ));
             let mut n = 0u64;
-            let send = |ex: &FeatureExtractor, ws: Vec<LocatedWindow>, streaming: bool| {
+            let send = |ex: &mut FeatureExtractor, ws: Vec<LocatedWindow>, streaming: bool| {
+                // A wheel found defective goes first: it masks what its channel sees next.
+                for v in ex.take_vehicle_alarms() {
+                    if win_tx.send(Staged::Wheel(v)).is_err() {
+                        return false;
+                    }
+                }
                 for w in ws {
                     let closed_at = streaming.then(Instant::now);
-                    if win_tx.send(locate(ex, w, &cfg_f, closed_at)).is_err() {
+                    let located = locate(ex, w, &cfg_f, closed_at);
+                    if win_tx.send(Staged::Window(Box::new(located))).is_err() {
                         return false;
                     }
                 }
@@ -259,7 +277,7 @@ pub fn run(
                     ex.recycle(features);
                 }
                 let ws = ex.push(&rec);
-                if !send(&ex, ws, true) {
+                if !send(&mut ex, ws, true) {
                     return;
                 }
                 if n.is_multiple_of(256) {
@@ -267,7 +285,7 @@ pub fn run(
                 }
             }
             let last = ex.finish();
-            send(&ex, last, false);
+            send(&mut ex, last, false);
             publish_counts(&c, &ex, f64::NAN);
         });
         let c = counters.clone();
@@ -285,20 +303,34 @@ pub fn run(
             // Alarms carry the close of the window that completed them, for the latency.
             let deliver = |out: &mut Vec<Alarm>, closed_at: Option<Instant>| {
                 for a in out.drain(..) {
-                    if alarm_tx.send((a, closed_at)).is_err() {
+                    if alarm_tx.send((Record::Track(a), closed_at)).is_err() {
                         return false;
                     }
                 }
                 true
             };
-            for Located {
-                window: mut lw,
-                impact,
-                impact_power,
-                low,
-                closed_at,
-            } in win_rx
-            {
+            for staged in win_rx {
+                let Located {
+                    window: mut lw,
+                    impact,
+                    impact_power,
+                    low,
+                    closed_at,
+                } = match staged {
+                    Staged::Window(w) => *w,
+                    Staged::Wheel(v) => {
+                        let ch = 2 * (v.axle.saturating_sub(1))
+                            + u8::from(v.rail == crate::alarm::Rail::Right);
+                        logic.mask_channel(ch, v.defect.masked_classes());
+                        if alarm_tx
+                            .send((Record::Vehicle(v), Some(Instant::now())))
+                            .is_err()
+                        {
+                            return;
+                        }
+                        continue;
+                    }
+                };
                 let verdict = lw
                     .window
                     .flags
@@ -339,6 +371,8 @@ pub fn run(
             }
             logic.finish(&mut out);
             deliver(&mut out, None);
+            c.lone_sightings
+                .store(logic.lone_sightings, Ordering::Relaxed);
         });
         let c = counters.clone();
         let (ready_tx, ready_rx) = sync_channel::<bool>(1);
@@ -379,6 +413,8 @@ pub fn run(
         repaired_samples: g(&counters.repaired_samples),
         rejected_position: g(&counters.rejected_position),
         alarms: g(&counters.alarms),
+        vehicle_alarms: g(&counters.vehicle_alarms),
+        lone_sightings: g(&counters.lone_sightings),
         duplicate_alarms: g(&counters.duplicate_alarms),
         model_errors: g(&counters.model_errors),
         alarm_latency_p50_ms: counters.alarm_latency.quantile_s(0.5).map(|s| s * 1e3),
@@ -387,6 +423,14 @@ pub fn run(
         journal_commit_p99_ms: counters.journal_commit.quantile_s(0.99).map(|s| s * 1e3),
         seconds: t0.elapsed().as_secs_f64(),
     })
+}
+
+/// What the feature stage hands the classifier stage.
+enum Staged {
+    /// A window to classify.
+    Window(Box<Located>),
+    /// A wheel found defective.
+    Wheel(VehicleAlarm),
 }
 
 /// A window with where a defect in it most likely is: by the impact band and by the low band.
@@ -486,7 +530,7 @@ fn deliver(
     journal: &mut Journal,
     bus: Option<&AlarmBus>,
     jsonl: &mut Option<std::fs::File>,
-    on_alarm: &mut (dyn FnMut(&Alarm) + Send),
+    on_alarm: &mut (dyn FnMut(&Record) + Send),
     c: &Counters,
 ) -> Result<(), PipelineError> {
     let _span = tracing::info_span!("deliver", id = %a.id).entered();
@@ -509,18 +553,48 @@ fn deliver(
         c.alarm_latency.record(t.elapsed());
     }
     journal.mark_published(&a.id)?;
+    let record = Record::Track(a.clone());
+    write_line(jsonl, &record)?;
+    c.alarms.fetch_add(1, Ordering::Relaxed);
+    on_alarm(&record);
+    Ok(())
+}
+
+/// Delivers one vehicle alarm: journal, then the log. A wheel already in the journal (a
+/// replay after a restart) is not delivered again.
+fn deliver_vehicle(
+    v: VehicleAlarm,
+    journal: &mut Journal,
+    bus: Option<&AlarmBus>,
+    jsonl: &mut Option<std::fs::File>,
+    on_alarm: &mut (dyn FnMut(&Record) + Send),
+    c: &Counters,
+) -> Result<(), PipelineError> {
+    let _span = tracing::info_span!("deliver_vehicle", id = %v.id).entered();
+    if !journal.commit_vehicle(&v)? {
+        return Ok(());
+    }
+    if let Some(b) = bus {
+        b.publish_vehicle(&v)?;
+    }
+    let record = Record::Vehicle(v);
+    write_line(jsonl, &record)?;
+    c.vehicle_alarms.fetch_add(1, Ordering::Relaxed);
+    on_alarm(&record);
+    Ok(())
+}
+
+fn write_line(jsonl: &mut Option<std::fs::File>, record: &Record) -> Result<(), PipelineError> {
     if let Some(f) = jsonl.as_mut() {
-        let line = serde_json::to_string(a).expect("alarms serialise") + "\n";
+        let line = serde_json::to_string(record).expect("alarm records serialise") + "\n";
         f.write_all(line.as_bytes()).map_err(PipelineError::Log)?;
     }
-    c.alarms.fetch_add(1, Ordering::Relaxed);
-    on_alarm(a);
     Ok(())
 }
 
 fn sink_loop(
     sinks: Sinks,
-    rx: Receiver<(Alarm, Option<Instant>)>,
+    rx: Receiver<(Record, Option<Instant>)>,
     c: &Counters,
     ready: std::sync::mpsc::SyncSender<bool>,
 ) -> Result<(), PipelineError> {
@@ -560,7 +634,7 @@ fn sink_loop(
     loop {
         let wait = next.saturating_duration_since(Instant::now());
         match rx.recv_timeout(wait) {
-            Ok((a, closed_at)) => {
+            Ok((Record::Track(a), closed_at)) => {
                 deliver(
                     &a,
                     closed_at,
@@ -570,6 +644,9 @@ fn sink_loop(
                     &mut *on_alarm,
                     c,
                 )?;
+            }
+            Ok((Record::Vehicle(v), _)) => {
+                deliver_vehicle(v, &mut journal, bus.as_ref(), &mut jsonl, &mut *on_alarm, c)?;
             }
             Err(RecvTimeoutError::Disconnected) => break,
             Err(RecvTimeoutError::Timeout) => {}

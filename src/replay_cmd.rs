@@ -2,10 +2,11 @@
 
 use crate::daemon::{self, Score, Truth};
 use anyhow::{bail, Context, Result};
-use axlewatch::alarm::Alarm;
+use axlewatch::alarm::{Alarm, Record};
 use axlewatch::candump::{check_log, LogReader, LogRecord};
 use axlewatch::config::{RouteSettings, Settings};
 use axlewatch::pipeline::{self, Counters, Summary};
+use axlewatch::wheel::VehicleAlarm;
 use sha2::{Digest, Sha256};
 use std::io::{BufReader, Read};
 use std::path::{Path, PathBuf};
@@ -50,6 +51,7 @@ pub struct ReplayArgs {
 pub struct Replayed {
     pub summary: Summary,
     pub alarms: Vec<Alarm>,
+    pub vehicle_alarms: Vec<VehicleAlarm>,
     pub score: Option<Score>,
 }
 
@@ -80,7 +82,7 @@ fn source_id(log: &Path) -> Result<String> {
 pub fn replay(
     a: &ReplayArgs,
     mut settings: Settings,
-    mut on_alarm: Box<dyn FnMut(&Alarm) + Send>,
+    mut on_alarm: Box<dyn FnMut(&Record) + Send>,
 ) -> Result<Replayed> {
     if let Some(j) = &a.journal {
         settings.journal.path = j.clone();
@@ -125,11 +127,11 @@ pub fn replay(
     let mut reader = LogReader::new(BufReader::new(file), a.log.display().to_string());
     let sinks = daemon::sinks(
         &settings,
-        Box::new(move |al: &Alarm| {
+        Box::new(move |r: &Record| {
             if let Ok(mut v) = c2.lock() {
-                v.push(al.clone());
+                v.push(r.clone());
             }
-            on_alarm(al)
+            on_alarm(r)
         }),
     )?;
     let bar = crate::progress_bar(
@@ -187,11 +189,19 @@ pub fn replay(
             settings.journal.path.display()
         )));
     }
-    let alarms = collected.lock().map(|v| v.clone()).unwrap_or_default();
+    let records: Vec<Record> = collected.lock().map(|v| v.clone()).unwrap_or_default();
+    let (mut alarms, mut vehicle_alarms) = (Vec::new(), Vec::new());
+    for r in records {
+        match r {
+            Record::Track(a) => alarms.push(a),
+            Record::Vehicle(v) => vehicle_alarms.push(v),
+        }
+    }
     let score = truth.as_ref().map(|t| daemon::score(&alarms, t));
     Ok(Replayed {
         summary,
         alarms,
+        vehicle_alarms,
         score,
     })
 }
@@ -202,10 +212,22 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     let r = replay(
         &a,
         settings,
-        Box::new(move |al: &Alarm| {
+        Box::new(move |r: &Record| {
             if quiet {
                 return;
             }
+            let al = match r {
+                Record::Track(a) => a,
+                Record::Vehicle(v) => {
+                    eprintln!(
+                        "vehicle alarm: {} on axle {} {} (first seen at {:.0} m), circumference {:.3} m, coherence {:.2} against {:.2} on the other axles",
+                        v.defect.name(), v.axle,
+                        serde_json::to_value(v.rail).ok().and_then(|x| x.as_str().map(String::from)).unwrap_or_default(),
+                        v.chainage_m, v.circumference_m, v.coherence, v.others_coherence
+                    );
+                    return;
+                }
+            };
             eprintln!(
                 "alarm TSS{} {} at {:.2} m ({}), {:.5},{:.5}, confidence {:.2}, axles {:?}",
                 al.tss,
@@ -224,10 +246,10 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     )?;
     let s = &r.summary;
     println!(
-        "{} frames, {} windows ({} flagged, {} classified), {} lost blocks, {} undecodable frames, {} corrupt blocks, {} repaired samples, {} refused positions → {} alarms ({} already journalled) in {:.1} s",
+        "{} frames, {} windows ({} flagged, {} classified), {} lost blocks, {} undecodable frames, {} corrupt blocks, {} repaired samples, {} refused positions → {} alarms ({} already journalled), {} vehicle alarms in {:.1} s",
         s.frames, s.windows, s.flagged_windows, s.classified, s.lost_blocks, s.decode_errors,
         s.corrupt_blocks, s.repaired_samples, s.rejected_position,
-        s.alarms, s.duplicate_alarms, s.seconds
+        s.alarms, s.duplicate_alarms, s.vehicle_alarms, s.seconds
     );
     if let (Some(p50), Some(p99)) = (s.alarm_latency_p50_ms, s.alarm_latency_p99_ms) {
         print!("alarm latency (window close → published): p50 {p50:.1} ms, p99 {p99:.1} ms");
@@ -240,7 +262,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         daemon::print_score(score);
     }
     if let Some(p) = &a.json {
-        let doc = serde_json::json!({"summary": s, "score": r.score, "alarms": r.alarms});
+        let doc = serde_json::json!({"summary": s, "score": r.score, "alarms": r.alarms, "vehicle_alarms": r.vehicle_alarms});
         axlewatch::atomic_file::write(p, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())
             .with_context(|| format!("cannot write {}", p.display()))?;
     }

@@ -2,7 +2,7 @@
 
 use crate::daemon;
 use anyhow::{bail, Context, Result};
-use axlewatch::alarm::Alarm;
+use axlewatch::alarm::Record;
 use axlewatch::can_bus::{run_source, Received, SourceStats};
 use axlewatch::candump::{LogRecord, Recorder};
 use axlewatch::pipeline::{self, Counters};
@@ -56,11 +56,15 @@ pub fn run(config: &Path, max_s: Option<f64>) -> Result<()> {
     check_interfaces(&settings.can.interfaces, &from)?;
     let sinks = daemon::sinks(
         &settings,
-        Box::new(|a: &Alarm| {
-            tracing::info!(
+        Box::new(|r: &Record| match r {
+            Record::Track(a) => tracing::info!(
                 id = %a.id, tss = a.tss, chainage_m = a.chainage_m, lat = a.lat, lon = a.lon,
                 confidence = a.confidence, confirmations = a.confirmations, "alarm"
-            );
+            ),
+            Record::Vehicle(v) => tracing::warn!(
+                id = %v.id, axle = v.axle, rail = ?v.rail, defect = v.defect.name(),
+                chainage_m = v.chainage_m, coherence = v.coherence, "vehicle alarm: defective wheel"
+            ),
         }),
     )?;
     let source = format!(

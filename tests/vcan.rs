@@ -441,7 +441,8 @@ fn daemon_over_vcan(run: &Path) {
              [journal]\npath = \"live.db\"\n\
              [output]\nalarms_jsonl = \"live.jsonl\"\n\
              [iceoryx2]\nalarm_service = \"axlewatch-vcan/alarms\"\n\
-             status_service = \"axlewatch-vcan/status\"\n",
+             status_service = \"axlewatch-vcan/status\"\n\
+             vehicle_service = \"axlewatch-vcan/vehicle\"\n",
             repo().join("models/axlewatch-compact.onnx")
         ),
     )

@@ -42,9 +42,11 @@ fn main() {
     let svc = format!("axlewatch-soak/{}", std::process::id());
     settings.iceoryx2.alarm_service = svc.clone();
     settings.iceoryx2.status_service = format!("{svc}-status");
+    settings.iceoryx2.vehicle_service = format!("{svc}-vehicle");
     let bus_settings = bus::ServiceSettings {
         alarm_service: settings.iceoryx2.alarm_service.clone(),
         status_service: settings.iceoryx2.status_service.clone(),
+        vehicle_service: settings.iceoryx2.vehicle_service.clone(),
         subscriber_buffer: settings.iceoryx2.subscriber_buffer,
         root_path: settings.iceoryx2.root_path.clone(),
     };

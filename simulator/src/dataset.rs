@@ -81,8 +81,9 @@ fn u(rng: &mut ChaCha8Rng, a: f64, b: f64) -> f64 {
     rng.random_range(a..=b)
 }
 
-/// The `[[defect]]` TOML of a run of class `tss` on `rail` at `at` m.
-fn defects_for(tss: u8, at: f64, rail: &str, rng: &mut ChaCha8Rng) -> String {
+/// The `[[defect]]` TOML of a site of class `tss` on `rail` at `at` m, its sizes drawn from
+/// the dataset's severity ranges (TSS1: nothing).
+pub fn defects_for(tss: u8, at: f64, rail: &str, rng: &mut ChaCha8Rng) -> String {
     let squat = |rng: &mut ChaCha8Rng| {
         format!(
             "[[defect]]\nkind = \"squat\"\nat_m = {at:.4}\nrail = \"{rail}\"\nlength_mm = {:.1}\ndepth_mm = {:.3}\n",

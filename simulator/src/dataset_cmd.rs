@@ -15,7 +15,7 @@ use std::sync::mpsc;
 /// Windows per shard file.
 const SHARD: usize = 1024;
 
-fn parse_list<T: serde::de::DeserializeOwned>(what: &str, s: &str) -> Result<Vec<T>> {
+pub fn parse_list<T: serde::de::DeserializeOwned>(what: &str, s: &str) -> Result<Vec<T>> {
     s.split(',')
         .map(|x| {
             serde_json::from_value(serde_json::Value::String(x.trim().to_string()))

@@ -23,6 +23,7 @@ pub mod faults;
 pub mod geo;
 pub mod profile;
 pub mod rail;
+pub mod random_line;
 pub mod render;
 pub mod scenario;
 pub mod sensor;

@@ -110,6 +110,29 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Write a random line-like route as a scenario file: sparse defect sites of every class
+    /// 100–500 m apart, a random speed profile (8–25 m/s), payload and irregularity, and the
+    /// wheel defects asked for on random wheels. Deterministic for a seed.
+    Route {
+        /// Seed of every choice.
+        #[arg(long)]
+        seed: u64,
+        /// Route length, km.
+        #[arg(long, default_value_t = 10.0)]
+        km: f64,
+        /// Irregularity classes one is drawn from, comma-separated (good, fair, poor).
+        #[arg(long, default_value = "good,fair")]
+        irregularity: String,
+        /// Payloads one is drawn from, comma-separated (aw0..aw3).
+        #[arg(long, default_value = "aw0,aw1,aw2,aw3")]
+        payload: String,
+        /// A wheel defect on a random wheel (repeatable).
+        #[arg(long, value_enum)]
+        wheel: Vec<axlewatch_sim::random_line::WheelDefectKind>,
+        /// The scenario file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Run the physics checks; exit 1 when a graded one fails.
     Validate {
         /// Print the checks as JSON.
@@ -170,6 +193,14 @@ fn main() -> ExitCode {
             quiet,
         )
         .map(|_| true),
+        Command::Route {
+            seed,
+            km,
+            irregularity,
+            payload,
+            wheel,
+            out,
+        } => route(seed, km, &irregularity, &payload, wheel, &out).map(|_| true),
         Command::Validate { json } => validate(json),
         Command::Bench { length_m, memory } => bench(length_m, memory).map(|_| true),
         Command::MemoryProbe { length_m } => memory_probe(length_m).map(|_| true),
@@ -346,6 +377,36 @@ fn write_json_atomic(path: &Path, value: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value)? + "\n";
     axlewatch::atomic_file::write(path, text.as_bytes())
         .with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn route(
+    seed: u64,
+    km: f64,
+    irregularity: &str,
+    payload: &str,
+    wheels: Vec<axlewatch_sim::random_line::WheelDefectKind>,
+    out: &Path,
+) -> Result<()> {
+    use axlewatch_sim::random_line::{scenario_toml, LineSpec, RUN_IN_M, RUN_OUT_M, SITE_GAP_M};
+    let min_km = (RUN_IN_M + SITE_GAP_M.0 + RUN_OUT_M) / 1000.0;
+    if !km.is_finite() || !(min_km..=1000.0).contains(&km) {
+        bail!(
+            "--km {km}: a route is {min_km}..=1000 km (room for a run-in, one site and a run-out)"
+        );
+    }
+    let spec = LineSpec {
+        seed,
+        length_m: km * 1000.0,
+        irregularity: dataset_cmd::parse_list("irregularity", irregularity)?,
+        payloads: dataset_cmd::parse_list("payload", payload)?,
+        wheels,
+    };
+    let text = scenario_toml(&spec);
+    // Checked as every scenario is: a generator bug must not write a file render refuses.
+    Scenario::from_toml_str(&text, &out.display().to_string())?;
+    axlewatch::atomic_file::write(out, text.as_bytes())
+        .with_context(|| format!("cannot write {}", out.display()))?;
+    Ok(())
 }
 
 fn validate(json: bool) -> Result<bool> {

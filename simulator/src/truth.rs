@@ -23,6 +23,26 @@ pub struct TruthDefect {
     pub lon: f64,
 }
 
+/// A defective wheel as written to `truth.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TruthWheel {
+    /// Axle 1..=4 from the leading end.
+    pub axle: u32,
+    /// `left` or `right`.
+    pub rail: RailSide,
+    /// `wheel_flat` or `out_of_round` (a wheel with both is listed twice).
+    pub defect: &'static str,
+    /// Flat length, for a flat.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub flat_length_mm: Option<f64>,
+    /// Harmonic order, for an out-of-round wheel.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub order: Option<u32>,
+    /// Radial amplitude, for an out-of-round wheel.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub amplitude_mm: Option<f64>,
+}
+
 /// The whole truth file.
 #[derive(Debug, Clone, Serialize)]
 pub struct Truth {
@@ -34,6 +54,8 @@ pub struct Truth {
     pub fastener_spacing_m: f64,
     /// Defects in chainage order.
     pub defects: Vec<TruthDefect>,
+    /// Defective wheels: they travel with the car, at every chainage.
+    pub wheels: Vec<TruthWheel>,
     /// Rendered runs only: the true motion of axle 1 every 0.1 s as
     /// `[unix time s, chainage m, lat, lon]`, in the log's clock.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -118,11 +140,35 @@ impl Truth {
             })
             .collect();
         defects.sort_by(|x, y| x.start_m.total_cmp(&y.start_m));
+        let mut wheels = Vec::new();
+        for w in &s.wheel {
+            if w.flat_length_mm > 0.0 {
+                wheels.push(TruthWheel {
+                    axle: w.axle,
+                    rail: w.rail,
+                    defect: "wheel_flat",
+                    flat_length_mm: Some(w.flat_length_mm),
+                    order: None,
+                    amplitude_mm: None,
+                });
+            }
+            if w.oor_amplitude_mm > 0.0 {
+                wheels.push(TruthWheel {
+                    axle: w.axle,
+                    rail: w.rail,
+                    defect: "out_of_round",
+                    flat_length_mm: None,
+                    order: Some(w.oor_order),
+                    amplitude_mm: Some(w.oor_amplitude_mm),
+                });
+            }
+        }
         Truth {
             seed: s.seed,
             length_m: s.track.length_m,
             fastener_spacing_m: sp,
             defects,
+            wheels,
             trajectory: None,
         }
     }

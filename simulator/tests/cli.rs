@@ -334,3 +334,75 @@ fn closed_stdout_ends_the_tool_quietly() {
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert_eq!(st.status.signal(), Some(13), "{:?} {stderr}", st.status);
 }
+
+#[test]
+fn route_writes_a_deterministic_valid_scenario_with_the_wheels_asked_for() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |seed: &str, name: &str, extra: &[&str]| {
+        let p = dir.path().join(name);
+        let st = sim()
+            .args(["route", "--seed", seed, "--km", "2", "--out"])
+            .arg(&p)
+            .args(extra)
+            .status()
+            .unwrap();
+        assert!(st.success());
+        std::fs::read_to_string(p).unwrap()
+    };
+    let a = write(
+        "5",
+        "a.toml",
+        &["--wheel", "flat", "--wheel", "out-of-round"],
+    );
+    let b = write(
+        "5",
+        "b.toml",
+        &["--wheel", "flat", "--wheel", "out-of-round"],
+    );
+    assert_eq!(a, b, "a seed is a route");
+    assert_ne!(a, write("6", "c.toml", &[]));
+    assert_eq!(a.matches("[[wheel]]").count(), 2, "{a}");
+    assert!(
+        a.contains("flat_length_mm") && a.contains("oor_order"),
+        "{a}"
+    );
+    assert!(a.contains("length_m = 2000.0"), "{a}");
+    // The render of it lists the wheels in its truth.
+    let log = dir.path().join("a.log");
+    let st = sim()
+        .arg("render")
+        .arg(dir.path().join("a.toml"))
+        .arg("--out")
+        .arg(&log)
+        .arg("--quiet")
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("a.truth.json")).unwrap())
+            .unwrap();
+    let kinds: Vec<&str> = truth["wheels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w["defect"].as_str().unwrap())
+        .collect();
+    assert_eq!(kinds, ["wheel_flat", "out_of_round"]);
+    // Bad options are refused naming the value, nothing written.
+    for (args, needle) in [
+        (vec!["--km", "0.1"], "0.1"),
+        (vec!["--km", "2", "--irregularity", "bumpy"], "bumpy"),
+    ] {
+        let out = dir.path().join("bad.toml");
+        let o = sim()
+            .args(["route", "--seed", "1", "--out"])
+            .arg(&out)
+            .args(&args)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(!out.exists());
+    }
+}

@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# The held-out benchmark: random line-like routes (`axlewatch-sim route`) rendered, replayed as
+# on a train (track map, start found from GNSS) and scored together (`axlewatch score`).
+#
+#   scripts/route_bench.sh dev    [OUT]   # development routes: settings and models are chosen here
+#   scripts/route_bench.sh report [OUT]   # report routes: the published figures, never tuned on
+#   scripts/route_bench.sh ci     [OUT]   # the short set tests/routes.rs grades in CI
+#
+# The seeds were fixed before any route was looked at; the sets are disjoint. Each route is
+# 10 km (ci: 5 km); of every three routes one has a wheel flat, one an out-of-round wheel and
+# one sound wheels. Writes OUT/score.txt (the table) and OUT/score.json; every run's files
+# stay in OUT/runs. ~10 s per km on 2 cores. AXLEWATCH_BIN=DIR uses the binaries in DIR
+# instead of building; KEEP_LOGS=1 keeps the recordings.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+set_name=${1:-}
+case "$set_name" in
+  dev) seeds=$(seq 1000 1009); km=10 ;;
+  report) seeds=$(seq 2000 2009); km=10 ;;
+  ci) seeds="3000 3001"; km=5 ;;
+  *) echo "usage: $0 dev|report|ci [OUT]" >&2; exit 2 ;;
+esac
+out=${2:-out/routes-$set_name}
+mkdir -p "$out/runs"
+if [ -z "${AXLEWATCH_BIN:-}" ]; then
+  cargo build --release --workspace --quiet
+  bin=target/release
+else
+  bin=$AXLEWATCH_BIN
+fi
+
+one() {
+  local seed=$1 km=$2 out=$3 bin=$4 wheel
+  case $((seed % 3)) in
+    0) wheel="--wheel flat" ;;
+    1) wheel="--wheel out-of-round" ;;
+    *) wheel="" ;;
+  esac
+  local r="$out/runs/route-$seed"
+  # shellcheck disable=SC2086
+  "$bin/axlewatch-sim" route --seed "$seed" --km "$km" $wheel --out "$r.toml"
+  "$bin/axlewatch-sim" render "$r.toml" --out "$r.log" --quiet
+  rm -f "$r.alarms.jsonl" "$r.journal.db"*
+  "$bin/axlewatch" replay "$r.log" --route "$r.route.geojson" --route-start gnss \
+    --alarms "$r.alarms.jsonl" --journal "$r.journal.db" --json "$r.replay.json" --quiet > "$r.summary.txt"
+  # The recording is the bulk (~27 MB a km) and is made again from the seed at will; kept
+  # with KEEP_LOGS=1 (to replay the routes again with other settings).
+  [ "${KEEP_LOGS:-0}" = 1 ] || rm -f "$r.log"
+  echo "route $seed: $(cat "$r.summary.txt" | head -n 1)" >&2
+}
+export -f one
+echo "$set_name routes: seeds $(echo $seeds), $km km each → $out" >&2
+printf '%s\n' $seeds | xargs -P 2 -I{} bash -c 'one "$@"' _ {} "$km" "$out" "$bin"
+pairs=()
+for s in $seeds; do
+  pairs+=("$out/runs/route-$s.truth.json" "$out/runs/route-$s.alarms.jsonl")
+done
+"$bin/axlewatch" score "${pairs[@]}" | tee "$out/score.txt"
+"$bin/axlewatch" score "${pairs[@]}" --json > "$out/score.json"
