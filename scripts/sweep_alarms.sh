@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# How the default alarm settings were chosen (README, "Detection"): replays a rendered run with
+# How the default alarm settings were chosen (docs/reference.md, "State of the work"): replays a rendered run with
 # truth beside it under each combination of min_confirmations, high_confidence and TSS7's
 # min_confidence, and prints recall, false alarms per km, class accuracy and localisation.
 # Choose on the validation run, report on the demo:

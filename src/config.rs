@@ -151,7 +151,7 @@ pub const DEFAULT_MIN_ALARM_CONFIDENCE: [f64; CLASSES] =
 
 impl Default for AlarmSettings {
     fn default() -> Self {
-        // Chosen on a held-out run (simulator/scenarios/validation.toml; README "Detection"):
+        // Chosen on a held-out run (simulator/scenarios/validation.toml; docs/reference.md, "State of the work"):
         // TSS7 alone is what the model mistakes healthy track for.
         let mut min_confidence = [0.5; CLASSES];
         min_confidence[6] = 0.9;
