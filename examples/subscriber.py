@@ -11,6 +11,7 @@ Woken by the alarm event service (no polling). The payload layout mirrors
 import argparse
 import ctypes
 import json
+import math
 import pathlib
 import sys
 import time
@@ -30,13 +31,15 @@ class AlarmPayload(ctypes.Structure):
         ("lon", ctypes.c_double),
         ("position_sigma_m", ctypes.c_double),
         ("speed_mps", ctypes.c_double),
+        ("route_chainage_m", ctypes.c_double),
         ("probabilities", ctypes.c_float * 10),
         ("confidence", ctypes.c_float),
         ("confirmations", ctypes.c_uint32),
+        ("revision", ctypes.c_uint32),
         ("tss", ctypes.c_uint8),
         ("rail", ctypes.c_uint8),
         ("axles_mask", ctypes.c_uint8),
-        ("reserved", ctypes.c_uint8 * 5),
+        ("route_rail", ctypes.c_uint8),
         ("id", ctypes.c_uint8 * 96),
         ("model", ctypes.c_uint8 * 48),
     ]
@@ -46,7 +49,7 @@ class AlarmPayload(ctypes.Structure):
         return "AxlewatchAlarm"  # the Rust type's #[type_name]
 
 
-assert ctypes.sizeof(AlarmPayload) == 248, ctypes.sizeof(AlarmPayload)
+assert ctypes.sizeof(AlarmPayload) == 256, ctypes.sizeof(AlarmPayload)
 
 
 def text(field) -> str:
@@ -57,6 +60,9 @@ def record(a: AlarmPayload) -> dict:
     return {
         "id": text(a.id), "time_s": a.time_s, "chainage_m": a.chainage_m, "lat": a.lat, "lon": a.lon,
         "position_sigma_m": a.position_sigma_m, "speed_mps": a.speed_mps,
+        **({} if math.isnan(a.route_chainage_m) else {"route_chainage_m": a.route_chainage_m}),
+        **({} if a.route_rail > 1 else {"route_rail": "left" if a.route_rail == 0 else "right"}),
+        "revision": a.revision,
         "rail": "left" if a.rail == 0 else "right",
         "axles": [i + 1 for i in range(8) if a.axles_mask >> i & 1], "tss": a.tss,
         "class": TSS[max(1, min(10, a.tss)) - 1], "confidence": a.confidence,

@@ -10,7 +10,10 @@
 # 10 km (ci: 5 km); of every three routes one has a wheel flat, one an out-of-round wheel and
 # one sound wheels. Writes OUT/score.txt (the table) and OUT/score.json; every run's files
 # stay in OUT/runs. ~10 s per km on 2 cores. AXLEWATCH_BIN=DIR uses the binaries in DIR
-# instead of building; KEEP_LOGS=1 keeps the recordings.
+# instead of building; KEEP_LOGS=1 keeps the recordings (and a recording already in OUT/runs
+# is replayed, not rendered again). MAP=assets replays with the map that also lists the
+# route's welds and joints (an asset register with 10% of them missing and 10% misplaced by
+# 2-10 m) instead of the line alone.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 set_name=${1:-}
@@ -20,6 +23,8 @@ case "$set_name" in
   ci) seeds="3000 3001"; km=5 ;;
   *) echo "usage: $0 dev|report|ci [OUT]" >&2; exit 2 ;;
 esac
+map=${MAP:-route}
+case "$map" in route|assets) ;; *) echo "MAP=$map: route or assets" >&2; exit 2 ;; esac
 out=${2:-out/routes-$set_name}
 mkdir -p "$out/runs"
 if [ -z "${AXLEWATCH_BIN:-}" ]; then
@@ -30,7 +35,7 @@ else
 fi
 
 one() {
-  local seed=$1 km=$2 out=$3 bin=$4 wheel
+  local seed=$1 km=$2 out=$3 bin=$4 map=$5 wheel
   case $((seed % 3)) in
     0) wheel="--wheel flat" ;;
     1) wheel="--wheel out-of-round" ;;
@@ -38,10 +43,13 @@ one() {
   esac
   local r="$out/runs/route-$seed"
   # shellcheck disable=SC2086
-  "$bin/axlewatch-sim" route --seed "$seed" --km "$km" $wheel --out "$r.toml"
-  "$bin/axlewatch-sim" render "$r.toml" --out "$r.log" --quiet
+  if [ ! -f "$r.log" ] || [ ! -f "$r.assets.geojson" ]; then
+    "$bin/axlewatch-sim" route --seed "$seed" --km "$km" $wheel --out "$r.toml"
+    "$bin/axlewatch-sim" render "$r.toml" --out "$r.log" --quiet \
+      --assets --assets-missing 0.1 --assets-misplaced 0.1
+  fi
   rm -f "$r.alarms.jsonl" "$r.journal.db"*
-  "$bin/axlewatch" replay "$r.log" --route "$r.route.geojson" --route-start gnss \
+  "$bin/axlewatch" replay "$r.log" --route "$r.$map.geojson" --route-start gnss \
     --alarms "$r.alarms.jsonl" --journal "$r.journal.db" --json "$r.replay.json" --quiet > "$r.summary.txt"
   # The recording is the bulk (~27 MB a km) and is made again from the seed at will; kept
   # with KEEP_LOGS=1 (to replay the routes again with other settings).
@@ -49,8 +57,8 @@ one() {
   echo "route $seed: $(cat "$r.summary.txt" | head -n 1)" >&2
 }
 export -f one
-echo "$set_name routes: seeds $(echo $seeds), $km km each → $out" >&2
-printf '%s\n' $seeds | xargs -P 2 -I{} bash -c 'one "$@"' _ {} "$km" "$out" "$bin"
+echo "$set_name routes: seeds $(echo $seeds), $km km each, map $map → $out" >&2
+printf '%s\n' $seeds | xargs -P 2 -I{} bash -c 'one "$@"' _ {} "$km" "$out" "$bin" "$map"
 pairs=()
 for s in $seeds; do
   pairs+=("$out/runs/route-$s.truth.json" "$out/runs/route-$s.alarms.jsonl")

@@ -110,7 +110,7 @@ impl Verdict {
     }
 }
 
-/// The rail, seen in the direction of increasing chainage.
+/// The rail, seen in the direction of travel (increasing run chainage).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Rail {
@@ -121,6 +121,14 @@ pub enum Rail {
 }
 
 impl Rail {
+    /// The other rail.
+    pub fn other(self) -> Rail {
+        match self {
+            Rail::Left => Rail::Right,
+            Rail::Right => Rail::Left,
+        }
+    }
+
     /// The rail of an accelerometer channel.
     pub fn of_channel(channel: u8) -> Rail {
         if channel.is_multiple_of(2) {
@@ -146,8 +154,22 @@ pub struct Alarm {
     pub lat: f64,
     /// Longitude, degrees (WGS 84).
     pub lon: f64,
-    /// Chainage uncertainty of the fused position, m.
+    /// 1σ along-track uncertainty of `lat`/`lon` (and `route_chainage_m`), m: with a track
+    /// map the placement filter's ([`crate::placement`]), without one the GNSS receiver's.
     pub position_sigma_m: f64,
+    /// With a track map: where `lat`/`lon` lie along the map's line from its first vertex, m
+    /// (the key passes are merged on); absent without a map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub route_chainage_m: Option<f64>,
+    /// With a track map: the rail named in the map's direction (left of a traveller going
+    /// towards increasing route chainage): `rail` on a run along the map, the other one on a
+    /// run against it. Absent without a map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub route_rail: Option<Rail>,
+    /// 0 when first published; a later, better position publishes the alarm again with the
+    /// same id and a higher revision (the latest revision replaces the earlier ones).
+    #[serde(default)]
+    pub revision: u32,
     /// Speed when seen.
     pub speed_mps: f64,
     /// Which rail.
@@ -566,6 +588,9 @@ impl AlarmLogic {
             lat: at.lat,
             lon: at.lon,
             position_sigma_m: first.sigma_m,
+            route_chainage_m: None,
+            route_rail: None,
+            revision: 0,
             speed_mps: first.speed_mps,
             rail: c.rail,
             axles: seen.iter().map(|(a, _)| *a).collect(),

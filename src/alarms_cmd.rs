@@ -96,12 +96,23 @@ pub fn run(db: &Path, since: Option<&str>, format: Format, target: Target) -> Re
         Format::Geojson => println!("{}", serde_json::to_string_pretty(&geojson(&alarms))?),
         Format::Table => {
             println!(
-                "{:<24} {:>10} {:<5} {:<5} {:<36} {:>5} {:>5} {:>10} {:>11}",
-                "time_utc", "chainage_m", "rail", "tss", "class", "conf", "axles", "lat", "lon"
+                "{:<24} {:>10} {:<5} {:<5} {:<36} {:>5} {:>5} {:>10} {:>11} {:>10} {:>7} {:>3}",
+                "time_utc",
+                "chainage_m",
+                "rail",
+                "tss",
+                "class",
+                "conf",
+                "axles",
+                "lat",
+                "lon",
+                "route_m",
+                "sigma_m",
+                "rev"
             );
             for a in &alarms {
                 println!(
-                    "{:<24} {:>10.2} {:<5} {:<5} {:<36} {:>5.2} {:>5} {:>10.6} {:>11.6}",
+                    "{:<24} {:>10.2} {:<5} {:<5} {:<36} {:>5.2} {:>5} {:>10.6} {:>11.6} {:>10} {:>7.2} {:>3}",
                     a.time_utc,
                     a.chainage_m,
                     serde_json::to_value(a.rail)?.as_str().unwrap_or(""),
@@ -110,7 +121,11 @@ pub fn run(db: &Path, since: Option<&str>, format: Format, target: Target) -> Re
                     a.confidence,
                     a.confirmations,
                     a.lat,
-                    a.lon
+                    a.lon,
+                    a.route_chainage_m
+                        .map_or("-".into(), |m| format!("{m:.2}")),
+                    a.position_sigma_m,
+                    a.revision
                 );
             }
             println!("{} alarms in {}", alarms.len(), db.display());

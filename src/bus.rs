@@ -36,24 +36,28 @@ pub struct AlarmPayload {
     pub lat: f64,
     /// Longitude, degrees.
     pub lon: f64,
-    /// Chainage uncertainty, m.
+    /// 1σ along-track uncertainty of lat/lon, m.
     pub position_sigma_m: f64,
     /// Speed, m/s.
     pub speed_mps: f64,
+    /// Route chainage on the track map, m; NaN without a map.
+    pub route_chainage_m: f64,
     /// Mean class probabilities TSS1..TSS10.
     pub probabilities: [f32; CLASSES],
     /// Probability of `tss`.
     pub confidence: f32,
     /// Axles that saw it.
     pub confirmations: u32,
+    /// 0 first; a higher one replaces the alarm of the same id (a better position).
+    pub revision: u32,
     /// 1..=10.
     pub tss: u8,
     /// 0 left, 1 right.
     pub rail: u8,
     /// Bit `a − 1` set for every axle `a` that saw it.
     pub axles_mask: u8,
-    /// Layout padding, zero.
-    pub reserved: [u8; 5],
+    /// The rail named in the map's direction: 0 left, 1 right, 255 without a map.
+    pub route_rail: u8,
     /// The alarm's id (as in the journal).
     pub id: [u8; ID_BYTES],
     /// The model's label.
@@ -188,9 +192,11 @@ impl From<&Alarm> for AlarmPayload {
             lon: a.lon,
             position_sigma_m: a.position_sigma_m,
             speed_mps: a.speed_mps,
+            route_chainage_m: a.route_chainage_m.unwrap_or(f64::NAN),
             probabilities: a.probabilities,
             confidence: a.confidence,
             confirmations: a.confirmations,
+            revision: a.revision,
             tss: a.tss,
             rail: match a.rail {
                 Rail::Left => 0,
@@ -201,7 +207,11 @@ impl From<&Alarm> for AlarmPayload {
                 .iter()
                 .filter(|&&x| (1..=8).contains(&x))
                 .fold(0, |m, &x| m | 1 << (x - 1)),
-            reserved: [0; 5],
+            route_rail: match a.route_rail {
+                Some(Rail::Left) => 0,
+                Some(Rail::Right) => 1,
+                None => 255,
+            },
             id: [0; ID_BYTES],
             model: [0; MODEL_BYTES],
         };
@@ -511,7 +521,27 @@ fn open_pubsub<T: std::fmt::Debug + ZeroCopySend + 'static>(
             .max_subscribers(MAX_SUBSCRIBERS)
             .open_or_create()
     })
-    .map_err(|x| e(&x))
+    .map_err(|x| {
+        let mut err = e(&x);
+        if matches!(
+            x,
+            PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                PublishSubscribeOpenError::IncompatibleTypes
+            )
+        ) {
+            err.message = format!(
+                "{}: another process has it open with a payload other than this one's \
+                 {}-byte {} (an older axlewatch or subscriber still running?)",
+                err.message,
+                std::mem::size_of::<T>(),
+                std::any::type_name::<T>()
+                    .rsplit("::")
+                    .next()
+                    .unwrap_or("payload")
+            );
+        }
+        err
+    })
 }
 
 /// Opens (or creates) the alarm publish-subscribe service with the shared settings.
@@ -643,11 +673,13 @@ mod tests {
     #[test]
     fn payload_layout_is_what_the_python_subscriber_declares() {
         // examples/subscriber.py mirrors these sizes; change both together.
-        assert_eq!(std::mem::size_of::<AlarmPayload>(), 248);
+        assert_eq!(std::mem::size_of::<AlarmPayload>(), 256);
         assert_eq!(std::mem::align_of::<AlarmPayload>(), 8);
         assert_eq!(std::mem::size_of::<StatusPayload>(), 152);
-        assert_eq!(std::mem::offset_of!(AlarmPayload, tss), 96);
-        assert_eq!(std::mem::offset_of!(AlarmPayload, id), 104);
+        assert_eq!(std::mem::offset_of!(AlarmPayload, route_chainage_m), 48);
+        assert_eq!(std::mem::offset_of!(AlarmPayload, revision), 104);
+        assert_eq!(std::mem::offset_of!(AlarmPayload, tss), 108);
+        assert_eq!(std::mem::offset_of!(AlarmPayload, id), 112);
         assert_eq!(std::mem::size_of::<VehiclePayload>(), 160);
         assert_eq!(std::mem::offset_of!(VehiclePayload, axle), 56);
         assert_eq!(std::mem::offset_of!(VehiclePayload, id), 64);

@@ -6,6 +6,7 @@
 
 use crate::features::VehicleGeometry;
 use crate::model::CLASSES;
+use crate::placement::GnssErrorModel;
 use crate::route::{Route, RunOnRoute, RunStart};
 use crate::window::WindowRules;
 use crate::wps::FeatureConfig;
@@ -332,6 +333,38 @@ impl RouteSettings {
     }
 }
 
+/// `[gnss]`: the receiver's error as the placement on the track map assumes it
+/// ([`crate::placement`]), and the σ of positions given without a map.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GnssSettings {
+    /// 1σ of the receiver's slowly wandering error, per axis, m.
+    pub sigma_m: f64,
+    /// Its correlation time, s.
+    pub correlation_s: f64,
+}
+
+impl Default for GnssSettings {
+    fn default() -> Self {
+        let m = GnssErrorModel::default();
+        GnssSettings {
+            sigma_m: m.sigma_m,
+            correlation_s: m.correlation_s,
+        }
+    }
+}
+
+impl GnssSettings {
+    /// The error model.
+    pub fn model(&self) -> GnssErrorModel {
+        GnssErrorModel {
+            sigma_m: self.sigma_m,
+            correlation_s: self.correlation_s,
+            ..GnssErrorModel::default()
+        }
+    }
+}
+
 /// The whole configuration.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -356,6 +389,8 @@ pub struct Settings {
     pub iceoryx2: BusSettings,
     /// The track map.
     pub route: RouteSettings,
+    /// The GNSS receiver's error.
+    pub gnss: GnssSettings,
 }
 
 /// Largest configuration file read.
@@ -503,6 +538,21 @@ impl Settings {
                 "windows.max_lost_fraction",
                 w.max_lost_fraction.to_string(),
                 "must be in [0, 1]",
+            );
+        }
+        let g = &self.gnss;
+        if !(g.sigma_m > 0.0 && g.sigma_m <= 100.0) {
+            return bad(
+                "gnss.sigma_m",
+                g.sigma_m.to_string(),
+                "a receiver's error is more than 0 and at most 100 m",
+            );
+        }
+        if !(g.correlation_s > 0.0 && g.correlation_s <= 3600.0) {
+            return bad(
+                "gnss.correlation_s",
+                g.correlation_s.to_string(),
+                "must be more than 0 and at most 3600 s",
             );
         }
         let a = &self.alarms;

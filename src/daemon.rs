@@ -107,7 +107,17 @@ pub struct TruthDefect {
     pub start_m: f64,
     /// Extent.
     pub end_m: f64,
+    /// Latitude of the centre, WGS-84 (truth files written before it have none).
+    #[serde(default)]
+    pub lat: Option<f64>,
+    /// Longitude of the centre.
+    #[serde(default)]
+    pub lon: Option<f64>,
 }
+
+/// Defects at most this long are points: an alarm's latitude/longitude error is measured
+/// against their centre (an extended defect's alarm may lie anywhere along it).
+pub const POINT_DEFECT_M: f64 = 2.0;
 
 /// A defective wheel of `RUN.truth.json`.
 #[derive(Debug, Clone, Deserialize)]
@@ -181,6 +191,13 @@ pub struct Finding {
     pub error_m: Option<f64>,
     /// The alarm's confidence.
     pub confidence: Option<f32>,
+    /// Point defects (≤ [`POINT_DEFECT_M`]): the distance from the alarm's latitude/longitude
+    /// to the defect's true centre, m.
+    pub position_error_m: Option<f64>,
+    /// The alarm's own 1σ for it (`position_sigma_m`).
+    pub position_sigma_m: Option<f64>,
+    /// The alarm's run chainage (how far into the run it was raised), m.
+    pub alarm_chainage_m: Option<f64>,
 }
 
 /// Alarms against truth.
@@ -232,6 +249,8 @@ pub fn score(alarms: &[Alarm], truth: &Truth) -> Score {
                     e.start_m = e.start_m.min(d.start_m);
                     e.end_m = e.end_m.max(d.end_m);
                     e.tss = e.tss.max(d.tss);
+                    // A combination has no single centre.
+                    (e.lat, e.lon) = (None, None);
                 }
                 None => items.push((d.clone(), rail)),
             }
@@ -257,7 +276,18 @@ pub fn score(alarms: &[Alarm], truth: &Truth) -> Score {
         if let Some((i, _)) = best {
             used[i] = true;
         }
+        let point = d.end_m - d.start_m <= POINT_DEFECT_M;
+        let position_error_m = match (best, d.lat, d.lon) {
+            (Some((_, a)), Some(lat), Some(lon)) if point => {
+                let (mlat, mlon) = axlewatch::route::metres_per_degree(lat);
+                Some(((a.lat - lat) * mlat).hypot((a.lon - lon) * mlon))
+            }
+            _ => None,
+        };
         findings.push(Finding {
+            position_error_m,
+            position_sigma_m: position_error_m.and(best.map(|(_, a)| a.position_sigma_m)),
+            alarm_chainage_m: best.map(|(_, a)| a.chainage_m),
             tss: d.tss,
             rail: *rail,
             start_m: d.start_m,
@@ -346,6 +376,9 @@ mod tests {
             lat: 0.0,
             lon: 0.0,
             position_sigma_m: 0.0,
+            route_chainage_m: None,
+            route_rail: None,
+            revision: 0,
             speed_mps: 0.0,
             rail,
             axles: vec![1],
@@ -370,12 +403,16 @@ mod tests {
                     rail: "left".into(),
                     start_m: 100.0,
                     end_m: 100.03,
+                    lat: None,
+                    lon: None,
                 },
                 TruthDefect {
                     tss: 3,
                     rail: "both".into(),
                     start_m: 500.0,
                     end_m: 506.0,
+                    lat: None,
+                    lon: None,
                 },
             ],
         };

@@ -365,6 +365,16 @@ impl FeatureExtractor {
         self.fusion.set_route(route);
     }
 
+    /// The GNSS receiver's error model the placement on the map assumes.
+    pub fn set_gnss_model(&mut self, model: crate::placement::GnssErrorModel) {
+        self.fusion.set_gnss_model(model);
+    }
+
+    /// Where the run lies on the map so far (see [`crate::placement`]).
+    pub fn placement(&self) -> Option<crate::placement::Placement> {
+        self.fusion.placement()
+    }
+
     /// Latitude and longitude of a chainage.
     pub fn latlon_of(&self, chainage_m: f64) -> (f64, f64) {
         self.fusion.latlon_of(chainage_m)

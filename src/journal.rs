@@ -121,14 +121,18 @@ impl Journal {
         }
     }
 
-    /// Commits `alarm`; false when an alarm with its id is already there (nothing written).
+    /// Commits `alarm`: a new id, or a higher revision of one already there (which replaces
+    /// it, to be published again); false when that id is there at this or a higher revision
+    /// (nothing written).
     pub fn commit(&mut self, alarm: &Alarm) -> Result<bool, JournalError> {
         let record = serde_json::to_string(alarm).expect("alarms serialise");
         let n = self
             .conn
             .execute(
-                "INSERT OR IGNORE INTO alarms (id, time_s, record) VALUES (?1, ?2, ?3)",
-                params![alarm.id, alarm.time_s, record],
+                "INSERT INTO alarms (id, time_s, record) VALUES (?1, ?2, ?3)
+                 ON CONFLICT(id) DO UPDATE SET record = excluded.record, published = 0
+                 WHERE coalesce(json_extract(alarms.record, '$.revision'), 0) < ?4",
+                params![alarm.id, alarm.time_s, record, alarm.revision],
             )
             .map_err(|e| self.err(e))?;
         Ok(n == 1)
@@ -244,6 +248,9 @@ mod tests {
             lat: 31.2,
             lon: 121.4,
             position_sigma_m: 0.4,
+            route_chainage_m: None,
+            route_rail: None,
+            revision: 0,
             speed_mps: 12.0,
             rail: Rail::Right,
             axles: vec![1, 2],
@@ -278,6 +285,28 @@ mod tests {
         assert_eq!(j.is_published("zz").unwrap(), None);
         let r = Journal::open_existing(&p).unwrap();
         assert_eq!(r.since(0.0).unwrap().len(), 2);
+    }
+
+    #[test]
+    fn a_higher_revision_replaces_the_alarm_and_is_published_again() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut j = Journal::open(&dir.path().join("j.db")).unwrap();
+        let first = alarm("a", 10.0);
+        assert!(j.commit(&first).unwrap());
+        j.mark_published("a").unwrap();
+        let revised = Alarm {
+            revision: 2,
+            lat: 31.20001,
+            route_chainage_m: Some(1012.5),
+            ..first.clone()
+        };
+        assert!(j.commit(&revised).unwrap());
+        assert_eq!(j.is_published("a").unwrap(), Some(false));
+        assert_eq!(j.unpublished().unwrap(), vec![revised.clone()]);
+        // An older or the same revision arriving late changes nothing.
+        assert!(!j.commit(&first).unwrap());
+        assert!(!j.commit(&revised).unwrap());
+        assert_eq!(j.since(0.0).unwrap(), vec![revised]);
     }
 
     #[test]

@@ -4,7 +4,7 @@
 //!
 //! The daemon's library, one module per concept: [`protocol`] (the CAN FD wire format),
 //! [`candump`] (recorded runs), [`can_bus`] (SocketCAN source), [`position`] (odometry and
-//! GNSS fusion), [`route`] (the track map), [`axle_lag`] (the odometer's scale from the axle spacing), [`wps`] (streaming wavelet power spectrum), [`window`] (distance windows),
+//! GNSS fusion), [`route`] (the track map), [`placement`] (the run on the map from every fix, alarms corrected as it improves), [`axle_lag`] (the odometer's scale from the axle spacing), [`wps`] (streaming wavelet power spectrum), [`window`] (distance windows),
 //! [`features`] (frames to windows), [`model`] (the ONNX classifier), [`alarm`] (alarm
 //! logic), [`wheel`] (wheel defects, which travel with the car), [`journal`] (SQLite alarm journal), [`bus`] (iceoryx2 publication), [`config`]
 //! (the daemon's settings) and [`pipeline`] (all of them in a row); [`atomic_file`] makes
@@ -26,6 +26,7 @@ pub mod journal;
 pub mod model;
 pub mod npy;
 pub mod pipeline;
+pub mod placement;
 pub mod position;
 pub mod protocol;
 pub mod route;

@@ -17,6 +17,7 @@ use crate::config::Settings;
 use crate::features::{FeatureExtractor, LocatedWindow};
 use crate::journal::Journal;
 use crate::model::Classifier;
+use crate::placement::AlarmPlacer;
 use crate::wheel::VehicleAlarm;
 use crate::window::FeaturePool;
 use serde::Serialize;
@@ -51,6 +52,8 @@ pub struct Counters {
     pub dropped_frames: AtomicU64,
     /// Alarms delivered (committed and published).
     pub alarms: AtomicU64,
+    /// Alarm revisions delivered (a better position for an alarm already delivered).
+    pub alarm_revisions: AtomicU64,
     /// Vehicle alarms (defective wheels) delivered.
     pub vehicle_alarms: AtomicU64,
     /// Defects one axle alone saw where the other axles over that rail passed clean: no
@@ -151,6 +154,8 @@ pub struct Summary {
     pub rejected_position: u64,
     /// Alarms delivered.
     pub alarms: u64,
+    /// Alarm revisions delivered (better positions for alarms delivered before).
+    pub alarm_revisions: u64,
     /// Vehicle alarms delivered.
     pub vehicle_alarms: u64,
     /// Single-axle defects dropped because the other axles passed the spot clean.
@@ -241,12 +246,14 @@ pub fn run(
         let c = counters.clone();
         let (rules, geometry) = (settings.window_rules(), settings.geometry());
         let route = settings.route.map().cloned();
+        let gnss = settings.gnss.clone();
         let cfg_f = cfg.clone();
         let features = s.spawn(move || {
             let _span = tracing::info_span!("features").entered();
             lower_priority();
             let mut ex = FeatureExtractor::new(&cfg_f, rules, geometry);
             ex.watch_wheels(source);
+            ex.set_gnss_model(gnss.model());
             if let Some(r) = route {
                 ex.set_route(r);
             }
@@ -255,10 +262,17 @@ pub fn run(
                 cfg_f.scales * cfg_f.columns,
             ));
             let mut n = 0u64;
-            let send = |ex: &mut FeatureExtractor, ws: Vec<LocatedWindow>, streaming: bool| {
+            let mut placed = None;
+            let mut send = |ex: &mut FeatureExtractor, ws: Vec<LocatedWindow>, streaming: bool| {
                 // A wheel found defective goes first: it masks what its channel sees next.
                 for v in ex.take_vehicle_alarms() {
                     if win_tx.send(Staged::Wheel(v)).is_err() {
+                        return false;
+                    }
+                }
+                if let Some(p) = ex.placement().filter(|p| placement_news(&placed, p)) {
+                    placed = Some(p);
+                    if win_tx.send(Staged::Placement(p)).is_err() {
                         return false;
                     }
                 }
@@ -299,6 +313,10 @@ pub fn run(
                 source,
                 &model_label,
             );
+            let mut placer = AlarmPlacer::new(
+                settings_c.route.map().map(|m| m.route.clone()),
+                settings_c.gnss.sigma_m,
+            );
             let mut out = Vec::new();
             // Alarms carry the close of the window that completed them, for the latency.
             let deliver = |out: &mut Vec<Alarm>, closed_at: Option<Instant>| {
@@ -318,6 +336,13 @@ pub fn run(
                     closed_at,
                 } = match staged {
                     Staged::Window(w) => *w,
+                    Staged::Placement(p) => {
+                        let mut revised = placer.update(p);
+                        if !deliver(&mut revised, None) {
+                            return;
+                        }
+                        continue;
+                    }
                     Staged::Wheel(v) => {
                         let ch = 2 * (v.axle.saturating_sub(1))
                             + u8::from(v.rail == crate::alarm::Rail::Right);
@@ -365,12 +390,28 @@ pub fn run(
                     },
                     &mut out,
                 );
-                if !deliver(&mut out, closed_at) {
+                // A weld or joint at a listed one may place earlier alarms better: their
+                // revisions follow the new alarms.
+                let mut revised = Vec::new();
+                for a in &mut out {
+                    revised.extend(placer.place(a));
+                }
+                if !deliver(&mut out, closed_at) || !deliver(&mut revised, None) {
                     return;
                 }
             }
             logic.finish(&mut out);
-            deliver(&mut out, None);
+            let mut revised = Vec::new();
+            for a in &mut out {
+                revised.extend(placer.place(a));
+            }
+            if deliver(&mut out, None) {
+                deliver(&mut revised, None);
+            }
+            tracing::debug!(
+                sightings = placer.landmark_sightings(),
+                "welds and joints seen at listed ones"
+            );
             c.lone_sightings
                 .store(logic.lone_sightings, Ordering::Relaxed);
         });
@@ -413,6 +454,7 @@ pub fn run(
         repaired_samples: g(&counters.repaired_samples),
         rejected_position: g(&counters.rejected_position),
         alarms: g(&counters.alarms),
+        alarm_revisions: g(&counters.alarm_revisions),
         vehicle_alarms: g(&counters.vehicle_alarms),
         lone_sightings: g(&counters.lone_sightings),
         duplicate_alarms: g(&counters.duplicate_alarms),
@@ -431,6 +473,24 @@ enum Staged {
     Window(Box<Located>),
     /// A wheel found defective.
     Wheel(VehicleAlarm),
+    /// The run placed better on the map.
+    Placement(crate::placement::Placement),
+}
+
+/// A placement worth passing on: the first, or one whose start moved or whose σ fell by more
+/// than a little (the alarm placer decides what is worth a revision).
+fn placement_news(
+    last: &Option<crate::placement::Placement>,
+    now: &crate::placement::Placement,
+) -> bool {
+    match last {
+        None => true,
+        Some(l) => {
+            l.start.reverse != now.start.reverse
+                || (l.start.start_m - now.start.start_m).abs() > 0.02
+                || now.sigma_m < 0.97 * l.sigma_m
+        }
+    }
 }
 
 /// A window with where a defect in it most likely is: by the impact band and by the low band.
@@ -555,7 +615,11 @@ fn deliver(
     journal.mark_published(&a.id)?;
     let record = Record::Track(a.clone());
     write_line(jsonl, &record)?;
-    c.alarms.fetch_add(1, Ordering::Relaxed);
+    if a.revision == 0 {
+        c.alarms.fetch_add(1, Ordering::Relaxed);
+    } else {
+        c.alarm_revisions.fetch_add(1, Ordering::Relaxed);
+    }
     on_alarm(&record);
     Ok(())
 }

@@ -14,7 +14,8 @@
 //!   without, the GNSS fixes interpolated by chainage, extrapolated along the last heading
 //!   through an outage.
 
-use crate::route::{GeoPoint, RunOnRoute, StartEstimate, MAX_OFF_ROUTE_M};
+use crate::placement::{GnssErrorModel, Placement, PlacementFilter};
+use crate::route::{GeoPoint, RunOnRoute, MAX_OFF_ROUTE_M};
 use std::collections::VecDeque;
 
 /// Offset and drift of one sensor clock relative to the host clock.
@@ -172,7 +173,7 @@ pub struct PositionFusion {
     /// The track map, when there is one: positions are on it.
     route: Option<RunOnRoute>,
     /// The run's start on the map from the fixes, when the map does not give it.
-    start_estimate: StartEstimate,
+    placement: PlacementFilter,
 }
 
 /// No train runs faster; readings implying more are corrupt.
@@ -197,7 +198,7 @@ impl Default for PositionFusion {
             rejected_odometry: 0,
             rejected_gnss: 0,
             route: None,
-            start_estimate: StartEstimate::default(),
+            placement: PlacementFilter::new(GnssErrorModel::default()),
         }
     }
 }
@@ -213,6 +214,25 @@ impl PositionFusion {
     /// Places every position on this track map from now on.
     pub fn set_route(&mut self, route: RunOnRoute) {
         self.route = Some(route);
+    }
+
+    /// The GNSS receiver's error, as the placement on the map assumes it (before the first fix).
+    pub fn set_gnss_model(&mut self, model: GnssErrorModel) {
+        self.placement = PlacementFilter::new(model);
+    }
+
+    /// Where the run lies on the map: the start the map settings give (σ 0), or the one
+    /// found from the fixes so far; `None` without a map or before the direction is known.
+    pub fn placement(&self) -> Option<Placement> {
+        let r = self.route.as_ref()?;
+        match r.start {
+            Some(start) => Some(Placement {
+                start,
+                sigma_m: 0.0,
+                fixes: 0,
+            }),
+            None => self.placement.placement(),
+        }
     }
 
     /// An odometry reading at host time `t_s`: distance counter (wrapping at 2^32 mm), speed,
@@ -283,7 +303,7 @@ impl PositionFusion {
         if let Some(r) = self.route.as_ref().filter(|r| r.start.is_none()) {
             let (route_m, off_m) = r.route.project(GeoPoint { lat, lon });
             if off_m <= MAX_OFF_ROUTE_M {
-                self.start_estimate.add(d / self.scale, route_m);
+                self.placement.add(t_s, d / self.scale, route_m);
             }
         }
         self.fixes.push_back((t_s, lat, lon));
@@ -409,7 +429,10 @@ impl PositionFusion {
 
     fn latlon_at(&self, d: f64) -> (f64, f64, bool) {
         if let Some(r) = &self.route {
-            if let Some(start) = r.start.or_else(|| self.start_estimate.start()) {
+            if let Some(start) = r
+                .start
+                .or_else(|| self.placement.placement().map(|p| p.start))
+            {
                 let p = r.route.position(start.route_m(d / self.scale));
                 return (p.lat, p.lon, true);
             }
@@ -621,6 +644,12 @@ mod tests {
             route: route.clone(),
             start: None,
         });
+        // This receiver's error is white (uniform ±3 m: σ 1.73 m), and the filter told so.
+        f.set_gnss_model(GnssErrorModel {
+            sigma_m: 1e-3,
+            correlation_s: 1e-3,
+            white_m: 1.73,
+        });
         let (mlat, mlon) = metres_per_degree(31.2);
         let v = 20.0;
         let mut lcg = 5u64;
@@ -646,5 +675,8 @@ mod tests {
             }
         }
         assert!(last_err < 0.3, "after 2 km: {last_err} m");
+        // 1000 independent fixes: σ of their mean, 1.73/√1000.
+        let sigma = f.placement().unwrap().sigma_m;
+        assert!((0.04..0.07).contains(&sigma), "{sigma}");
     }
 }

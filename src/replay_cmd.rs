@@ -197,6 +197,8 @@ pub fn replay(
             Record::Vehicle(v) => vehicle_alarms.push(v),
         }
     }
+    // A corrected position comes as a later revision of the same alarm.
+    let alarms = crate::score_cmd::latest_revisions(alarms);
     let score = truth.as_ref().map(|t| daemon::score(&alarms, t));
     Ok(Replayed {
         summary,
@@ -228,8 +230,18 @@ pub fn run(a: ReplayArgs) -> Result<()> {
                     return;
                 }
             };
+            let route = al
+                .route_chainage_m
+                .map_or(String::new(), |m| format!(", route {m:.1} m"));
+            if al.revision > 0 {
+                eprintln!(
+                    "  revision {} of the alarm at {:.2} m: {:.6},{:.6}{route} ± {:.2} m",
+                    al.revision, al.chainage_m, al.lat, al.lon, al.position_sigma_m
+                );
+                return;
+            }
             eprintln!(
-                "alarm TSS{} {} at {:.2} m ({}), {:.5},{:.5}, confidence {:.2}, axles {:?}",
+                "alarm TSS{} {} at {:.2} m ({}), {:.6},{:.6}{route} ± {:.2} m, confidence {:.2}, axles {:?}",
                 al.tss,
                 al.class,
                 al.chainage_m,
@@ -239,6 +251,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
                     .unwrap_or_default(),
                 al.lat,
                 al.lon,
+                al.position_sigma_m,
                 al.confidence,
                 al.axles
             )

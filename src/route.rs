@@ -50,11 +50,36 @@ pub fn metres_per_degree(lat_deg: f64) -> (f64, f64) {
     (m.to_radians(), (n * phi.cos()).to_radians())
 }
 
-/// A route: a polyline with cumulative chainage.
+/// A route: a polyline with cumulative chainage, and the known assets along it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Route {
     points: Vec<GeoPoint>,
     chainage_m: Vec<f64>,
+    landmarks: Vec<Landmark>,
+}
+
+/// What a landmark of the track map is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LandmarkKind {
+    /// A rail weld.
+    Weld,
+    /// A rail joint (fishplated or insulated).
+    Joint,
+    /// A turnout (listed; not used for positioning yet).
+    Turnout,
+    /// A platform's stopping point (listed; not used for positioning yet).
+    PlatformStop,
+}
+
+/// A known asset on the track map: a GeoJSON Point feature with properties `kind` and
+/// `route_chainage_m` (when absent, the point's projection onto the line).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Landmark {
+    /// What it is.
+    pub kind: LandmarkKind,
+    /// Where it is along the route.
+    pub route_chainage_m: f64,
 }
 
 impl Route {
@@ -77,11 +102,25 @@ impl Route {
         Route {
             points: vec![origin, end],
             chainage_m: vec![0.0, length_m],
+            landmarks: Vec::new(),
         }
     }
 
-    /// Reads a GeoJSON LineString (bare, or the first feature of a Feature or
-    /// FeatureCollection); positions are `[lon, lat]` (RFC 7946).
+    /// The route with these landmarks (kept in chainage order).
+    pub fn with_landmarks(mut self, mut landmarks: Vec<Landmark>) -> Route {
+        landmarks.sort_by(|a, b| a.route_chainage_m.total_cmp(&b.route_chainage_m));
+        self.landmarks = landmarks;
+        self
+    }
+
+    /// The known assets along the route, in chainage order.
+    pub fn landmarks(&self) -> &[Landmark] {
+        &self.landmarks
+    }
+
+    /// Reads a GeoJSON LineString (bare, a Feature, or the first LineString feature of a
+    /// FeatureCollection, whose Point features with a `kind` are its landmarks); positions
+    /// are `[lon, lat]` (RFC 7946).
     pub fn from_geojson(path: &Path) -> Result<Route, RouteError> {
         let text = read_text(path, MAX_ROUTE_BYTES)?;
         Route::parse_geojson(&text).map_err(|reason| RouteError::Format {
@@ -92,36 +131,76 @@ impl Route {
 
     fn parse_geojson(text: &str) -> Result<Route, String> {
         let v: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
-        let geom = match v.get("type").and_then(|t| t.as_str()) {
-            Some("Feature") => v.get("geometry").cloned().unwrap_or_default(),
+        let features = match v.get("type").and_then(|t| t.as_str()) {
             Some("FeatureCollection") => v
-                .pointer("/features/0/geometry")
+                .get("features")
+                .and_then(|f| f.as_array())
                 .cloned()
-                .unwrap_or_default(),
-            _ => v,
+                .ok_or("a FeatureCollection needs a features array")?,
+            Some("Feature") => vec![v.clone()],
+            _ => vec![serde_json::json!({ "type": "Feature", "geometry": v })],
         };
-        if geom.get("type").and_then(|t| t.as_str()) != Some("LineString") {
-            return Err("expected a LineString geometry".into());
-        }
-        let coords = geom
-            .get("coordinates")
+        let kind_of = |f: &serde_json::Value| {
+            f.pointer("/geometry/type")
+                .and_then(|t| t.as_str())
+                .map(str::to_owned)
+        };
+        let line = features
+            .iter()
+            .find(|f| kind_of(f).as_deref() == Some("LineString"))
+            .ok_or("expected a LineString geometry")?;
+        let coords = line
+            .pointer("/geometry/coordinates")
             .and_then(|c| c.as_array())
             .ok_or("LineString has no coordinates")?;
         let mut points = Vec::with_capacity(coords.len());
         for (i, c) in coords.iter().enumerate() {
-            let lon = c.get(0).and_then(|x| x.as_f64());
-            let lat = c.get(1).and_then(|x| x.as_f64());
-            match (lon, lat) {
-                (Some(lon), Some(lat)) if lat.abs() <= 90.0 && lon.abs() <= 180.0 => {
-                    points.push(GeoPoint { lat, lon })
-                }
-                _ => return Err(format!("coordinates[{i}] is not a [lon, lat] position")),
-            }
+            points.push(
+                position(c)
+                    .ok_or_else(|| format!("coordinates[{i}] is not a [lon, lat] position"))?,
+            );
         }
-        let route = Route::through(points)?;
+        let mut route = Route::through(points)?;
         if route.length_m() <= 0.0 {
             return Err("the LineString has length 0".into());
         }
+        let mut landmarks = Vec::new();
+        for (i, f) in features.iter().enumerate() {
+            if kind_of(f).as_deref() != Some("Point") {
+                continue;
+            }
+            let Some(kind) = f.pointer("/properties/kind") else {
+                continue;
+            };
+            let kind: LandmarkKind = serde_json::from_value(kind.clone()).map_err(|_| {
+                format!(
+                    "features[{i}]: kind {kind} is not one of weld, joint, turnout, platform_stop"
+                )
+            })?;
+            let route_chainage_m = match f.pointer("/properties/route_chainage_m") {
+                Some(c) => c
+                    .as_f64()
+                    .filter(|c| (0.0..=route.length_m()).contains(c))
+                    .ok_or_else(|| {
+                        format!(
+                            "features[{i}]: route_chainage_m {c} is not a chainage on the line (0 to {:.1} m)",
+                            route.length_m()
+                        )
+                    })?,
+                None => {
+                    let p = f
+                        .pointer("/geometry/coordinates")
+                        .and_then(position)
+                        .ok_or_else(|| format!("features[{i}] is not a [lon, lat] point"))?;
+                    route.project(p).0
+                }
+            };
+            landmarks.push(Landmark {
+                kind,
+                route_chainage_m,
+            });
+        }
+        route = route.with_landmarks(landmarks);
         Ok(route)
     }
 
@@ -136,7 +215,11 @@ impl Route {
             let d = ((w[1].lat - w[0].lat) * mlat).hypot((w[1].lon - w[0].lon) * mlon);
             chainage_m.push(chainage_m.last().expect("non-empty") + d);
         }
-        Ok(Route { points, chainage_m })
+        Ok(Route {
+            points,
+            chainage_m,
+            landmarks: Vec::new(),
+        })
     }
 
     /// Length along the route.
@@ -174,6 +257,36 @@ impl Route {
         let coords: Vec<[f64; 2]> = pts.iter().map(|p| [p.lon, p.lat]).collect();
         serde_json::json!({ "type": "LineString", "coordinates": coords }).to_string()
     }
+
+    /// The same part as a map with `landmarks` (route chainage here): a FeatureCollection of
+    /// the LineString and one Point feature per landmark within the part, its
+    /// `route_chainage_m` counted from `from_m`.
+    pub fn to_geojson_map(&self, from_m: f64, to_m: f64, landmarks: &[Landmark]) -> String {
+        let line: serde_json::Value =
+            serde_json::from_str(&self.to_geojson(from_m, to_m)).expect("valid GeoJSON");
+        let mut features = vec![serde_json::json!({
+            "type": "Feature", "properties": {}, "geometry": line
+        })];
+        for l in landmarks
+            .iter()
+            .filter(|l| (from_m..=to_m).contains(&l.route_chainage_m))
+        {
+            let p = self.position(l.route_chainage_m);
+            features.push(serde_json::json!({
+                "type": "Feature",
+                "properties": { "kind": l.kind, "route_chainage_m": l.route_chainage_m - from_m },
+                "geometry": { "type": "Point", "coordinates": [p.lon, p.lat] },
+            }));
+        }
+        serde_json::json!({ "type": "FeatureCollection", "features": features }).to_string()
+    }
+}
+
+/// A GeoJSON `[lon, lat]` position.
+fn position(c: &serde_json::Value) -> Option<GeoPoint> {
+    let lon = c.get(0).and_then(|x| x.as_f64())?;
+    let lat = c.get(1).and_then(|x| x.as_f64())?;
+    (lat.abs() <= 90.0 && lon.abs() <= 180.0).then_some(GeoPoint { lat, lon })
 }
 
 /// Where a run starts on a route and which way it goes.
@@ -197,7 +310,7 @@ impl RunStart {
 }
 
 /// A run on a route: where it starts, or `None` to find that from the GNSS fixes
-/// ([`StartEstimate`]).
+/// ([`crate::placement`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunOnRoute {
     /// The route.
@@ -208,46 +321,6 @@ pub struct RunOnRoute {
 
 /// Fixes farther than this from the route are not on it (multipath, another line).
 pub const MAX_OFF_ROUTE_M: f64 = 30.0;
-/// Distance run before the direction is taken from the fixes (their error is metres).
-const DIRECTION_AFTER_M: f64 = 50.0;
-
-/// The run's start on a route from GNSS fixes projected onto it: the direction from the
-/// first fix to one at least 50 m further on; the start as the mean of (route chainage of
-/// the fix ∓ run chainage) over every fix. The fixes' error is correlated over tens of
-/// seconds, so the estimate settles slowly — to ~1 m after kilometres.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct StartEstimate {
-    first: Option<(f64, f64)>,
-    reverse: Option<bool>,
-    /// Σ(route − run), Σ(route + run) and the number of fixes.
-    sums: (f64, f64, u64),
-}
-
-impl StartEstimate {
-    /// A fix at run chainage `run_m` projected to route chainage `route_m`.
-    pub fn add(&mut self, run_m: f64, route_m: f64) {
-        let (a, b, n) = &mut self.sums;
-        *a += route_m - run_m;
-        *b += route_m + run_m;
-        *n += 1;
-        match self.first {
-            None => self.first = Some((run_m, route_m)),
-            Some((c0, r0)) if self.reverse.is_none() && (run_m - c0).abs() >= DIRECTION_AFTER_M => {
-                self.reverse = Some((route_m - r0) * (run_m - c0) < 0.0);
-            }
-            _ => {}
-        }
-    }
-
-    /// The estimate, once the direction is known.
-    pub fn start(&self) -> Option<RunStart> {
-        let reverse = self.reverse?;
-        let (a, b, n) = self.sums;
-        let start_m = if reverse { b } else { a } / n as f64;
-        Some(RunStart { start_m, reverse })
-    }
-}
-
 impl Route {
     /// The route chainage of the point of the route nearest to `p`, and how far `p` is from
     /// it (metres, on the local tangent plane of each segment).
@@ -426,25 +499,74 @@ mod tests {
     }
 
     #[test]
-    fn the_start_and_direction_come_from_the_fixes() {
-        for (start_m, reverse) in [(300.0, false), (800.0, true)] {
-            let truth = RunStart { start_m, reverse };
-            let mut e = StartEstimate::default();
-            let mut lcg = 99u64;
-            for i in 0..400 {
-                let run_m = i as f64;
-                lcg = lcg
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                let noise = ((lcg >> 33) as f64 / (1u64 << 31) as f64 - 0.5) * 6.0;
-                e.add(run_m, truth.route_m(run_m) + noise);
-                if i < 50 {
-                    assert_eq!(e.start(), None, "no direction before 50 m");
-                }
-            }
-            let s = e.start().unwrap();
-            assert_eq!(s.reverse, reverse);
-            assert!((s.start_m - start_m).abs() < 0.5, "{s:?}");
+    fn a_map_lists_its_landmarks_and_names_a_bad_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("map.geojson");
+        let r = Route::straight(O, 60.0, 3000.0);
+        let listed = [
+            Landmark {
+                kind: LandmarkKind::Joint,
+                route_chainage_m: 1250.0,
+            },
+            Landmark {
+                kind: LandmarkKind::Weld,
+                route_chainage_m: 400.25,
+            },
+            Landmark {
+                kind: LandmarkKind::Weld,
+                route_chainage_m: 2900.0,
+            },
+        ];
+        // The part from 200 m to 2200 m: the weld at 2900 m is outside it.
+        std::fs::write(&p, r.to_geojson_map(200.0, 2200.0, &listed)).unwrap();
+        let back = Route::from_geojson(&p).unwrap();
+        // The part is measured at its own mid-latitude: 1e-5 of its length off the whole's.
+        assert!(
+            (back.length_m() - 2000.0).abs() < 0.05,
+            "{}",
+            back.length_m()
+        );
+        let got: Vec<(LandmarkKind, f64)> = back
+            .landmarks()
+            .iter()
+            .map(|l| (l.kind, l.route_chainage_m))
+            .collect();
+        assert_eq!(got.len(), 2);
+        assert_eq!(got[0].0, LandmarkKind::Weld);
+        assert!((got[0].1 - 200.25).abs() < 1e-9 && (got[1].1 - 1050.0).abs() < 1e-9);
+        // Without route_chainage_m a point is placed where it projects onto the line.
+        let q = r.position(700.0);
+        let text = format!(
+            r#"{{"type":"FeatureCollection","features":[
+            {{"type":"Feature","properties":{{"kind":"platform_stop"}},"geometry":{{"type":"Point","coordinates":[{},{}]}}}},
+            {{"type":"Feature","properties":{{}},"geometry":{}}}]}}"#,
+            q.lon,
+            q.lat,
+            r.to_geojson(0.0, 3000.0)
+        );
+        std::fs::write(&p, text).unwrap();
+        let back = Route::from_geojson(&p).unwrap();
+        assert_eq!(back.landmarks()[0].kind, LandmarkKind::PlatformStop);
+        assert!((back.landmarks()[0].route_chainage_m - 700.0).abs() < 0.01);
+        for (props, expect) in [
+            (r#"{"kind":"signal"}"#, "\"signal\""),
+            (
+                r#"{"kind":"weld","route_chainage_m":5000}"#,
+                "route_chainage_m 5000",
+            ),
+        ] {
+            let text = format!(
+                r#"{{"type":"FeatureCollection","features":[
+                {{"type":"Feature","properties":{{}},"geometry":{}}},
+                {{"type":"Feature","properties":{props},"geometry":{{"type":"Point","coordinates":[121.4,31.2]}}}}]}}"#,
+                r.to_geojson(0.0, 3000.0)
+            );
+            std::fs::write(&p, text).unwrap();
+            let e = Route::from_geojson(&p).unwrap_err().to_string();
+            assert!(
+                e.contains("map.geojson") && e.contains("features[1]") && e.contains(expect),
+                "{e}"
+            );
         }
     }
 }

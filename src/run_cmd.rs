@@ -58,8 +58,11 @@ pub fn run(config: &Path, max_s: Option<f64>) -> Result<()> {
         &settings,
         Box::new(|r: &Record| match r {
             Record::Track(a) => tracing::info!(
-                id = %a.id, tss = a.tss, chainage_m = a.chainage_m, lat = a.lat, lon = a.lon,
-                confidence = a.confidence, confirmations = a.confirmations, "alarm"
+                id = %a.id, revision = a.revision, tss = a.tss, class = %a.class, rail = ?a.rail,
+                chainage_m = a.chainage_m, route_chainage_m = ?a.route_chainage_m, lat = a.lat,
+                lon = a.lon, position_sigma_m = a.position_sigma_m, confidence = a.confidence,
+                confirmations = a.confirmations,
+                "{}", if a.revision == 0 { "alarm" } else { "alarm revised: a better position" }
             ),
             Record::Vehicle(v) => tracing::warn!(
                 id = %v.id, axle = v.axle, rail = ?v.rail, defect = v.defect.name(),

@@ -132,6 +132,97 @@ pub fn choose(runs: &[Run], curve: &[CurvePoint]) -> [f64; 10] {
     th
 }
 
+/// Positions are graded on alarms raised after this much of a run: before it the placement
+/// on the map rests on a few fixes.
+pub const POSITION_AFTER_M: f64 = 500.0;
+
+/// How far alarms' positions lie from the truth, and whether their own `position_sigma_m`
+/// says so. Two errors: the **placement** error — the alarm's latitude/longitude against the
+/// true position of its own chainage (the run's trajectory there), over every track alarm
+/// placed on a map, the positioning alone; and the error **against the defect** — its latitude/longitude against the true
+/// centre of the point defect it found, the detector's own localisation included.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct PositionScore {
+    /// Track alarms on a map after [`POSITION_AFTER_M`].
+    pub placed_alarms: u64,
+    /// Placement error, 95th percentile, m.
+    pub placement_error_p95_m: Option<f64>,
+    /// Largest placement error, m.
+    pub placement_error_max_m: Option<f64>,
+    /// Share of those alarms whose placement error is within 2 × their `position_sigma_m`
+    /// (a true Gaussian σ: 95.4%).
+    pub placement_within_2_sigma: Option<f64>,
+    /// Median `position_sigma_m` of those alarms, m.
+    pub sigma_p50_m: Option<f64>,
+    /// Point defects found after [`POSITION_AFTER_M`] whose truth has a position.
+    pub point_defects: u64,
+    /// Their latitude/longitude error against the defect, median, m.
+    pub error_p50_m: Option<f64>,
+    /// 95th percentile, m.
+    pub error_p95_m: Option<f64>,
+    /// Largest, m.
+    pub error_max_m: Option<f64>,
+    /// Share within 2 × `position_sigma_m`.
+    pub within_2_sigma: Option<f64>,
+}
+
+fn quantile(mut v: Vec<f64>, q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[((v.len() as f64 * q).ceil() as usize).clamp(1, v.len()) - 1])
+}
+
+/// How far an alarm's latitude/longitude lie from the true position of its own chainage:
+/// the run's true trajectory at that chainage (so for a run either way along any map), or for
+/// a truth without one, `route_chainage_m − chainage_m` (a run from the map's chainage 0).
+fn placement_error_m(a: &Alarm, truth: &Truth) -> Option<f64> {
+    let Some(t) = truth.trajectory.as_ref().filter(|t| t.len() >= 2) else {
+        return Some((a.route_chainage_m? - a.chainage_m).abs());
+    };
+    let k = t
+        .partition_point(|p| p[1] <= a.chainage_m)
+        .clamp(1, t.len() - 1);
+    let (p, q) = (t[k - 1], t[k]);
+    let w = (a.chainage_m - p[1]) / (q[1] - p[1]).max(1e-9);
+    let (lat, lon) = (p[2] + w * (q[2] - p[2]), p[3] + w * (q[3] - p[3]));
+    let (mlat, mlon) = axlewatch::route::metres_per_degree(lat);
+    Some(((a.lat - lat) * mlat).hypot((a.lon - lon) * mlon))
+}
+
+/// The position figures: `findings` of every run, and every run's track alarms.
+pub fn position_score<'a>(
+    findings: impl Iterator<Item = &'a crate::daemon::Finding>,
+    alarms: impl Iterator<Item = (&'a Alarm, &'a Truth)>,
+) -> PositionScore {
+    let share = |v: &[(f64, f64)]| {
+        (!v.is_empty())
+            .then(|| v.iter().filter(|(e, s)| *e <= 2.0 * s).count() as f64 / v.len() as f64)
+    };
+    let placed: Vec<(f64, f64)> = alarms
+        .filter(|(a, _)| a.chainage_m >= POSITION_AFTER_M && a.route_chainage_m.is_some())
+        .filter_map(|(a, t)| Some((placement_error_m(a, t)?, a.position_sigma_m)))
+        .collect();
+    let found: Vec<(f64, f64)> = findings
+        .filter(|f| f.alarm_chainage_m.is_some_and(|c| c >= POSITION_AFTER_M))
+        .filter_map(|f| Some((f.position_error_m?, f.position_sigma_m?)))
+        .collect();
+    let errors = |v: &[(f64, f64)]| v.iter().map(|p| p.0).collect::<Vec<_>>();
+    PositionScore {
+        placed_alarms: placed.len() as u64,
+        placement_error_p95_m: quantile(errors(&placed), 0.95),
+        placement_error_max_m: quantile(errors(&placed), 1.0),
+        placement_within_2_sigma: share(&placed),
+        sigma_p50_m: quantile(placed.iter().map(|p| p.1).collect(), 0.5),
+        point_defects: found.len() as u64,
+        error_p50_m: quantile(errors(&found), 0.5),
+        error_p95_m: quantile(errors(&found), 0.95),
+        error_max_m: quantile(errors(&found), 1.0),
+        within_2_sigma: share(&found),
+    }
+}
+
 /// One class's sites.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct ClassScore {
@@ -197,6 +288,8 @@ pub struct Pooled {
     pub false_alarms_per_km_95: [f64; 2],
     /// 95th percentile of the found defects' chainage error, m.
     pub chainage_error_p95_m: Option<f64>,
+    /// Positions: point defects found after the first [`POSITION_AFTER_M`] of a run.
+    pub position: PositionScore,
     /// Per class.
     pub classes: Vec<ClassScore>,
     /// Defective wheels.
@@ -233,7 +326,28 @@ pub fn read_records(path: &Path) -> Result<(Vec<Alarm>, Vec<VehicleAlarm>)> {
             Record::Vehicle(v) => vehicle.push(v),
         }
     }
-    Ok((track, vehicle))
+    Ok((latest_revisions(track), vehicle))
+}
+
+/// One alarm per id, its highest revision, in the order the ids first appeared.
+pub fn latest_revisions(alarms: Vec<Alarm>) -> Vec<Alarm> {
+    let mut at = std::collections::HashMap::new();
+    let mut out: Vec<Alarm> = Vec::new();
+    for a in alarms {
+        match at.get(&a.id) {
+            Some(&i) => {
+                let kept: &mut Alarm = &mut out[i];
+                if a.revision >= kept.revision {
+                    *kept = a;
+                }
+            }
+            None => {
+                at.insert(a.id.clone(), out.len());
+                out.push(a);
+            }
+        }
+    }
+    out
 }
 
 /// The exact two-sided 95% interval of a Poisson mean from `k` events (Garwood).
@@ -269,14 +383,6 @@ pub fn poisson_interval_95(k: u64) -> [f64; 2] {
     [lower, solve(k, 0.025)]
 }
 
-fn p95(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    Some(v[((v.len() as f64 * 0.95).ceil() as usize).clamp(1, v.len()) - 1])
-}
-
 /// Scores runs, each a truth and its track and vehicle alarms.
 pub fn pool(runs: &[Run]) -> Pooled {
     let mut classes: Vec<ClassScore> = (1..=10)
@@ -289,8 +395,11 @@ pub fn pool(runs: &[Run]) -> Pooled {
     let mut errors = Vec::new();
     let mut wheels = Vec::new();
     let mut false_vehicle_alarms = 0u64;
+    let (mut all_findings, mut all_alarms) = (Vec::new(), Vec::new());
     for (run, (truth, track, vehicle)) in runs.iter().enumerate() {
         let s = score(track, truth);
+        all_findings.extend(s.findings.iter().cloned());
+        all_alarms.extend(track.iter().map(|a| (a, truth)));
         km += truth.length_m / 1000.0;
         healthy_km += s.healthy_km;
         false_alarms += s.false_alarms;
@@ -364,7 +473,8 @@ pub fn pool(runs: &[Run]) -> Pooled {
         healthy_km,
         false_alarms_per_km: false_alarms as f64 / healthy,
         false_alarms_per_km_95: [ci[0] / healthy, ci[1] / healthy],
-        chainage_error_p95_m: p95(errors),
+        chainage_error_p95_m: quantile(errors, 0.95),
+        position: position_score(all_findings.iter(), all_alarms.into_iter()),
         wheels_found_early: wheels
             .iter()
             .filter(|w| w.first_seen_m.is_some_and(|m| m <= WHEEL_ALARM_WITHIN_M))
@@ -406,6 +516,29 @@ pub fn print(p: &Pooled) {
         p.chainage_error_p95_m
             .map_or("-".into(), |e| format!("{e:.2} m"))
     );
+    let q = &p.position;
+    let m = |v: Option<f64>| v.map_or("-".into(), |x| format!("{x:.2} m"));
+    let pct = |v: Option<f64>| v.map_or("-".into(), |x| format!("{:.1}%", 100.0 * x));
+    if q.placed_alarms > 0 {
+        println!(
+            "placement on the map of {} track alarms after the first {POSITION_AFTER_M:.0} m: error p95 {}, max {}; {} within 2σ (σ p50 {})",
+            q.placed_alarms,
+            m(q.placement_error_p95_m),
+            m(q.placement_error_max_m),
+            pct(q.placement_within_2_sigma),
+            m(q.sigma_p50_m),
+        );
+    }
+    if q.point_defects > 0 {
+        println!(
+            "lat/lon against the {} point defects found after the first {POSITION_AFTER_M:.0} m (localisation included): error p50 {}, p95 {}, max {}; {} within 2σ",
+            q.point_defects,
+            m(q.error_p50_m),
+            m(q.error_p95_m),
+            m(q.error_max_m),
+            pct(q.within_2_sigma),
+        );
+    }
     if !p.wheels.is_empty() || p.false_vehicle_alarms > 0 {
         println!("run  axle  side   defect        vehicle alarm  first seen  track false alarms  true / estimated");
         let opt = |v: Option<f64>, unit: &str| v.map_or("-".into(), |x| format!("{x:.3}{unit}"));

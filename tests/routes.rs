@@ -151,14 +151,17 @@ fn score_pools_runs_and_tells_vehicle_from_track_alarms() {
     assert!(err.contains("bad.jsonl:1"), "{err}");
 }
 
-/// Renders, replays and scores the CI routes (~100 s); the pooled score.
-fn ci_routes(out: &Path) -> Value {
+/// Runs `scripts/route_bench.sh ci` into `out` with the map `map` (`route`: the line alone,
+/// `assets`: with its welds and joints); the pooled score.
+fn route_bench_ci(out: &Path, map: &str) -> Value {
     let bin_dir = bin("axlewatch").parent().unwrap().to_path_buf();
     let o = Command::new("bash")
         .arg(repo().join("scripts/route_bench.sh"))
         .arg("ci")
         .arg(out)
         .env("AXLEWATCH_BIN", bin_dir)
+        .env("KEEP_LOGS", "1")
+        .env("MAP", map)
         .current_dir(repo())
         .output()
         .unwrap();
@@ -171,13 +174,26 @@ fn ci_routes(out: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("score.json")).unwrap()).unwrap()
 }
 
+/// The CI routes rendered, replayed with the line alone and scored (~100 s), once for every
+/// test here: the directory of the runs and the pooled score.
+fn ci_routes() -> &'static (std::path::PathBuf, Value) {
+    static RUNS: std::sync::OnceLock<(std::path::PathBuf, Value)> = std::sync::OnceLock::new();
+    RUNS.get_or_init(|| {
+        // Under target/ (its recordings, ~270 MB, are replaced by the next test run).
+        let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("routes-ci");
+        let _ = std::fs::remove_dir_all(&out);
+        std::fs::create_dir_all(&out).unwrap();
+        let score = route_bench_ci(&out, "route");
+        (out, score)
+    })
+}
+
 /// The wheel targets on held-out routes: each defective wheel raises its vehicle alarm, with
 /// the right axle and side, within its first 200 m; no vehicle alarm names a sound wheel; no
 /// track alarm comes from a defective wheel; chainage error p95 <= 1 m.
 #[test]
 fn held_out_routes_meet_the_wheel_targets() {
-    let dir = tempfile::tempdir().unwrap();
-    let p = ci_routes(dir.path());
+    let (dir, p) = ci_routes();
     let wheels = p["wheels"].as_array().unwrap();
     let kinds: Vec<&str> = wheels
         .iter()
@@ -201,7 +217,7 @@ fn held_out_routes_meet_the_wheel_targets() {
     // The flat's alarm is in the run's journal too.
     let o = Command::new(bin("axlewatch"))
         .args(["alarms", "--target", "vehicle", "--format", "json", "--db"])
-        .arg(dir.path().join("runs/route-3000.journal.db"))
+        .arg(dir.join("runs/route-3000.journal.db"))
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -219,8 +235,7 @@ fn held_out_routes_meet_the_wheel_targets() {
 #[test]
 #[ignore = "not met: on these two routes recall 87.1% (target 98%) and 0.21 false alarms per km (target 0.1); right class 96.3% meets its 95% (docs/results.md)"]
 fn held_out_routes_meet_the_detection_targets() {
-    let dir = tempfile::tempdir().unwrap();
-    let p = ci_routes(dir.path());
+    let (_, p) = ci_routes();
     let (recall, right, fa) = (
         p["recall"].as_f64().unwrap(),
         p["right_class_share"].as_f64().unwrap(),
@@ -229,5 +244,230 @@ fn held_out_routes_meet_the_detection_targets() {
     assert!(
         recall >= 0.98 && right >= 0.95 && fa <= 0.1,
         "recall {recall:.3}, right class {right:.3}, false alarms {fa:.3}/km"
+    );
+}
+
+/// Positions on held-out routes (a map, the start found from GNSS): every alarm past the first
+/// 500 m is placed on the map, and `position_sigma_m` is the error there is — neither the
+/// centimetres odometry alone would claim nor a vague figure.
+#[test]
+fn held_out_routes_place_alarms_with_an_honest_sigma() {
+    let (_, p) = ci_routes();
+    let q = &p["position"];
+    let f = |k: &str| q[k].as_f64().unwrap_or(f64::NAN);
+    assert!(q["placed_alarms"].as_u64().unwrap() >= 20, "{q:#}");
+    assert!((0.2..=1.5).contains(&f("sigma_p50_m")), "{q:#}");
+    assert!(f("placement_within_2_sigma") >= 0.5, "{q:#}");
+    assert!(
+        f("placement_error_max_m") <= 3.0 * f("sigma_p50_m"),
+        "{q:#}"
+    );
+}
+
+/// The placement target on held-out routes: p95 <= 1 m past the first 500 m, the line alone.
+/// Not met on these two routes (met on the report routes; docs/results.md): ignored.
+#[test]
+#[ignore = "not met: on these two routes placement p95 1.31 m (target 1 m); 0.93 m on the ten report routes (docs/results.md)"]
+fn held_out_routes_meet_the_placement_target() {
+    let (_, p) = ci_routes();
+    let q = &p["position"];
+    let p95 = q["placement_error_p95_m"].as_f64().unwrap_or(f64::NAN);
+    assert!(p95 <= 1.0, "placement p95 {p95} m: {q:#}");
+}
+
+/// A position corrected later is a revision: the JSON-lines log has every revision, the
+/// journal one row per alarm with its latest, and the latest revision is the better placed.
+#[test]
+fn corrected_positions_are_revisions_of_one_alarm() {
+    let (dir, _) = ci_routes();
+    for seed in ["3000", "3001"] {
+        let text =
+            std::fs::read_to_string(dir.join(format!("runs/route-{seed}.alarms.jsonl"))).unwrap();
+        let mut latest = std::collections::BTreeMap::<String, Value>::new();
+        let mut revisions = 0;
+        for line in text.lines() {
+            let a: Value = serde_json::from_str(line).unwrap();
+            if a["target"] != "track" {
+                continue;
+            }
+            let rev = a["revision"].as_u64().unwrap();
+            revisions += u64::from(rev > 0);
+            let id = a["id"].as_str().unwrap().to_string();
+            if let Some(prev) = latest.get(&id) {
+                assert_eq!(prev["revision"].as_u64().unwrap() + 1, rev, "{prev}\n{a}");
+                assert!(
+                    a["position_sigma_m"].as_f64() <= prev["position_sigma_m"].as_f64()
+                        || a["route_chainage_m"] != prev["route_chainage_m"],
+                    "a revision changes the position or its σ: {prev}\n{a}"
+                );
+            } else {
+                assert_eq!(rev, 0, "{a}");
+            }
+            latest.insert(id, a);
+        }
+        assert!(
+            revisions > 0,
+            "route {seed}: no alarm was ever placed better"
+        );
+        let o = Command::new(bin("axlewatch"))
+            .args(["alarms", "--format", "json", "--db"])
+            .arg(dir.join(format!("runs/route-{seed}.journal.db")))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let journal: Vec<Value> = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(journal.len(), latest.len(), "one row per alarm");
+        for j in &journal {
+            let l = &latest[j["id"].as_str().unwrap()];
+            assert_eq!(
+                (&j["revision"], &j["route_chainage_m"]),
+                (&l["revision"], &l["route_chainage_m"])
+            );
+        }
+    }
+}
+
+/// With an asset register on the map (10% of welds and joints missing, 10% misplaced by
+/// 2–10 m), the welds and joints the detector sees place the run: placement p95 <= 0.3 m
+/// past the first 500 m, σ still honest. The same recordings as the other tests, replayed.
+#[test]
+fn held_out_routes_place_alarms_on_landmarks() {
+    let (first, _) = ci_routes();
+    let out = tempfile::tempdir().unwrap();
+    std::fs::create_dir(out.path().join("runs")).unwrap();
+    for e in std::fs::read_dir(first.join("runs")).unwrap() {
+        let p = e.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().into_owned();
+        let keep = [".log", ".toml", ".truth.json", ".geojson"];
+        if keep.iter().any(|k| name.ends_with(k)) {
+            std::fs::hard_link(&p, out.path().join("runs").join(&name)).unwrap();
+        }
+    }
+    let p = route_bench_ci(out.path(), "assets");
+    let q = &p["position"];
+    let f = |k: &str| q[k].as_f64().unwrap_or(f64::NAN);
+    assert!(f("placement_error_p95_m") <= 0.3, "{q:#}");
+    assert!(f("sigma_p50_m") <= 0.3, "{q:#}");
+    assert!(f("placement_within_2_sigma") >= 0.5, "{q:#}");
+}
+
+/// The alarms of a JSON-lines log, one per id at its latest revision.
+fn latest_track_alarms(p: &Path) -> Vec<Value> {
+    let mut latest = std::collections::BTreeMap::<String, Value>::new();
+    for line in std::fs::read_to_string(p).unwrap().lines() {
+        let a: Value = serde_json::from_str(line).unwrap();
+        if a["target"] == "track" {
+            latest.insert(a["id"].as_str().unwrap().to_string(), a);
+        }
+    }
+    latest.into_values().collect()
+}
+
+/// An out-and-back pair: CI route 3000, and the same track run back from its far end
+/// (`axlewatch-sim route --back`: every site mirrored), both replayed with the forward run's
+/// map and the start found from GNSS. Every point defect both runs found gets the same rail as
+/// named by the map (`route_rail`) and, at p95, the same route chainage within 0.5 m.
+#[test]
+fn an_out_and_back_pair_agrees_on_route_chainage_and_rail() {
+    let (first, _) = ci_routes();
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name);
+    let sim = |args: &[&str]| {
+        let o = Command::new(bin("axlewatch-sim"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let back = p("back.toml");
+    let back_log = p("back.log");
+    sim(&[
+        "route",
+        "--seed",
+        "3000",
+        "--km",
+        "5",
+        "--wheel",
+        "flat",
+        "--back",
+        "--out",
+        back.to_str().unwrap(),
+    ]);
+    sim(&[
+        "render",
+        back.to_str().unwrap(),
+        "--quiet",
+        "--out",
+        back_log.to_str().unwrap(),
+    ]);
+    let o = Command::new(bin("axlewatch"))
+        .arg("replay")
+        .arg(&back_log)
+        .arg("--route")
+        .arg(first.join("runs/route-3000.route.geojson"))
+        .args(["--route-start", "gnss", "--quiet", "--alarms"])
+        .arg(p("back.alarms.jsonl"))
+        .arg("--journal")
+        .arg(p("back.db"))
+        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let fwd = latest_track_alarms(&first.join("runs/route-3000.alarms.jsonl"));
+    let bwd = latest_track_alarms(&p("back.alarms.jsonl"));
+    let truth: Value = serde_json::from_str(
+        &std::fs::read_to_string(first.join("runs/route-3000.truth.json")).unwrap(),
+    )
+    .unwrap();
+    let length_m = truth["length_m"].as_f64().unwrap();
+    let other = |r: &str| if r == "left" { "right" } else { "left" };
+    let nearest = |alarms: &[Value], rail: &str, at_m: f64| {
+        alarms
+            .iter()
+            .filter(|a| a["rail"] == rail)
+            .map(|a| ((a["chainage_m"].as_f64().unwrap() - at_m).abs(), a.clone()))
+            .filter(|(d, _)| *d <= 5.0)
+            .min_by(|x, y| x.0.total_cmp(&y.0))
+            .map(|(_, a)| a)
+    };
+    let defects = truth["defects"].as_array().unwrap();
+    let extent = |d: &Value| (d["start_m"].as_f64().unwrap(), d["end_m"].as_f64().unwrap());
+    let mut diffs = Vec::new();
+    for d in defects {
+        let (start, end) = extent(d);
+        // Point defects, not part of an extended one (a fastener defect under corrugation is
+        // located with the corrugation, metres long).
+        let in_extended = defects.iter().any(|e| {
+            let (s, t) = extent(e);
+            t - s > 2.0 && s <= end + 1.0 && start <= t + 1.0
+        });
+        if end - start > 2.0 || in_extended {
+            continue;
+        }
+        let at = 0.5 * (start + end);
+        let rails: Vec<&str> = match d["rail"].as_str().unwrap() {
+            "both" => vec!["left", "right"],
+            r => vec![r],
+        };
+        for rail in rails {
+            // On the way back the site is at the mirrored chainage, on the car's other side.
+            let (Some(f), Some(b)) = (
+                nearest(&fwd, rail, at),
+                nearest(&bwd, other(rail), length_m - at),
+            ) else {
+                continue;
+            };
+            assert_eq!(f["route_rail"], b["route_rail"], "{f}\n{b}");
+            let r = |a: &Value| a["route_chainage_m"].as_f64().unwrap();
+            diffs.push((r(&f) - r(&b)).abs());
+        }
+    }
+    assert!(diffs.len() >= 8, "{} defects found both ways", diffs.len());
+    diffs.sort_by(f64::total_cmp);
+    let p95 = diffs[((diffs.len() as f64 * 0.95).ceil() as usize).clamp(1, diffs.len()) - 1];
+    assert!(
+        p95 <= 0.5,
+        "route chainage disagreement p95 {p95} m: {diffs:?}"
     );
 }

@@ -24,6 +24,7 @@ pub mod geo;
 pub mod profile;
 pub mod rail;
 pub mod random_line;
+pub mod register;
 pub mod render;
 pub mod scenario;
 pub mod sensor;

@@ -55,6 +55,17 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Also write RUN.assets.geojson: the track map with the scenario's welds and joints
+        /// listed as landmarks (Point features with `kind` and `route_chainage_m`), as an
+        /// infrastructure register lists them.
+        #[arg(long)]
+        assets: bool,
+        /// With --assets: the share of welds and joints the register leaves out.
+        #[arg(long, default_value_t = 0.0, value_parser = share)]
+        assets_missing: f64,
+        /// With --assets: the share it lists 2–10 m from where they are.
+        #[arg(long, default_value_t = 0.0, value_parser = share)]
+        assets_misplaced: f64,
     },
     /// Send a candump log on a CAN interface, paced like canplayer.
     Play {
@@ -129,6 +140,10 @@ enum Command {
         /// A wheel defect on a random wheel (repeatable).
         #[arg(long, value_enum)]
         wheel: Vec<axlewatch_sim::random_line::WheelDefectKind>,
+        /// The way back: the seed's track run from its far end, every site mirrored (replay
+        /// it with the forward run's map: it runs towards decreasing route chainage).
+        #[arg(long)]
+        back: bool,
         /// The scenario file to write.
         #[arg(long)]
         out: PathBuf,
@@ -167,7 +182,16 @@ fn main() -> ExitCode {
             out,
             iface,
             quiet,
-        } => render(&scenario, &out, &iface, quiet).map(|_| true),
+            assets,
+            assets_missing,
+            assets_misplaced,
+        } => {
+            let register = assets.then_some(axlewatch_sim::register::RegisterFaults {
+                missing: assets_missing,
+                misplaced: assets_misplaced,
+            });
+            render(&scenario, &out, &iface, quiet, register).map(|_| true)
+        }
         Command::Play { log, iface, rate } => play::play(&log, &iface, rate).map(|_| true),
         Command::Faults(a) => faults_cmd::run(&a).map(|_| true),
         Command::Live { scenario, iface } => play::live(&scenario, &iface).map(|_| true),
@@ -199,8 +223,9 @@ fn main() -> ExitCode {
             irregularity,
             payload,
             wheel,
+            back,
             out,
-        } => route(seed, km, &irregularity, &payload, wheel, &out).map(|_| true),
+        } => route(seed, km, &irregularity, &payload, wheel, back, &out).map(|_| true),
         Command::Validate { json } => validate(json),
         Command::Bench { length_m, memory } => bench(length_m, memory).map(|_| true),
         Command::MemoryProbe { length_m } => memory_probe(length_m).map(|_| true),
@@ -303,7 +328,21 @@ fn signals(path: &Path, out: &Path, quiet: bool) -> Result<()> {
     Ok(())
 }
 
-fn render(path: &Path, out: &Path, iface: &str, quiet: bool) -> Result<()> {
+/// A share: a number in [0, 1].
+fn share(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        _ => Err(format!("{s:?} is not a share in [0, 1]")),
+    }
+}
+
+fn render(
+    path: &Path,
+    out: &Path,
+    iface: &str,
+    quiet: bool,
+    register: Option<axlewatch_sim::register::RegisterFaults>,
+) -> Result<()> {
     use axlewatch_sim::render::{Renderer, SensorErrors};
     let scenario = Scenario::from_file(path)?;
     let route = route_of_track(&scenario.track)?;
@@ -311,6 +350,10 @@ fn render(path: &Path, out: &Path, iface: &str, quiet: bool) -> Result<()> {
     // The track map a train would carry (its infrastructure register's geometry): the route
     // over the run, chainage 0 at the run's start.
     let map = route.to_geojson(0.0, scenario.track.length_m);
+    let assets_map = register.map(|faults| {
+        let listed = axlewatch_sim::register::register(&truth.defects, faults, scenario.seed);
+        route.to_geojson_map(0.0, scenario.track.length_m, &listed)
+    });
     let mut r = Renderer::new(&scenario, route, SensorErrors::default(), iface);
     let mut w =
         AtomicFile::create(out).with_context(|| format!("cannot write {}", out.display()))?;
@@ -335,6 +378,12 @@ fn render(path: &Path, out: &Path, iface: &str, quiet: bool) -> Result<()> {
     let map_path = sibling(out, "route.geojson");
     axlewatch::atomic_file::write(&map_path, (map + "\n").as_bytes())
         .with_context(|| format!("cannot write {}", map_path.display()))?;
+    if let Some(m) = assets_map {
+        let p = sibling(out, "assets.geojson");
+        axlewatch::atomic_file::write(&p, (m + "\n").as_bytes())
+            .with_context(|| format!("cannot write {}", p.display()))?;
+        eprintln!("wrote the map with its welds and joints to {}", p.display());
+    }
     eprintln!(
         "wrote {n} frames to {}, truth to {} and the route to {}",
         out.display(),
@@ -385,6 +434,7 @@ fn route(
     irregularity: &str,
     payload: &str,
     wheels: Vec<axlewatch_sim::random_line::WheelDefectKind>,
+    back: bool,
     out: &Path,
 ) -> Result<()> {
     use axlewatch_sim::random_line::{scenario_toml, LineSpec, RUN_IN_M, RUN_OUT_M, SITE_GAP_M};
@@ -400,6 +450,7 @@ fn route(
         irregularity: dataset_cmd::parse_list("irregularity", irregularity)?,
         payloads: dataset_cmd::parse_list("payload", payload)?,
         wheels,
+        back,
     };
     let text = scenario_toml(&spec);
     // Checked as every scenario is: a generator bug must not write a file render refuses.

@@ -45,6 +45,11 @@ pub struct LineSpec {
     pub payloads: Vec<Payload>,
     /// Wheel defects, each on a different random wheel.
     pub wheels: Vec<WheelDefectKind>,
+    /// The same track run the other way: from the far end back to the start, every site at
+    /// the mirrored chainage on the mirrored rail (a joint's step faces the other way), with
+    /// the forward route's map. The speed profile, payload and wheels stay the draws of the
+    /// seed: it is another pass, not the same one reversed.
+    pub back: bool,
 }
 
 fn u(rng: &mut ChaCha8Rng, a: f64, b: f64) -> f64 {
@@ -56,6 +61,18 @@ fn name<T: serde::Serialize>(v: T) -> String {
         .ok()
         .and_then(|v| v.as_str().map(String::from))
         .unwrap_or_default()
+}
+
+/// A joint's rail-end step seen from the other direction: the running-on end becomes the
+/// running-off one.
+fn mirror_steps(defects: &str) -> String {
+    defects
+        .lines()
+        .map(|l| match l.strip_prefix("step_mm = ") {
+            Some(v) => format!("step_mm = {:.2}", -v.parse::<f64>().unwrap_or(0.0)),
+            None => l.to_string(),
+        })
+        .fold(String::new(), |acc, l| acc + &l + "\n")
 }
 
 /// The scenario TOML of a route; the same spec always gives the same text.
@@ -79,10 +96,32 @@ pub fn scenario_toml(spec: &LineSpec) -> String {
     );
     let _ = writeln!(
         t,
-        "[track]\nlength_m = {:.1}\nirregularity = \"{}\"\nheading_deg = {heading:.2}",
+        "[track]\nlength_m = {:.1}\nirregularity = \"{}\"",
         spec.length_m,
         name(irregularity)
     );
+    // As written: the forward route is the one the file describes.
+    let heading: f64 = format!("{heading:.2}").parse().expect("a number");
+    if spec.back {
+        // Along the forward route from its far end, the bearing back to its origin as the
+        // chord is measured (metres per degree at its mid-latitude): the same line, not one
+        // beside it.
+        let origin = crate::scenario::default_origin();
+        let end =
+            crate::geo::Route::straight(origin, heading, spec.length_m).position(spec.length_m);
+        let (mlat, mlon) = crate::geo::metres_per_degree(0.5 * (origin.lat + end.lat));
+        let back = ((origin.lon - end.lon) * mlon)
+            .atan2((origin.lat - end.lat) * mlat)
+            .to_degrees()
+            .rem_euclid(360.0);
+        let _ = writeln!(
+            t,
+            "heading_deg = {back:.9}\norigin = {{ lat = {:.10}, lon = {:.10} }}",
+            end.lat, end.lon
+        );
+    } else {
+        let _ = writeln!(t, "heading_deg = {heading:.2}");
+    }
     let mut at = 0.0;
     while at < spec.length_m {
         let mps = u(&mut rng, SPEED_MPS.0, SPEED_MPS.1);
@@ -91,6 +130,7 @@ pub fn scenario_toml(spec: &LineSpec) -> String {
     }
     // Classes in shuffled rounds of TSS2..TSS10, so every stretch of nine sites has them all.
     let mut round: Vec<u8> = Vec::new();
+    let mut sites = Vec::new();
     let mut at = RUN_IN_M + u(&mut rng, 0.0, SITE_GAP_M.0);
     while at < spec.length_m - RUN_OUT_M {
         if round.is_empty() {
@@ -102,8 +142,19 @@ pub fn scenario_toml(spec: &LineSpec) -> String {
         } else {
             "right"
         };
-        t.push_str(&defects_for(tss, at, rail, &mut rng));
+        sites.push(if spec.back {
+            let other = if rail == "left" { "right" } else { "left" };
+            mirror_steps(&defects_for(tss, spec.length_m - at, other, &mut rng))
+        } else {
+            defects_for(tss, at, rail, &mut rng)
+        });
         at += u(&mut rng, SITE_GAP_M.0, SITE_GAP_M.1);
+    }
+    if spec.back {
+        sites.reverse();
+    }
+    for site in sites {
+        t.push_str(&site);
     }
     let mut wheels: Vec<(u32, &str)> = Vec::new();
     for kind in &spec.wheels {
@@ -151,6 +202,7 @@ mod tests {
             irregularity: vec![IrregularityClass::Good, IrregularityClass::Fair],
             payloads: vec![Payload::Aw0, Payload::Aw1, Payload::Aw2, Payload::Aw3],
             wheels,
+            back: false,
         }
     }
 
@@ -194,5 +246,43 @@ mod tests {
         assert!(s.wheel[0].flat_length_mm >= 20.0 && s.wheel[0].oor_amplitude_mm == 0.0);
         assert!(s.wheel[1].flat_length_mm == 0.0 && s.wheel[1].oor_amplitude_mm >= 0.05);
         assert!((s.wheel[0].axle, s.wheel[0].rail) != (s.wheel[1].axle, s.wheel[1].rail));
+    }
+
+    #[test]
+    fn the_way_back_has_every_site_at_the_mirrored_place_and_rail() {
+        let fwd = spec(11, vec![]);
+        let back = LineSpec {
+            back: true,
+            ..fwd.clone()
+        };
+        let a = Scenario::from_toml_str(&scenario_toml(&fwd), "fwd").unwrap();
+        let b = Scenario::from_toml_str(&scenario_toml(&back), "back").unwrap();
+        let (ra, rb) = (
+            crate::geo::route_of_track(&a.track).unwrap(),
+            crate::geo::route_of_track(&b.track).unwrap(),
+        );
+        let (ta, tb) = (
+            crate::truth::Truth::of(&a, &ra),
+            crate::truth::Truth::of(&b, &rb),
+        );
+        assert_eq!(ta.defects.len(), tb.defects.len());
+        let l = a.track.length_m;
+        for d in &ta.defects {
+            let mirrored = tb.defects.iter().find(|e| {
+                e.kind == d.kind
+                    && ((e.start_m + e.end_m) - (2.0 * l - d.start_m - d.end_m)).abs() < 1e-3
+            });
+            let e = mirrored.unwrap_or_else(|| panic!("no mirror of {d:?}"));
+            let flipped = match d.rail {
+                crate::scenario::RailSide::Left => crate::scenario::RailSide::Right,
+                crate::scenario::RailSide::Right => crate::scenario::RailSide::Left,
+                both => both,
+            };
+            assert_eq!(e.rail, flipped);
+            // The same place on the earth, both ways.
+            let (mlat, mlon) = crate::geo::metres_per_degree(d.lat);
+            let off = ((e.lat - d.lat) * mlat).hypot((e.lon - d.lon) * mlon);
+            assert!(off < 0.01, "{off} m apart: {d:?} {e:?}");
+        }
     }
 }

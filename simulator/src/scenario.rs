@@ -147,7 +147,7 @@ pub struct TrackSpec {
 fn default_fastener_spacing_m() -> f64 {
     0.6
 }
-fn default_origin() -> GeoPoint {
+pub(crate) fn default_origin() -> GeoPoint {
     GeoPoint {
         lat: 31.2,
         lon: 121.4,

@@ -238,6 +238,79 @@ fn render_writes_a_candump_log_and_its_truth() {
 }
 
 #[test]
+fn render_with_assets_writes_a_map_listing_the_welds_and_joints() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("RUN.log");
+    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/short.toml");
+    let st = sim()
+        .args(["render", scenario, "--quiet", "--assets", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("RUN.truth.json")).unwrap()).unwrap();
+    let mut expect: Vec<(String, f64)> = Vec::new();
+    for d in truth["defects"].as_array().unwrap() {
+        let kind = match d["kind"].as_str().unwrap() {
+            "weld" => "weld",
+            "joint" | "joint_squat" => "joint",
+            _ => continue,
+        };
+        let at = 0.5 * (d["start_m"].as_f64().unwrap() + d["end_m"].as_f64().unwrap());
+        if !expect
+            .iter()
+            .any(|(k, a)| k == kind && (a - at).abs() < 1.0)
+        {
+            expect.push((kind.to_string(), at));
+        }
+    }
+    assert!(expect.len() >= 2, "{expect:?}");
+    let map =
+        axlewatch::route::Route::from_geojson(&dir.path().join("RUN.assets.geojson")).unwrap();
+    let line =
+        axlewatch::route::Route::from_geojson(&dir.path().join("RUN.route.geojson")).unwrap();
+    assert!((map.length_m() - line.length_m()).abs() < 1e-9);
+    let mut got: Vec<(String, f64)> = map
+        .landmarks()
+        .iter()
+        .map(|l| {
+            let k = serde_json::to_value(l.kind).unwrap();
+            (k.as_str().unwrap().to_string(), l.route_chainage_m)
+        })
+        .collect();
+    got.sort_by(|a, b| a.1.total_cmp(&b.1));
+    expect.sort_by(|a, b| a.1.total_cmp(&b.1));
+    assert_eq!(got.len(), expect.len(), "{got:?} vs {expect:?}");
+    for (g, e) in got.iter().zip(&expect) {
+        assert!(
+            g.0 == e.0 && (g.1 - e.1).abs() < 1e-9,
+            "{got:?} vs {expect:?}"
+        );
+    }
+    // A share outside [0, 1] is refused, naming it.
+    let st = sim()
+        .args([
+            "render",
+            scenario,
+            "--quiet",
+            "--assets",
+            "--assets-missing",
+            "1.5",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(st.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&st.stderr).contains("\"1.5\" is not a share"));
+}
+
+#[test]
 fn dataset_is_balanced_and_the_same_whatever_the_thread_count() {
     let dir = tempfile::tempdir().unwrap();
     let run = |name: &str, threads: &str| {
