@@ -54,8 +54,6 @@ pub struct Placement {
     pub start: RunStart,
     /// 1σ error of `start.start_m`, m (0 for a start given in the settings).
     pub sigma_m: f64,
-    /// Fixes it rests on.
-    pub fixes: u64,
 }
 
 /// The Kalman filter of the run's start on the map.
@@ -71,7 +69,6 @@ pub struct PlacementFilter {
     x: [f64; 2],
     p: [[f64; 2]; 2],
     last_t: Option<f64>,
-    fixes: u64,
     refused_in_a_row: u32,
     /// Fixes refused by the innovation gate.
     pub refused: u64,
@@ -88,7 +85,6 @@ impl PlacementFilter {
             x: [0.0; 2],
             p: [[0.0; 2]; 2],
             last_t: None,
-            fixes: 0,
             refused_in_a_row: 0,
             refused: 0,
         }
@@ -126,7 +122,6 @@ impl PlacementFilter {
                 [-sigma * sigma, sigma * sigma],
             ];
             self.last_t = Some(t_s);
-            self.fixes = 1;
             return;
         };
         let dt = (t_s - last_t).max(0.0);
@@ -163,7 +158,6 @@ impl PlacementFilter {
             }
         }
         self.p = p;
-        self.fixes += 1;
     }
 
     /// The placement so far, once the direction is known.
@@ -176,7 +170,6 @@ impl PlacementFilter {
                 reverse,
             },
             sigma_m: self.p[0][0].max(0.0).sqrt(),
-            fixes: self.fixes,
         })
     }
 }
@@ -340,7 +333,6 @@ impl AlarmPlacer {
                 reverse: g.start.reverse,
             },
             sigma_m: (wg + wl).sqrt().recip(),
-            fixes: g.fixes,
         })
     }
 
@@ -525,7 +517,6 @@ mod tests {
                 reverse: false,
             },
             sigma_m,
-            fixes: 10,
         };
         // The first placement revises it: it now lies on the map.
         let r = placer.update(at(1003.0, 2.0));
@@ -564,7 +555,6 @@ mod tests {
                     reverse: false
                 },
                 sigma_m: 0.5,
-                fixes: 1
             })
             .is_empty());
     }
@@ -593,7 +583,6 @@ mod tests {
                 reverse: false,
             },
             sigma_m: 1.0,
-            fixes: 100,
         };
         assert!(placer.update(fixes).is_empty());
         let classed = |at: f64, tss: u8| Alarm { tss, ..alarm(at) };

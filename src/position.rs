@@ -229,7 +229,6 @@ impl PositionFusion {
             Some(start) => Some(Placement {
                 start,
                 sigma_m: 0.0,
-                fixes: 0,
             }),
             None => self.placement.placement(),
         }

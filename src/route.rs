@@ -247,6 +247,10 @@ impl Route {
     /// The part of the route from chainage `from_m` to `to_m` (from_m < to_m, both on the
     /// route), as a GeoJSON LineString: chainage 0 of the result is `from_m` here.
     pub fn to_geojson(&self, from_m: f64, to_m: f64) -> String {
+        self.line_geometry(from_m, to_m).to_string()
+    }
+
+    fn line_geometry(&self, from_m: f64, to_m: f64) -> serde_json::Value {
         let mut pts = vec![self.position(from_m)];
         for (p, &c) in self.points.iter().zip(&self.chainage_m) {
             if c > from_m && c < to_m {
@@ -255,17 +259,15 @@ impl Route {
         }
         pts.push(self.position(to_m));
         let coords: Vec<[f64; 2]> = pts.iter().map(|p| [p.lon, p.lat]).collect();
-        serde_json::json!({ "type": "LineString", "coordinates": coords }).to_string()
+        serde_json::json!({ "type": "LineString", "coordinates": coords })
     }
 
     /// The same part as a map with `landmarks` (route chainage here): a FeatureCollection of
     /// the LineString and one Point feature per landmark within the part, its
     /// `route_chainage_m` counted from `from_m`.
     pub fn to_geojson_map(&self, from_m: f64, to_m: f64, landmarks: &[Landmark]) -> String {
-        let line: serde_json::Value =
-            serde_json::from_str(&self.to_geojson(from_m, to_m)).expect("valid GeoJSON");
         let mut features = vec![serde_json::json!({
-            "type": "Feature", "properties": {}, "geometry": line
+            "type": "Feature", "properties": {}, "geometry": self.line_geometry(from_m, to_m)
         })];
         for l in landmarks
             .iter()
