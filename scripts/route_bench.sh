@@ -6,9 +6,8 @@
 #   scripts/route_bench.sh report [OUT]   # report routes: the published figures, never tuned on
 #   scripts/route_bench.sh ci     [OUT]   # the short set tests/routes.rs grades in CI
 #
-# The seeds were fixed before any route was looked at; the sets are disjoint. Each route is
-# 10 km (ci: 5 km); of every three routes one has a wheel flat, one an out-of-round wheel and
-# one sound wheels. Writes OUT/score.txt (the table) and OUT/score.json; every run's files
+# The sets and their seeds: scripts/routes.sh. Each route is 10 km (ci: 5 km); of every
+# three routes one has a wheel flat, one an out-of-round wheel and one sound wheels. Writes OUT/score.txt (the table) and OUT/score.json; every run's files
 # stay in OUT/runs. ~10 s per km on 2 cores. AXLEWATCH_BIN=DIR uses the binaries in DIR
 # instead of building; KEEP_LOGS=1 keeps the recordings (and a recording already in OUT/runs
 # is replayed, not rendered again). MAP=assets replays with the map that also lists the
@@ -16,13 +15,11 @@
 # 2-10 m) instead of the line alone.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# shellcheck source=scripts/routes.sh
+. scripts/routes.sh
 set_name=${1:-}
-case "$set_name" in
-  dev) seeds=$(seq 1000 1009); km=10 ;;
-  report) seeds=$(seq 2000 2009); km=10 ;;
-  ci) seeds="3000 3001"; km=5 ;;
-  *) echo "usage: $0 dev|report|ci [OUT]" >&2; exit 2 ;;
-esac
+[ -n "$set_name" ] || { echo "usage: $0 dev|report|ci|train [OUT]" >&2; exit 2; }
+route_set "$set_name" || exit 2
 map=${MAP:-route}
 case "$map" in route|assets) ;; *) echo "MAP=$map: route or assets" >&2; exit 2 ;; esac
 out=${2:-out/routes-$set_name}
@@ -35,19 +32,9 @@ else
 fi
 
 one() {
-  local seed=$1 km=$2 out=$3 bin=$4 map=$5 wheel
-  case $((seed % 3)) in
-    0) wheel="--wheel flat" ;;
-    1) wheel="--wheel out-of-round" ;;
-    *) wheel="" ;;
-  esac
+  local seed=$1 km=$2 out=$3 bin=$4 map=$5
   local r="$out/runs/route-$seed"
-  # shellcheck disable=SC2086
-  if [ ! -f "$r.log" ] || [ ! -f "$r.assets.geojson" ]; then
-    "$bin/axlewatch-sim" route --seed "$seed" --km "$km" $wheel --out "$r.toml"
-    "$bin/axlewatch-sim" render "$r.toml" --out "$r.log" --quiet \
-      --assets --assets-missing 0.1 --assets-misplaced 0.1
-  fi
+  render_route "$seed" "$km" "$out" "$bin"
   rm -f "$r.alarms.jsonl" "$r.journal.db"*
   "$bin/axlewatch" replay "$r.log" --route "$r.$map.geojson" --route-start gnss \
     --alarms "$r.alarms.jsonl" --journal "$r.journal.db" --json "$r.replay.json" --quiet > "$r.summary.txt"
@@ -56,7 +43,7 @@ one() {
   [ "${KEEP_LOGS:-0}" = 1 ] || rm -f "$r.log"
   echo "route $seed: $(cat "$r.summary.txt" | head -n 1)" >&2
 }
-export -f one
+export -f one render_route
 echo "$set_name routes: seeds $(echo $seeds), $km km each, map $map → $out" >&2
 printf '%s\n' $seeds | xargs -P 2 -I{} bash -c 'one "$@"' _ {} "$km" "$out" "$bin" "$map"
 pairs=()

@@ -22,6 +22,12 @@
 //! channels are dead (no window there), degraded (lost samples) or masked by a known wheel
 //! defect ([`AlarmLogic::mask_channel`]).
 //!
+//! A wheel is judged only after [`crate::wheel::JUDGED_AFTER_M`] of travel, so a flat's
+//! impacts near the start of a run would raise track alarms before its vehicle alarm masks
+//! them. With [`AlarmLogic::hold_until_wheels_judged`], defects that close before every
+//! reporting channel has travelled that far are held and judged once it has, without the
+//! sightings that the masks known by then cover.
+//!
 //! The wheelset is rigid: an impact on one rail also shakes the other rail's axle box, and the
 //! model may call that a defect too. A defect with, on the other rail within
 //! `merge_radius_m`, one whose impact power is [`CROSSTALK_RATIO`] times its own is that
@@ -337,6 +343,16 @@ pub struct AlarmLogic {
     pub echoes: u64,
     /// Single-axle defects dropped because another axle passed the spot clean.
     pub lone_sightings: u64,
+    /// Held defects left with no sighting once the wheel masks known at judgment applied.
+    pub wheel_sightings: u64,
+    /// With [`Self::hold_until_wheels_judged`]: the travel after which a channel is judged.
+    hold_m: Option<f64>,
+    /// First window start per channel.
+    first_m: Vec<Option<f64>>,
+    /// Latest window time per channel.
+    seen_s: Vec<Option<f64>>,
+    /// Defects closed while holding.
+    held: Vec<Candidate>,
 }
 
 impl AlarmLogic {
@@ -352,6 +368,11 @@ impl AlarmLogic {
             closed: std::collections::VecDeque::new(),
             echoes: 0,
             lone_sightings: 0,
+            wheel_sightings: 0,
+            hold_m: None,
+            first_m: vec![None; crate::protocol::MAX_CHANNELS as usize],
+            seen_s: vec![None; crate::protocol::MAX_CHANNELS as usize],
+            held: Vec::new(),
             progress_m: vec![None; crate::protocol::MAX_CHANNELS as usize],
             coverage: vec![Default::default(); crate::protocol::MAX_CHANNELS as usize],
             masked: vec![0; crate::protocol::MAX_CHANNELS as usize],
@@ -365,6 +386,25 @@ impl AlarmLogic {
         if let Some(m) = self.masked.get_mut(channel as usize) {
             *m |= classes;
         }
+    }
+
+    /// Holds the defects that close before every channel that reports has travelled
+    /// `judged_after_m` from its first window (the wheel monitor's verdict), and judges them
+    /// then, without the sightings masked by then.
+    pub fn hold_until_wheels_judged(&mut self, judged_after_m: f64) {
+        self.hold_m = Some(judged_after_m);
+    }
+
+    /// Whether some channel still reporting at `now_s` has not yet travelled the hold
+    /// distance (one silent for [`STALE_AFTER_S`] holds nothing up).
+    fn holding(&self, now_s: f64) -> bool {
+        let Some(h) = self.hold_m else { return false };
+        (0..self.first_m.len()).any(|ch| {
+            matches!(
+                (self.first_m[ch], self.progress_m[ch], self.seen_s[ch]),
+                (Some(f), Some(p), Some(t)) if p - f < h && now_s - t <= STALE_AFTER_S
+            )
+        })
     }
 
     /// Remembers that `channel` looked at `start_m..end_m` with a clean window.
@@ -407,6 +447,8 @@ impl AlarmLogic {
     pub fn push(&mut self, v: Verdict, out: &mut Vec<Alarm>) {
         let ch = v.channel as usize;
         if ch < self.progress_m.len() {
+            self.first_m[ch].get_or_insert(v.start_m);
+            self.seen_s[ch] = Some(v.time_s);
             self.progress_m[ch] = Some(self.progress_m[ch].map_or(v.start_m, |p| p.max(v.start_m)));
         }
         if !v.bridged {
@@ -484,42 +526,71 @@ impl AlarmLogic {
             };
             if done {
                 let c = self.open.swap_remove(i);
-                let power = c.impact_power();
-                let echo = self.louder_on_other_rail(rail, at, power);
-                tracing::debug!(
-                    ?rail,
-                    chainage_m = at,
-                    impact_power = power,
-                    echo,
-                    "defect closed"
-                );
-                let lone = c.axles.iter().flatten().count() == 1;
-                let lone_axle = c.axles.iter().position(Option::is_some).unwrap_or(0);
-                if echo {
-                    self.echoes += 1;
-                } else if lone
-                    && self.settings.min_confirmations > 1
-                    && self.witnessed_clean(rail, at, lone_axle)
-                {
-                    tracing::debug!(
-                        ?rail,
-                        chainage_m = at,
-                        axle = lone_axle + 1,
-                        "one axle alone, the others passed clean"
-                    );
-                    self.lone_sightings += 1;
-                } else if let Some(a) = self.alarm_of(&c) {
-                    out.push(a);
-                }
-                self.closed.push_back((rail, at, power));
+                self.closed.push_back((rail, at, c.impact_power()));
                 if self.closed.len() > CLOSED_MEMORY {
                     self.closed.pop_front();
+                }
+                if now_s.is_some_and(|t| self.holding(t)) {
+                    self.held.push(c);
+                } else {
+                    self.judge(c, out);
                 }
             } else {
                 i += 1;
             }
         }
+        if !self.held.is_empty() && now_s.is_none_or(|t| !self.holding(t)) {
+            for c in std::mem::take(&mut self.held) {
+                self.judge(c, out);
+            }
+        }
         out.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+    }
+
+    /// A closed defect: an echo, one axle's alone, or an alarm.
+    fn judge(&mut self, mut c: Candidate, out: &mut Vec<Alarm>) {
+        // Sightings a wheel mask learnt since are the wheel's.
+        for (axle, s) in c.axles.iter_mut().enumerate() {
+            let ch = 2 * axle + usize::from(c.rail == Rail::Right);
+            let k = s
+                .as_ref()
+                .map(|s| crate::model::argmax(&s.verdict.probabilities).0);
+            if k.is_some_and(|k| self.masked[ch] & (1 << k as u16) != 0) {
+                *s = None;
+            }
+        }
+        if c.axles.iter().all(Option::is_none) {
+            self.wheel_sightings += 1;
+            return;
+        }
+        let (rail, at) = (c.rail, c.at().chainage_m);
+        let power = c.impact_power();
+        let echo = self.louder_on_other_rail(rail, at, power);
+        tracing::debug!(
+            ?rail,
+            chainage_m = at,
+            impact_power = power,
+            echo,
+            "defect closed"
+        );
+        let lone = c.axles.iter().flatten().count() == 1;
+        let lone_axle = c.axles.iter().position(Option::is_some).unwrap_or(0);
+        if echo {
+            self.echoes += 1;
+        } else if lone
+            && self.settings.min_confirmations > 1
+            && self.witnessed_clean(rail, at, lone_axle)
+        {
+            tracing::debug!(
+                ?rail,
+                chainage_m = at,
+                axle = lone_axle + 1,
+                "one axle alone, the others passed clean"
+            );
+            self.lone_sightings += 1;
+        } else if let Some(a) = self.alarm_of(&c) {
+            out.push(a);
+        }
     }
 
     /// Whether the other rail has, within the merge radius of `at_m`, a defect (open or just
@@ -873,6 +944,99 @@ mod tests {
         l.push(verdict(0, 98.0, 100.0, 2, 0.9, 1.0), &mut out);
         l.finish(&mut out);
         assert!(out.is_empty());
+    }
+
+    /// Four axles on the left rail over 0..300 m; `seeing` axles see a squat at 40.2 m; the
+    /// wheels of `defective` axles are found defective (squats masked) when the train is at
+    /// 130 m. Returns the alarms with the time each came out.
+    fn near_the_start(hold: bool, seeing: &[u8], defective: &[u8]) -> (Vec<(Alarm, f64)>, u64) {
+        let mut l = logic(2);
+        if hold {
+            l.hold_until_wheels_judged(crate::wheel::JUDGED_AFTER_M);
+        }
+        let (mut out, mut timed) = (Vec::new(), Vec::new());
+        let offsets = [0.0, 2.2, 12.6, 14.8];
+        let mut t = 0.0;
+        for step in 0..100 {
+            let front = step as f64 * 3.2;
+            if (front - 130.0).abs() < 1.6 {
+                for &a in defective {
+                    l.mask_channel(2 * (a - 1), 1 << 1);
+                }
+            }
+            for (axle, off) in offsets.iter().enumerate() {
+                let start = front - off;
+                if start < 0.0 {
+                    continue;
+                }
+                t += 0.01;
+                let holds = start <= 40.2 && 40.2 < start + 6.4;
+                let v = if holds && seeing.contains(&(axle as u8 + 1)) {
+                    verdict(2 * axle as u8, start, 40.2, 2, 0.9, t)
+                } else {
+                    verdict(2 * axle as u8, start, start + 3.2, 1, 0.9, t)
+                };
+                l.push(v, &mut out);
+                timed.extend(out.drain(..).map(|a| (a, front)));
+            }
+        }
+        l.finish(&mut out);
+        timed.extend(out.drain(..).map(|a| (a, f64::INFINITY)));
+        (timed, l.wheel_sightings)
+    }
+
+    #[test]
+    fn defects_near_the_start_wait_for_the_wheels_to_be_judged() {
+        // A flat on axle 3 and its echo on axle 4, before the monitor's verdict: without the
+        // hold, a confirmed squat alarm; with it, the masks remove both sightings.
+        let (a, _) = near_the_start(false, &[3, 4], &[3, 4]);
+        assert_eq!(a.len(), 1, "{a:#?}");
+        assert!(a[0].1 < 130.0, "out before the verdict, at {}", a[0].1);
+        let (a, wheel) = near_the_start(true, &[3, 4], &[3, 4]);
+        assert!(a.is_empty(), "{a:#?}");
+        assert_eq!(wheel, 1);
+        // Sound wheels: the same defect is an alarm, once every channel passed 128 m.
+        let (a, wheel) = near_the_start(true, &[3, 4], &[]);
+        assert_eq!((a.len(), wheel), (1, 0), "{a:#?}");
+        let front = a[0].1;
+        assert!((128.0..150.0).contains(&front), "released at {front}");
+        // A track defect under every axle stays one, without the defective wheel's sighting.
+        let (a, _) = near_the_start(true, &[1, 2, 3, 4], &[3]);
+        assert_eq!(a.len(), 1, "{a:#?}");
+        assert_eq!(a[0].0.axles, vec![1, 2, 4]);
+    }
+
+    #[test]
+    fn a_channel_gone_silent_holds_nothing_up() {
+        let mut l = logic(1);
+        l.hold_until_wheels_judged(crate::wheel::JUDGED_AFTER_M);
+        let mut out = Vec::new();
+        // Channel 3 (right rail) reports once and falls silent; channel 0 sees a defect,
+        // passes it (it closes) and goes on past the hold distance.
+        l.push(verdict(3, 0.0, 3.0, 1, 0.9, 0.0), &mut out);
+        l.push(verdict(0, 10.0, 12.0, 2, 0.9, 1.0), &mut out);
+        for i in 0..10 {
+            l.push(
+                verdict(0, 20.0 + 12.0 * i as f64, 22.0, 1, 0.9, 2.0 + i as f64),
+                &mut out,
+            );
+        }
+        assert_eq!(l.open_candidates(), 0);
+        assert!(out.is_empty(), "held while channel 3 may still report");
+        l.push(verdict(0, 140.0, 142.0, 1, 0.9, 25.0), &mut out);
+        assert!(
+            out.is_empty(),
+            "channel 3 silent for less than {STALE_AFTER_S} s"
+        );
+        l.push(
+            verdict(0, 143.0, 145.0, 1, 0.9, 1.0 + STALE_AFTER_S),
+            &mut out,
+        );
+        assert_eq!(
+            out.len(),
+            1,
+            "released once channel 3 is silent for {STALE_AFTER_S} s"
+        );
     }
 
     #[test]

@@ -4,6 +4,10 @@
 //! `<id>#<hex>` for classic CAN (3 hex digits for an 11-bit id, 8 for 29-bit), `<id>#R` for a
 //! remote frame, and `<id>##<flags><hex>` for CAN FD (flags: one hex nibble, BRS = 1,
 //! ESI = 2). Reading never panics; a bad line is a [`LogError`] naming its line number.
+//!
+//! Recordings from the field have damaged lines (a flipped bit, a line cut by a power loss):
+//! [`LogReader::skip_damaged`] reads past them, counting them in a [`Damage`], and takes a
+//! last line cut short for the end of the recording.
 
 use crate::protocol::{RawFrame, FD_PAYLOAD_LENGTHS as FD_LENGTHS};
 use std::fmt::Write as _;
@@ -41,6 +45,18 @@ pub enum LogError {
         /// The cause.
         source: std::io::Error,
     },
+    /// Lines are skipped as damaged, and none so far was a record: not a candump log.
+    #[error(
+        "{origin}: not a candump log: its first {lines} lines are no records (the first: {first})"
+    )]
+    NotALog {
+        /// File or stream name.
+        origin: String,
+        /// Lines read.
+        lines: u64,
+        /// The first line's error.
+        first: String,
+    },
     /// A line is not a candump log record.
     #[error("{origin}:{line}: {reason}: {text:?}")]
     Syntax {
@@ -53,6 +69,34 @@ pub enum LogError {
         /// The line (cut to 120 characters).
         text: String,
     },
+}
+
+/// Damaged lines reported one by one ([`Damage::first`]); the rest are counted.
+pub const DAMAGE_REPORTED: usize = 5;
+
+/// Lines with no record among them after which a lenient read gives up: not a log at all.
+pub const NOT_A_LOG_AFTER_LINES: u64 = 1000;
+
+/// What a lenient read ([`LogReader::skip_damaged`]) went past.
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Damage {
+    /// Lines skipped: not candump records.
+    pub skipped_lines: u64,
+    /// The first [`DAMAGE_REPORTED`] of them, as `FILE:LINE: reason: "text"`.
+    pub first: Vec<String>,
+    /// The last line was cut short (no newline, not a record): what a power loss leaves; taken
+    /// for the end of the recording, not counted as skipped.
+    pub cut_last_line: bool,
+}
+
+impl std::fmt::Display for Damage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} damaged lines skipped", self.skipped_lines)?;
+        if self.cut_last_line {
+            write!(f, ", the last line cut short")?;
+        }
+        Ok(())
+    }
 }
 
 /// Maximum line length accepted (a 64-byte FD frame with a long interface name is ~170).
@@ -194,12 +238,16 @@ fn format_into(s: &mut String, r: &LogRecord) {
     }
 }
 
-/// Reads every record of a log, stopping at the first bad line.
+/// Reads every record of a log, stopping at the first bad line (or, with
+/// [`Self::skip_damaged`], past it).
 pub struct LogReader<R> {
     input: R,
     origin: String,
     line: u64,
-    buf: String,
+    skip_damaged: bool,
+    damage: Damage,
+    records: u64,
+    gave_up: bool,
 }
 
 impl<R: BufRead> LogReader<R> {
@@ -209,17 +257,31 @@ impl<R: BufRead> LogReader<R> {
             input,
             origin: origin.into(),
             line: 0,
-            buf: String::new(),
+            skip_damaged: false,
+            damage: Damage::default(),
+            records: 0,
+            gave_up: false,
         }
     }
-}
 
-impl<R: BufRead> Iterator for LogReader<R> {
-    type Item = Result<LogRecord, LogError>;
+    /// Skips lines that are not records (counted in [`Self::damage`]) and ends at a last line
+    /// cut short; I/O errors still end the read, and so does a file whose first
+    /// [`NOT_A_LOG_AFTER_LINES`] lines hold no record.
+    pub fn skip_damaged(mut self) -> Self {
+        self.skip_damaged = true;
+        self
+    }
 
-    fn next(&mut self) -> Option<Self::Item> {
+    /// What was skipped so far.
+    pub fn damage(&self) -> &Damage {
+        &self.damage
+    }
+
+    /// The next line: `Ok(None)` at its end, `Err((error, cut))` for a line that is no
+    /// record, `cut` when it is the last and has no newline.
+    #[allow(clippy::type_complexity)]
+    fn line(&mut self) -> Option<Result<LogRecord, (LogError, bool)>> {
         loop {
-            self.buf.clear();
             self.line += 1;
             // Bound the read so a binary file without newlines cannot exhaust memory.
             let mut limited = std::io::Read::take(&mut self.input, MAX_LINE as u64 + 2);
@@ -228,29 +290,83 @@ impl<R: BufRead> Iterator for LogReader<R> {
                 Ok(0) => return None,
                 Ok(_) => {}
                 Err(source) => {
-                    return Some(Err(LogError::Io {
-                        origin: self.origin.clone(),
-                        source,
-                    }))
+                    let origin = self.origin.clone();
+                    return Some(Err((LogError::Io { origin, source }, false)));
                 }
             }
+            let (origin, line) = (&self.origin, self.line);
             let syntax = |reason, text: &[u8]| LogError::Syntax {
-                origin: self.origin.clone(),
-                line: self.line,
+                origin: origin.clone(),
+                line,
                 reason,
                 text: String::from_utf8_lossy(&text[..text.len().min(120)]).into_owned(),
             };
-            if bytes.last() != Some(&b'\n') && bytes.len() > MAX_LINE {
-                return Some(Err(syntax("line too long", &bytes)));
+            let terminated = bytes.last() == Some(&b'\n');
+            if !terminated && bytes.len() > MAX_LINE {
+                let e = syntax("line too long", &bytes);
+                if self.skip_damaged {
+                    // Resynchronise at the next newline.
+                    let mut rest = Vec::new();
+                    while let Ok(n) =
+                        std::io::Read::take(&mut self.input, 1 << 16).read_until(b'\n', &mut rest)
+                    {
+                        if n == 0 || rest.last() == Some(&b'\n') {
+                            break;
+                        }
+                        rest.clear();
+                    }
+                }
+                return Some(Err((e, false)));
             }
             let Ok(text) = std::str::from_utf8(&bytes) else {
-                return Some(Err(syntax("not text", &bytes)));
+                return Some(Err((syntax("not text", &bytes), !terminated)));
             };
             let text = text.trim_end_matches('\n');
             if text.trim().is_empty() {
                 continue;
             }
-            return Some(parse_line(text).map_err(|reason| syntax(reason, text.as_bytes())));
+            return Some(
+                parse_line(text).map_err(|reason| (syntax(reason, text.as_bytes()), !terminated)),
+            );
+        }
+    }
+}
+
+impl<R: BufRead> Iterator for LogReader<R> {
+    type Item = Result<LogRecord, LogError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.gave_up {
+            return None;
+        }
+        loop {
+            match self.line()? {
+                Ok(r) => {
+                    self.records += 1;
+                    return Some(Ok(r));
+                }
+                Err((e, _)) if !self.skip_damaged || matches!(e, LogError::Io { .. }) => {
+                    return Some(Err(e));
+                }
+                Err((_, true)) => {
+                    self.damage.cut_last_line = true;
+                    return None;
+                }
+                Err((e, false)) => {
+                    self.damage.skipped_lines += 1;
+                    if self.damage.first.len() < DAMAGE_REPORTED {
+                        self.damage.first.push(e.to_string());
+                    }
+                    if self.records == 0 && self.damage.skipped_lines >= NOT_A_LOG_AFTER_LINES {
+                        self.gave_up = true;
+                        return Some(Err(LogError::NotALog {
+                            origin: self.origin.clone(),
+                            lines: self.line,
+                            first: self.damage.first[0].clone(),
+                        }));
+                    }
+                }
+            }
         }
     }
 }
@@ -259,17 +375,28 @@ impl<R: BufRead> Iterator for LogReader<R> {
 /// line: a recorded run is checked before anything is made from it, so a truncated or
 /// corrupted log fails before any output exists.
 pub fn check_log(path: &std::path::Path) -> Result<u64, LogError> {
+    check_damaged_log(path, false).map(|(n, _)| n)
+}
+
+/// [`check_log`], or with `skip_damaged` the records and what [`LogReader::skip_damaged`]
+/// would skip.
+pub fn check_damaged_log(
+    path: &std::path::Path,
+    skip_damaged: bool,
+) -> Result<(u64, Damage), LogError> {
     let origin = path.display().to_string();
     let file = std::fs::File::open(path).map_err(|source| LogError::Io {
         origin: origin.clone(),
         source,
     })?;
+    let mut reader = LogReader::new(std::io::BufReader::new(file), origin);
+    reader.skip_damaged = skip_damaged;
     let mut n = 0;
-    for r in LogReader::new(std::io::BufReader::new(file), origin) {
+    for r in reader.by_ref() {
         r?;
         n += 1;
     }
-    Ok(n)
+    Ok((n, reader.damage))
 }
 
 /// Writes records in candump format.
@@ -434,6 +561,72 @@ mod tests {
         assert!(recs[0].is_ok());
         let e = recs[1].as_ref().unwrap_err().to_string();
         assert!(e.starts_with("run.log:3: bad hex digit in id"), "{e}");
+    }
+
+    #[test]
+    fn a_lenient_read_skips_damaged_lines_and_ends_at_a_cut_one() {
+        let d = "00".repeat(64);
+        let text = format!(
+            "(1.000000) can0 200##5{d}\n\
+             (1.002800) can0 200##5{}G\n\
+             (1.005600) can0 200##G{d}\n\
+             (1.0084x0) can0 200##5{d}\n\
+             ~~~ a line of garbage ~~~\n\
+             (1.011200) can0 200##5{d}\n\
+             (1.014000) can0 200##5{}",
+            &d[..127],
+            &d[..37]
+        );
+        let strict: Vec<_> = LogReader::new(text.as_bytes(), "run.log").collect();
+        assert!(strict[1]
+            .as_ref()
+            .unwrap_err()
+            .to_string()
+            .starts_with("run.log:2: "));
+        let mut r = LogReader::new(text.as_bytes(), "run.log").skip_damaged();
+        let recs: Vec<_> = r.by_ref().collect::<Result<_, _>>().unwrap();
+        assert_eq!(recs.iter().map(|x| x.usec).collect::<Vec<_>>(), [0, 11200]);
+        let dmg = r.damage();
+        assert_eq!(dmg.skipped_lines, 4);
+        assert!(dmg.cut_last_line);
+        assert_eq!(dmg.first.len(), 4);
+        for (k, e) in dmg.first.iter().enumerate() {
+            assert!(e.starts_with(&format!("run.log:{}: ", k + 2)), "{e}");
+        }
+        assert!(
+            dmg.first[0].contains("bad hex digit in data"),
+            "{}",
+            dmg.first[0]
+        );
+        assert!(dmg.first[1].contains("flags nibble"), "{}", dmg.first[1]);
+        assert!(dmg.first[2].contains("timestamp"), "{}", dmg.first[2]);
+        // A line too long is skipped whole: the reader resynchronises at its newline.
+        let long = format!(
+            "(1.000000) can0 200##5{d}\n{}\n(1.002800) can0 200##5{d}\n",
+            "7".repeat(3000)
+        );
+        let mut r = LogReader::new(long.as_bytes(), "long.log").skip_damaged();
+        assert_eq!(r.by_ref().filter(Result::is_ok).count(), 2);
+        assert_eq!(r.damage().skipped_lines, 1);
+    }
+
+    #[test]
+    fn a_lenient_read_of_no_log_at_all_gives_up_naming_the_first_line() {
+        let junk = "this is not a log\n".repeat(2000);
+        let r: Vec<_> = LogReader::new(junk.as_bytes(), "junk.txt")
+            .skip_damaged()
+            .collect();
+        assert_eq!(r.len(), 1);
+        let e = r[0].as_ref().unwrap_err().to_string();
+        assert!(
+            e.starts_with("junk.txt: not a candump log") && e.contains("junk.txt:1: "),
+            "{e}"
+        );
+        // Valid frames first: damage later is only damage.
+        let mixed = format!("(1.000000) can0 123#00\n{junk}");
+        let mut r = LogReader::new(mixed.as_bytes(), "mixed.log").skip_damaged();
+        assert_eq!(r.by_ref().filter(Result::is_ok).count(), 1);
+        assert_eq!(r.damage().skipped_lines, 2000);
     }
 
     #[test]

@@ -148,16 +148,14 @@ pub struct AlarmSettings {
 /// lost no defect site on the development routes (`scripts/route_bench.sh dev`, `axlewatch
 /// score --choose`; docs/results.md).
 pub const DEFAULT_MIN_ALARM_CONFIDENCE: [f64; CLASSES] =
-    [0.0, 0.6, 0.0, 0.0, 0.0, 0.7, 0.7, 0.6, 0.6, 0.0];
+    [0.0, 0.0, 0.5, 0.5, 0.0, 0.7, 0.6, 0.6, 0.5, 0.6];
 
 impl Default for AlarmSettings {
     fn default() -> Self {
-        // Chosen on a held-out run (simulator/scenarios/validation.toml; docs/reference.md, "State of the work"):
-        // TSS7 alone is what the model mistakes healthy track for.
-        let mut min_confidence = [0.5; CLASSES];
-        min_confidence[6] = 0.9;
+        // One sighting threshold for every class: with model v8, 0.9 for fastener defects
+        // (v7's) found 4 fewer of the development routes' 325 sites (docs/results.md).
         AlarmSettings {
-            min_confidence,
+            min_confidence: [0.5; CLASSES],
             min_confirmations: 3,
             high_confidence: 0.95,
             merge_radius_m: 1.0,

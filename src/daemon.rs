@@ -222,6 +222,10 @@ pub struct Score {
     /// Indices (into the alarms scored) of the false alarms.
     #[serde(skip)]
     pub false_alarm_index: Vec<usize>,
+    /// Per alarm scored: whether it lies at a defect of its class (on its rail, within
+    /// the tolerance) — what its confidence claims.
+    #[serde(skip)]
+    pub alarm_right: Vec<bool>,
 }
 
 /// Scores alarms against truth: each defect (a `both` defect is one per rail) is found when an
@@ -311,6 +315,14 @@ pub fn score(alarms: &[Alarm], truth: &Truth) -> Score {
         .map(|(i, _)| i)
         .collect();
     let false_alarms = false_alarm_index.len() as u64;
+    let alarm_right = alarms
+        .iter()
+        .map(|a| {
+            items
+                .iter()
+                .any(|(d, r)| *r == a.rail && d.tss == a.tss && dist(a, d) <= MATCH_TOLERANCE_M)
+        })
+        .collect();
     let found: Vec<&Finding> = findings.iter().filter(|f| f.error_m.is_some()).collect();
     let mut errors: Vec<f64> = found.iter().filter_map(|f| f.error_m).collect();
     errors.sort_by(f64::total_cmp);
@@ -333,6 +345,7 @@ pub fn score(alarms: &[Alarm], truth: &Truth) -> Score {
         findings,
         healthy_km,
         false_alarm_index,
+        alarm_right,
     }
 }
 

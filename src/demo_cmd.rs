@@ -140,12 +140,14 @@ pub fn run(out: &Path, scenario: &Path) -> Result<()> {
         config: None,
         alarms: None,
         journal: Some(journal.clone()),
+        model: None,
         // The track map the render wrote beside the log: alarms placed on the track.
         route: Some(out.join("run.route.geojson")),
         route_start: "0".into(),
         realtime: false,
         json: Some(out.join("replay.json")),
         quiet: false,
+        strict: true,
     };
     let r = replay(
         &args,

@@ -53,6 +53,7 @@ pub fn run(
     route: Option<(&Path, &str)>,
     png: bool,
     quiet: bool,
+    strict: bool,
 ) -> Result<()> {
     let cfg = FeatureConfig::default();
     cfg.validate()?;
@@ -64,9 +65,17 @@ pub fn run(
     let size = file.metadata().map(|m| m.len()).unwrap_or(0);
     let truth = crate::daemon::truth_beside(log)?;
     // Checked whole first: a bad log leaves no output directory behind.
-    if axlewatch::candump::check_log(log)? == 0 {
-        anyhow::bail!("{}: no frames (an empty log)", log.display());
+    let (frames_in_log, damage) = axlewatch::candump::check_damaged_log(log, !strict)?;
+    if frames_in_log == 0 {
+        match damage.first.first() {
+            Some(first) => anyhow::bail!(
+                "{}: no valid frame ({damage}; the first: {first})",
+                log.display()
+            ),
+            None => anyhow::bail!("{}: no frames (an empty log)", log.display()),
+        }
     }
+    crate::replay_cmd::warn_damage(log, &damage);
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let png_dir = out.join("png");
     if png {
@@ -138,7 +147,11 @@ pub fn run(
         }));
         Ok(())
     };
-    for rec in LogReader::new(BufReader::new(file), log.display().to_string()) {
+    let mut reader = LogReader::new(BufReader::new(file), log.display().to_string());
+    if !strict {
+        reader = reader.skip_damaged();
+    }
+    for rec in reader {
         let rec = rec?;
         bytes += 40 + 2 * rec.frame.data.len() as u64;
         if bytes % 65536 < 200 {
@@ -177,7 +190,7 @@ pub fn run(
         "log": log.display().to_string(),
         "feature_config": cfg, "feature_hash": cfg.hash(),
         "layout": "windows.npy float32 [window, scale, column]; scale rows from f_min_hz to f_max_hz (log-spaced), columns along increasing chainage",
-        "stats": stats, "decode": ex.decode_stats().to_string(),
+        "stats": stats, "decode": ex.decode_stats().to_string(), "recording": damage,
         "position_accuracy": if truth.is_some() { accuracy.clone() } else { serde_json::Value::Null },
         "windows": index,
     });

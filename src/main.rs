@@ -47,6 +47,15 @@ fn progress_bar(quiet: bool, len: u64, template: &str) -> indicatif::ProgressBar
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Log lines on stderr as text, or as one JSON object per line (for a log collector).
+    #[arg(long, global = true, value_enum, default_value = "text")]
+    log_format: LogFormat,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum LogFormat {
+    Text,
+    Json,
 }
 
 #[derive(Subcommand)]
@@ -54,10 +63,10 @@ enum Command {
     /// The service: CAN interfaces → windows → DCNN → alarms (journal, iceoryx2, JSON lines).
     Run {
         /// The configuration (deploy/axlewatch.toml documents every key).
-        #[arg(long)]
+        #[arg(long, default_value = "/etc/axlewatch/axlewatch.toml")]
         config: PathBuf,
         /// Stop after this many seconds (tests); default: until SIGTERM or SIGINT.
-        #[arg(long)]
+        #[arg(long, hide = true)]
         max_s: Option<f64>,
     },
     /// A recorded run (candump log) through the same pipeline; with RUN.truth.json beside it,
@@ -121,8 +130,8 @@ enum Command {
         #[arg(long)]
         route: Option<PathBuf>,
         /// With --route: route chainage of the run's start in metres, or `gnss` to find it
-        /// from the fixes.
-        #[arg(long, default_value = "0", requires = "route")]
+        /// from the fixes (as the daemon does when `[route] start_m` is not set).
+        #[arg(long, default_value = "gnss", requires = "route")]
         route_start: String,
         /// Also draw every window as a PNG in DIR/png (frequency in Hz against chainage in m).
         #[arg(long)]
@@ -130,6 +139,9 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Refuse a recording with a damaged line instead of skipping it.
+        #[arg(long)]
+        strict: bool,
     },
     /// Classify a labelled dataset (`axlewatch-sim dataset`): accuracy, per-class precision,
     /// recall and F1, confusion matrix.
@@ -154,14 +166,15 @@ fn main() -> ExitCode {
     // are noise.
     let colour = std::io::IsTerminal::is_terminal(&std::io::stderr())
         && std::env::var_os("NO_COLOR").is_none();
-    tracing_subscriber::fmt()
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_level));
+    let logs = tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
-        .with_ansi(colour)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_level)),
-        )
-        .init();
+        .with_env_filter(filter);
+    match cli.log_format {
+        LogFormat::Text => logs.with_ansi(colour).init(),
+        LogFormat::Json => logs.json().with_current_span(true).init(),
+    }
     let rt = match tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -205,12 +218,14 @@ fn main() -> ExitCode {
             route_start,
             png,
             quiet,
+            strict,
         } => features_cmd::run(
             &log,
             &out,
             route.as_deref().map(|r| (r, route_start.as_str())),
             png,
             quiet,
+            strict,
         ),
         Command::Eval(a) => match eval_cmd::run(a) {
             Ok(true) => Ok(()),

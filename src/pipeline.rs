@@ -59,6 +59,9 @@ pub struct Counters {
     /// Defects one axle alone saw where the other axles over that rail passed clean: no
     /// alarm.
     pub lone_sightings: AtomicU64,
+    /// Defects near the start seen only by the channels of wheels found defective by then
+    /// (held until the wheels were judged): no alarm.
+    pub wheel_sightings: AtomicU64,
     /// Alarm deliveries that found a subscriber's buffer full.
     pub undelivered: AtomicU64,
     /// Alarms found already in the journal (a replay after a restart).
@@ -160,6 +163,8 @@ pub struct Summary {
     pub vehicle_alarms: u64,
     /// Single-axle defects dropped because the other axles passed the spot clean.
     pub lone_sightings: u64,
+    /// Defects near the start seen only by the channels of wheels found defective.
+    pub wheel_sightings: u64,
     /// Alarms already journalled.
     pub duplicate_alarms: u64,
     /// Failed classifications.
@@ -313,6 +318,8 @@ pub fn run(
                 source,
                 &model_label,
             );
+            // The feature thread watches the wheels.
+            logic.hold_until_wheels_judged(crate::wheel::JUDGED_AFTER_M);
             let mut placer = AlarmPlacer::new(
                 settings_c.route.map().map(|m| m.route.clone()),
                 settings_c.gnss.sigma_m,
@@ -414,6 +421,8 @@ pub fn run(
             );
             c.lone_sightings
                 .store(logic.lone_sightings, Ordering::Relaxed);
+            c.wheel_sightings
+                .store(logic.wheel_sightings, Ordering::Relaxed);
         });
         let c = counters.clone();
         let (ready_tx, ready_rx) = sync_channel::<bool>(1);
@@ -457,6 +466,7 @@ pub fn run(
         alarm_revisions: g(&counters.alarm_revisions),
         vehicle_alarms: g(&counters.vehicle_alarms),
         lone_sightings: g(&counters.lone_sightings),
+        wheel_sightings: g(&counters.wheel_sightings),
         duplicate_alarms: g(&counters.duplicate_alarms),
         model_errors: g(&counters.model_errors),
         alarm_latency_p50_ms: counters.alarm_latency.quantile_s(0.5).map(|s| s * 1e3),

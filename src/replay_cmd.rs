@@ -3,7 +3,7 @@
 use crate::daemon::{self, Score, Truth};
 use anyhow::{bail, Context, Result};
 use axlewatch::alarm::{Alarm, Record};
-use axlewatch::candump::{check_log, LogReader, LogRecord};
+use axlewatch::candump::{check_damaged_log, Damage, LogReader, LogRecord};
 use axlewatch::config::{RouteSettings, Settings};
 use axlewatch::pipeline::{self, Counters, Summary};
 use axlewatch::wheel::VehicleAlarm;
@@ -28,13 +28,16 @@ pub struct ReplayArgs {
     /// The journal (overrides journal.path).
     #[arg(long)]
     pub journal: Option<PathBuf>,
+    /// The ONNX model (overrides model.path; its SHA-256 pin, if any, is not applied).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// Track map, GeoJSON LineString (overrides [route]; `axlewatch-sim render` writes
     /// RUN.route.geojson).
     #[arg(long)]
     pub route: Option<PathBuf>,
     /// With --route: route chainage of the run's start in metres, or `gnss` to find it from
-    /// the fixes.
-    #[arg(long, default_value = "0", requires = "route")]
+    /// the fixes (as the daemon does when `[route] start_m` is not set).
+    #[arg(long, default_value = "gnss", requires = "route")]
     pub route_start: String,
     /// At the pace of the recording instead of as fast as possible.
     #[arg(long)]
@@ -45,6 +48,10 @@ pub struct ReplayArgs {
     /// No progress bar or alarm lines.
     #[arg(long)]
     pub quiet: bool,
+    /// Refuse a recording with a damaged line instead of skipping it (a last line cut short
+    /// included).
+    #[arg(long)]
+    pub strict: bool,
 }
 
 /// What a replay found.
@@ -53,6 +60,8 @@ pub struct Replayed {
     pub alarms: Vec<Alarm>,
     pub vehicle_alarms: Vec<VehicleAlarm>,
     pub score: Option<Score>,
+    /// Lines of the recording skipped as damaged.
+    pub damage: Damage,
 }
 
 /// The run's identity: the same log gives the same alarm ids, so a replay restarted after a
@@ -96,7 +105,14 @@ pub fn replay(
     if let Some(r) = &a.route {
         settings.route = RouteSettings::from_args(r, &a.route_start)?;
     }
-    let classifier = daemon::classifier(&settings, a.config.as_deref())?;
+    let classifier = match &a.model {
+        Some(m) => {
+            settings.model.path = m.clone();
+            settings.model.sha256.clear();
+            daemon::classifier(&settings, None).context("--model")?
+        }
+        None => daemon::classifier(&settings, a.config.as_deref())?,
+    };
     let source = source_id(&a.log)?;
     let stem = a
         .log
@@ -114,17 +130,28 @@ pub fn replay(
     } else {
         None
     };
-    // The whole log is checked before anything is written: an empty, truncated or garbage
-    // file is refused without leaving a journal behind.
-    if check_log(&a.log)? == 0 {
-        bail!("{}: no frames (an empty log)", a.log.display());
+    // The whole log is checked before anything is written: an empty or garbage file is
+    // refused without leaving a journal behind, and damaged lines are reported up front.
+    let (frames_in_log, damage) = check_damaged_log(&a.log, !a.strict)?;
+    if frames_in_log == 0 {
+        match damage.first.first() {
+            Some(first) => bail!(
+                "{}: no valid frame ({damage}; the first: {first})",
+                a.log.display()
+            ),
+            None => bail!("{}: no frames (an empty log)", a.log.display()),
+        }
     }
+    warn_damage(&a.log, &damage);
     let file =
         std::fs::File::open(&a.log).with_context(|| format!("cannot open {}", a.log.display()))?;
     let size = file.metadata().map(|m| m.len()).unwrap_or(0);
     let collected = Arc::new(Mutex::new(Vec::new()));
     let c2 = collected.clone();
     let mut reader = LogReader::new(BufReader::new(file), a.log.display().to_string());
+    if !a.strict {
+        reader = reader.skip_damaged();
+    }
     let sinks = daemon::sinks(
         &settings,
         Box::new(move |r: &Record| {
@@ -149,7 +176,7 @@ pub fn replay(
         if stop.load(Ordering::Relaxed) {
             return None;
         }
-        // A log that changes after the check still stops at its first bad record.
+        // A log that changes after the check still stops at its first unreadable record.
         let rec: LogRecord = match reader.next()? {
             Ok(r) => r,
             Err(e) => {
@@ -205,7 +232,28 @@ pub fn replay(
         alarms,
         vehicle_alarms,
         score,
+        damage,
     })
+}
+
+/// The first damaged lines one by one, and how many there are.
+pub fn warn_damage(log: &Path, damage: &Damage) {
+    for d in &damage.first {
+        eprintln!("warning: skipped a damaged line: {d}");
+    }
+    if damage.skipped_lines > damage.first.len() as u64 {
+        eprintln!(
+            "warning: {}: {} more damaged lines skipped",
+            log.display(),
+            damage.skipped_lines - damage.first.len() as u64
+        );
+    }
+    if damage.cut_last_line {
+        eprintln!(
+            "warning: {}: the last line is cut short (a recording stopped mid-write): read as its end",
+            log.display()
+        );
+    }
 }
 
 pub fn run(a: ReplayArgs) -> Result<()> {
@@ -271,11 +319,14 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         }
         println!();
     }
+    if r.damage != Damage::default() {
+        println!("recording: {}", r.damage);
+    }
     if let Some(score) = &r.score {
         daemon::print_score(score);
     }
     if let Some(p) = &a.json {
-        let doc = serde_json::json!({"summary": s, "score": r.score, "alarms": r.alarms, "vehicle_alarms": r.vehicle_alarms});
+        let doc = serde_json::json!({"summary": s, "recording": r.damage, "score": r.score, "alarms": r.alarms, "vehicle_alarms": r.vehicle_alarms});
         axlewatch::atomic_file::write(p, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())
             .with_context(|| format!("cannot write {}", p.display()))?;
     }

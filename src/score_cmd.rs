@@ -263,6 +263,64 @@ pub struct WheelScore {
     pub flat: Option<(Option<f64>, Option<f64>)>,
 }
 
+/// One bin of the alarms' reliability: alarms whose confidence fell in `[from, to)`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ReliabilityBin {
+    pub from: f64,
+    pub to: f64,
+    pub alarms: u64,
+    /// Mean published confidence.
+    pub confidence: f64,
+    /// Share at a defect of the class they name.
+    pub right: f64,
+}
+
+/// Whether the published confidence means what it says: alarms binned by confidence, each
+/// bin's share of right alarms against its mean confidence.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct AlarmCalibration {
+    /// Track alarms scored.
+    pub alarms: u64,
+    /// Expected calibration error: the bins' |right − confidence|, weighted by their alarms.
+    pub ece: Option<f64>,
+    pub bins: Vec<ReliabilityBin>,
+}
+
+/// Reliability bins of width 0.1.
+pub fn alarm_calibration(scored: &[(f32, bool)]) -> AlarmCalibration {
+    let mut bins = Vec::new();
+    let mut ece = 0.0;
+    for k in 0..10 {
+        let (from, to) = (k as f64 / 10.0, (k + 1) as f64 / 10.0);
+        let inside: Vec<&(f32, bool)> = scored
+            .iter()
+            .filter(|(c, _)| {
+                let c = *c as f64;
+                c >= from && (c < to || (k == 9 && c <= 1.0))
+            })
+            .collect();
+        if inside.is_empty() {
+            continue;
+        }
+        let n = inside.len() as f64;
+        let confidence = inside.iter().map(|(c, _)| *c as f64).sum::<f64>() / n;
+        let right = inside.iter().filter(|(_, r)| *r).count() as f64 / n;
+        ece += n * (right - confidence).abs();
+        bins.push(ReliabilityBin {
+            from,
+            to,
+            alarms: inside.len() as u64,
+            confidence,
+            right,
+        });
+    }
+    AlarmCalibration {
+        alarms: scored.len() as u64,
+        ece: (!scored.is_empty()).then(|| ece / scored.len() as f64),
+        bins,
+    }
+}
+
 /// The pooled score.
 #[derive(Debug, Clone, Serialize)]
 pub struct Pooled {
@@ -300,6 +358,8 @@ pub struct Pooled {
     pub false_vehicle_alarms: u64,
     /// Track false alarms raised by a defective wheel's axle on its side.
     pub track_false_alarms_from_wheels: u64,
+    /// The track alarms' confidence against how often they are right.
+    pub calibration: AlarmCalibration,
 }
 
 /// Reads a JSON-lines alarm file: track alarms (with or without `"target"`) and vehicle
@@ -396,8 +456,15 @@ pub fn pool(runs: &[Run]) -> Pooled {
     let mut wheels = Vec::new();
     let mut false_vehicle_alarms = 0u64;
     let (mut all_findings, mut all_alarms) = (Vec::new(), Vec::new());
+    let mut confidences = Vec::new();
     for (run, (truth, track, vehicle)) in runs.iter().enumerate() {
         let s = score(track, truth);
+        confidences.extend(
+            track
+                .iter()
+                .map(|a| a.confidence)
+                .zip(s.alarm_right.iter().copied()),
+        );
         all_findings.extend(s.findings.iter().cloned());
         all_alarms.extend(track.iter().map(|a| (a, truth)));
         km += truth.length_m / 1000.0;
@@ -483,6 +550,7 @@ pub fn pool(runs: &[Run]) -> Pooled {
         classes: classes.into_iter().filter(|c| c.sites > 0).collect(),
         wheels,
         false_vehicle_alarms,
+        calibration: alarm_calibration(&confidences),
     }
 }
 
@@ -516,6 +584,28 @@ pub fn print(p: &Pooled) {
         p.chainage_error_p95_m
             .map_or("-".into(), |e| format!("{e:.2} m"))
     );
+    if let Some(ece) = p.calibration.ece {
+        let bins: Vec<String> = p
+            .calibration
+            .bins
+            .iter()
+            .map(|b| {
+                format!(
+                    "{:.1}–{:.1}: {} at {:.2}, {:.0}% right",
+                    b.from,
+                    b.to,
+                    b.alarms,
+                    b.confidence,
+                    100.0 * b.right
+                )
+            })
+            .collect();
+        println!(
+            "confidence of the {} track alarms against how often they are right: ECE {ece:.3} ({})",
+            p.calibration.alarms,
+            bins.join("; ")
+        );
+    }
     let q = &p.position;
     let m = |v: Option<f64>| v.map_or("-".into(), |x| format!("{x:.2} m"));
     let pct = |v: Option<f64>| v.map_or("-".into(), |x| format!("{:.1}%", 100.0 * x));
@@ -658,6 +748,34 @@ pub fn run(a: &ScoreArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn alarm_calibration_bins_confidence_against_being_right() {
+        let scored: Vec<(f32, bool)> = [(0.95, true); 9]
+            .into_iter()
+            .chain([(0.95, false)])
+            .chain([(0.55, true), (0.55, false), (0.55, false), (0.55, false)])
+            .chain([(1.0, true)])
+            .collect();
+        let c = alarm_calibration(&scored);
+        assert_eq!(c.alarms, 15);
+        assert_eq!(c.bins.len(), 2);
+        let (lo, hi) = (&c.bins[0], &c.bins[1]);
+        assert_eq!(
+            (lo.alarms, hi.alarms),
+            (4, 11),
+            "a confidence of 1.0 is in the top bin"
+        );
+        assert!((lo.right - 0.25).abs() < 1e-9 && (hi.right - 10.0 / 11.0).abs() < 1e-9);
+        let want =
+            (4.0 * (0.55f64 - 0.25).abs() + 11.0 * (hi.confidence - 10.0 / 11.0).abs()) / 15.0;
+        assert!(
+            (c.ece.unwrap() - want).abs() < 1e-6,
+            "{:?} vs {want}",
+            c.ece
+        );
+        assert_eq!(alarm_calibration(&[]).ece, None);
+    }
 
     #[test]
     fn the_poisson_interval_is_garwoods() {

@@ -39,6 +39,9 @@ pub const MIN_CONTRAST: f64 = 3.0;
 pub const CONFIRM_BLOCKS: usize = 3;
 /// A synchronous average with this share of its power in one harmonic is out-of-round.
 pub const TONAL_SHARE: f64 = 0.5;
+/// Travel after which a channel's wheel has been judged: the end of its [`CONFIRM_BLOCKS`]th
+/// block, the earliest a vehicle alarm can come.
+pub const JUDGED_AFTER_M: f64 = BLOCK_M + (CONFIRM_BLOCKS as f64 - 1.0) * HOP_M;
 /// A wheelset and a bogie are rigid: a defective wheel shakes the other wheel's axle box and
 /// the bogie's other axle too, weaker and at its circumference. A channel is taken for such
 /// an echo when another's periodic power at a circumference within [`SAME_WHEEL_M`] is this

@@ -144,14 +144,20 @@ fn every_log_reader_refuses_bad_logs_naming_file_and_line() {
         let j = d.join("j.db");
         let out = d.join("features");
         let faulty = d.join("faulty.log");
+        // A last line cut short is the end of a recording unless --strict.
+        let strict: &[&str] = if *kind == "truncated" {
+            &["--strict"]
+        } else {
+            &[]
+        };
         let runs: Vec<(&str, Vec<&str>)> = vec![
             (
                 "axlewatch",
-                vec!["replay", s(log), "--journal", s(&j), "--quiet"],
+                [&["replay", s(log), "--journal", s(&j), "--quiet"], strict].concat(),
             ),
             (
                 "axlewatch",
-                vec!["features", s(log), "--out", s(&out), "--quiet"],
+                [&["features", s(log), "--out", s(&out), "--quiet"], strict].concat(),
             ),
             (
                 "axlewatch-sim",
@@ -175,6 +181,25 @@ fn every_log_reader_refuses_bad_logs_naming_file_and_line() {
             refused(d, exe, &args, &[needle]);
         }
     }
+    // Without --strict, the frames before the cut are a (short) recording.
+    let o = Command::new(bin("axlewatch"))
+        .args([
+            "replay",
+            s(&trunc),
+            "--quiet",
+            "--journal",
+            s(&d.join("t.db")),
+        ])
+        .env(
+            "AXLEWATCH__MODEL__PATH",
+            repo().join("models/axlewatch-compact.onnx"),
+        )
+        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("the last line is cut short"), "{err}");
 }
 
 #[test]

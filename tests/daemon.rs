@@ -741,6 +741,8 @@ fn the_demo_replays_to_alarms_on_its_defects() {
             json.to_str().unwrap(),
             "--route",
             map.to_str().unwrap(),
+            "--route-start",
+            "0",
         ],
     )
     .status()
@@ -913,4 +915,92 @@ fn status_is_published_with_the_runs_counts() {
         "no healthy sample with the frame rate of a running train"
     );
     assert!(samples.iter().any(|s| s["position_valid"] == 1));
+}
+
+/// `--log-format json`: every log line is one JSON object with a level and the event's
+/// fields (a log collector on the train parses them); the default stays text.
+#[test]
+fn log_lines_are_json_objects_when_asked() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = rendered(dir.path(), "simulator/scenarios/short.toml");
+    let svc = service("json-logs");
+    let o = replay(
+        &log,
+        &svc,
+        &dir.path().join("j.db"),
+        &["--log-format", "json"],
+    )
+    .env("RUST_LOG", "axlewatch=debug")
+    .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+    .output()
+    .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert!(lines.len() > 10, "debug events expected: {err}");
+    for l in &lines {
+        let v: serde_json::Value =
+            serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}"));
+        assert!(v["level"].is_string() && v["fields"].is_object(), "{l}");
+    }
+    assert!(
+        lines.iter().any(|l| l.contains("\"defect closed\"")),
+        "the alarm logic's events are there"
+    );
+    let o = replay(&log, &svc, &dir.path().join("k.db"), &[])
+        .env("RUST_LOG", "axlewatch=debug")
+        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.lines()
+            .any(|l| l.contains("defect closed") && !l.starts_with('{')),
+        "{err}"
+    );
+}
+
+/// `replay --model` replays with another model, and a missing one is refused naming it.
+#[test]
+fn replay_takes_the_model_to_use() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = rendered(dir.path(), "simulator/scenarios/short.toml");
+    let svc = service("model-flag");
+    let copy = dir.path().join("other.onnx");
+    std::fs::copy(repo().join("models/axlewatch-compact.onnx"), &copy).unwrap();
+    let json = dir.path().join("r.json");
+    let o = replay(
+        &log,
+        &svc,
+        &dir.path().join("j.db"),
+        &[
+            "--model",
+            copy.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ],
+    )
+    .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+    .output()
+    .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(!doc["alarms"].as_array().unwrap().is_empty());
+    let missing = dir.path().join("missing.onnx");
+    let o = replay(
+        &log,
+        &svc,
+        &dir.path().join("k.db"),
+        &["--model", missing.to_str().unwrap()],
+    )
+    .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+    .output()
+    .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--model") && err.contains("missing.onnx"),
+        "{err}"
+    );
 }

@@ -265,3 +265,92 @@ fn bad_fault_options_are_refused_naming_the_option() {
     assert!(run(&["--clock-jump", "a:b:c"]).contains("--clock-jump"));
     assert!(run(&[]).contains("/nonexistent/run.log"));
 }
+
+/// A recording from the field: lines with a flipped hex digit, a bad flags nibble or a
+/// mangled timestamp, garbage lines between the records, and the last line cut by a power
+/// loss. The replay skips and counts them, names the first ones, and finds what it finds on
+/// the clean recording; `--strict` refuses the file at its first damaged line.
+#[test]
+fn a_damaged_recording_replays_past_its_damaged_lines() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let log = render_short(d);
+    let clean = replay(&log, d, "clean");
+    let text = std::fs::read_to_string(&log).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let n = lines.len();
+    let mut damaged = Vec::new();
+    for (k, i) in (1..=12).map(|k| (k, k * n / 14)) {
+        let l = &mut lines[i];
+        match k % 4 {
+            // A hex digit of the data.
+            0 => l.replace_range(l.len() - 3..l.len() - 2, "Z"),
+            // The CAN FD flags nibble (the character after "##").
+            1 => {
+                let at = l.find("##").expect("CAN FD frames") + 2;
+                l.replace_range(at..at + 1, "x");
+            }
+            // The timestamp's decimal point.
+            2 => *l = l.replacen('.', ":", 1),
+            _ => {}
+        }
+        if k % 4 == 3 {
+            lines.insert(i, "### 0xDEADBEEF garbage on the serial console ###".into());
+        }
+        damaged.push(i + 1);
+    }
+    // Cut within the data, after an odd number of hex digits: cut after an even number, the
+    // line could still be a valid (shorter) frame, which the frame decoder then refuses.
+    let last = lines.last_mut().unwrap();
+    let data_at = last.find("##").unwrap() + 3;
+    last.truncate(data_at + 2 * ((last.len() - data_at) / 4) + 1);
+    let bad = d.join("damaged.log");
+    std::fs::write(&bad, lines.join("\n")).unwrap();
+    std::fs::copy(d.join("run.truth.json"), d.join("damaged.truth.json")).unwrap();
+
+    let json = d.join("damaged.json");
+    let o = Command::new(bin("axlewatch"))
+        .args(["replay", "--quiet", "--json"])
+        .arg(&json)
+        .arg("--journal")
+        .arg(d.join("damaged.db"))
+        .arg(&bad)
+        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(
+        u(&r["recording"]["skipped_lines"]),
+        12,
+        "{}",
+        r["recording"]
+    );
+    assert_eq!(r["recording"]["cut_last_line"], true);
+    assert!(
+        err.contains(&format!("damaged.log:{}: ", damaged[0])),
+        "the first damaged line is named: {err}"
+    );
+    assert!(err.contains("7 more damaged lines skipped"), "{err}");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("12 damaged lines skipped"), "{stdout}");
+    assert_eq!(found(&r["score"]), found(&clean["score"]));
+    assert_eq!(r["score"]["false_alarms"], clean["score"]["false_alarms"]);
+
+    let o = Command::new(bin("axlewatch"))
+        .args(["replay", "--quiet", "--strict", "--journal"])
+        .arg(d.join("strict.db"))
+        .arg(&bad)
+        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("damaged.log:{}:", damaged[0])),
+        "{err}"
+    );
+    assert!(!d.join("strict.db").exists(), "nothing written on refusal");
+}

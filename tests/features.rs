@@ -54,7 +54,7 @@ fn defects_appear_in_their_windows_at_their_chainage() {
     let on_map = features_index(
         &log,
         &dir.path().join("mapped"),
-        &["--route", map.to_str().unwrap()],
+        &["--route-start", "0", "--route", map.to_str().unwrap()],
     );
     let map_p95 = on_map["position_accuracy"]["latlon_error_p95_m"]
         .as_f64()
@@ -167,7 +167,7 @@ fn defects_appear_in_their_windows_at_their_chainage() {
 }
 
 #[test]
-fn garbage_log_is_an_error_naming_file_and_line() {
+fn a_damaged_line_is_skipped_or_with_strict_refused_naming_file_and_line() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("bad.log");
     std::fs::write(
@@ -176,16 +176,25 @@ fn garbage_log_is_an_error_naming_file_and_line() {
     )
     .unwrap();
     let out = dir.path().join("o");
-    let r = Command::new(bin("axlewatch"))
-        .args([
-            "features",
-            log.to_str().unwrap(),
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let features = |strict: bool| {
+        Command::new(bin("axlewatch"))
+            .args(["features", log.to_str().unwrap(), "--quiet", "--out"])
+            .arg(&out)
+            .args(strict.then_some("--strict"))
+            .output()
+            .unwrap()
+    };
+    // By default the damaged line is skipped, named in a warning.
+    let r = features(false);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert!(
+        err.contains("warning: skipped a damaged line") && err.contains("bad.log:2"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+    // --strict refuses the file at that line, writing nothing.
+    let r = features(true);
     let err = String::from_utf8_lossy(&r.stderr);
     assert_eq!(r.status.code(), Some(2), "{err}");
     assert!(err.contains("bad.log:2"), "{err}");

@@ -100,19 +100,23 @@ fn both_shipped_models_load_and_say_what_they_are() {
     }
 }
 
-/// The card compares the two architectures trained on the same windows and scored on the
-/// same held-out set: their metrics files must say so.
+/// The card compares the two architectures on the same held-out set: their metrics files
+/// must say so. Trained from scratch, they must also have seen the same windows; a compact
+/// model fine-tuned from another (v8 from v7) names what it started from instead, and the
+/// card says the paper model was trained on that one's windows.
 #[test]
 fn both_models_figures_come_from_the_same_training_and_test_sets() {
     let (compact, paper) = (metrics("compact"), metrics("paper"));
-    for key in [
-        "train",
-        "train_windows",
-        "test",
-        "test_windows",
-        "feature_hash",
-    ] {
+    for key in ["test", "test_windows", "feature_hash"] {
         assert_eq!(compact[key], paper[key], "{key}");
+    }
+    match compact["fine_tuned_from"].as_str() {
+        Some(from) => assert!(!from.is_empty(), "fine_tuned_from names a version"),
+        None => {
+            for key in ["train", "train_windows"] {
+                assert_eq!(compact[key], paper[key], "{key}");
+            }
+        }
     }
 }
 

@@ -24,6 +24,7 @@ import random
 import time
 
 import numpy as np
+import onnx
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
@@ -100,6 +101,41 @@ class WithSoftmax(nn.Module):
         return torch.softmax(self.m(x), dim=1)
 
 
+def load_onnx_weights(model, path):
+    """Start from a shipped model: its ONNX export folded each BatchNorm into the convolution
+    before it, so each conv gets the folded weights and its BatchNorm becomes the identity plus
+    the folded bias (running mean 0, variance 1). `freeze_batchnorm` keeps those statistics
+    while fine-tuning, so the network starts as exactly the shipped function."""
+    from onnx import numpy_helper
+
+    m = onnx.load(path)
+    init = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
+    convs = [n for n in m.graph.node if n.op_type == "Conv"]
+    gemms = [n for n in m.graph.node if n.op_type == "Gemm"]
+    blocks = [b for b in model.features if isinstance(b, nn.Sequential)]
+    if len(convs) != len(blocks) or len(gemms) != 1:
+        raise SystemExit(f"{path}: {len(convs)} convolutions and {len(gemms)} dense layers do not fit this architecture")
+    with torch.no_grad():
+        for n, (conv, bn, _) in zip(convs, blocks):
+            w, b = np.array(init[n.input[1]]), np.array(init[n.input[2]])
+            if tuple(w.shape) != tuple(conv.weight.shape):
+                raise SystemExit(f"{path}: a {w.shape} convolution where this architecture has {tuple(conv.weight.shape)}")
+            conv.weight.copy_(torch.from_numpy(w))
+            bn.running_mean.zero_()
+            bn.running_var.fill_(1.0)
+            bn.weight.fill_(float(np.sqrt(1.0 + bn.eps)))
+            bn.bias.copy_(torch.from_numpy(b))
+        fc = model.head[-1]
+        fc.weight.copy_(torch.from_numpy(np.array(init[gemms[0].input[1]])))
+        fc.bias.copy_(torch.from_numpy(np.array(init[gemms[0].input[2]])))
+
+
+def freeze_batchnorm(model):
+    for mod in model.modules():
+        if isinstance(mod, nn.BatchNorm2d):
+            mod.eval()
+
+
 def augment(xb, rng):
     # Shift along the track (the defect's place in the window varies) and a small gain.
     out = torch.empty_like(xb)
@@ -157,6 +193,8 @@ def main():
     ap.add_argument("--version", default="4", help="model version written into the ONNX metadata")
     ap.add_argument("--precision", choices=["auto", "bf16", "fp32"], default="auto",
                     help="auto: bf16 autocast where the CPU has native bf16, else float32")
+    ap.add_argument("--init", type=pathlib.Path,
+                    help="fine-tune: start from this ONNX model of the same architecture (BatchNorm statistics frozen)")
     a = ap.parse_args()
     bf16 = a.precision == "bf16" or (a.precision == "auto" and cpu_has_bf16())
     print(f"precision: {'bf16 autocast' if bf16 else 'float32'}", flush=True)
@@ -191,6 +229,12 @@ def main():
     xtr, ytr, xv, yv = x[~vmask], y[~vmask], x[vmask], y[vmask]
 
     model = {"paper": Paper, "compact": lambda: Compact(early_pool=True), "compact-wide": Compact}[a.arch]()
+    if a.init is not None:
+        if a.arch == "paper":
+            raise SystemExit("--init: only the compact architectures (the paper one has no BatchNorm to refold)")
+        load_onnx_weights(model, a.init)
+    init_version = ({p.key: p.value for p in onnx.load(a.init).metadata_props}.get("version", str(a.init))
+                    if a.init is not None else None)
     model = model.to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(model.parameters(), lr=a.lr, weight_decay=5e-4)
     steps = a.epochs * ((len(xtr) + a.batch - 1) // a.batch)
@@ -198,6 +242,8 @@ def main():
     t0 = time.time()
     for ep in range(a.epochs):
         model.train()
+        if a.init is not None:
+            freeze_batchnorm(model)
         order = rng.permutation(len(xtr))
         tot = 0.0
         for i in range(0, len(order), a.batch):
@@ -234,12 +280,11 @@ def main():
         export, torch.zeros(1, 1, 128, 256), onnx_path, input_names=["wps"], output_names=["probabilities"],
         opset_version=17, dynamo=False,
     )
-    import onnx
-
     om = onnx.load(onnx_path)
     for k, v in {
         "classes": json.dumps(CLASSES), "feature_hash": meta["feature_hash"], "train_seed": ",".join(str(s) for s in seeds),
         "test_seed": str(meta_t["seed"]), "arch": a.arch, "version": a.version,
+        **({"fine_tuned_from": init_version} if a.init is not None else {}),
     }.items():
         p = om.metadata_props.add()
         p.key, p.value = k, v
@@ -247,7 +292,7 @@ def main():
     report = {
         "arch": a.arch, "train": ",".join(str(d) for d in a.train), "test": str(a.test), "train_windows": int(len(xtr)),
         "test_windows": int(len(xt)), "epochs": a.epochs, "train_seconds": train_s,
-        "torch_ms_per_window_1thread": ms, "precision": "bf16" if bf16 else "fp32", "feature_hash": meta["feature_hash"], **m,
+        "torch_ms_per_window_1thread": ms, "fine_tuned_from": init_version, "precision": "bf16" if bf16 else "fp32", "feature_hash": meta["feature_hash"], **m,
     }
     (a.out / f"metrics-{a.arch}.json").write_text(json.dumps(report, indent=1))
     print(json.dumps({k: report[k] for k in ("arch", "accuracy", "train_seconds", "torch_ms_per_window_1thread")}))
