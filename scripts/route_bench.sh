@@ -24,12 +24,7 @@ map=${MAP:-route}
 case "$map" in route|assets) ;; *) echo "MAP=$map: route or assets" >&2; exit 2 ;; esac
 out=${2:-out/routes-$set_name}
 mkdir -p "$out/runs"
-if [ -z "${AXLEWATCH_BIN:-}" ]; then
-  cargo build --release --workspace --quiet
-  bin=target/release
-else
-  bin=$AXLEWATCH_BIN
-fi
+bin=$(route_binaries)
 
 one() {
   local seed=$1 km=$2 out=$3 bin=$4 map=$5

@@ -23,12 +23,7 @@ route_set "$set_name" || exit 2
 out=${2:-out/routes-$set_name}
 python=${PYTHON:-python3}
 mkdir -p "$out/runs" "$out/parts"
-if [ -z "${AXLEWATCH_BIN:-}" ]; then
-  cargo build --release --workspace --quiet
-  bin=target/release
-else
-  bin=$AXLEWATCH_BIN
-fi
+bin=$(route_binaries)
 
 windows_of() {
   local seed=$1 km=$2 out=$3 bin=$4 python=$5 model=$6

@@ -18,6 +18,15 @@ route_set() {
   esac
 }
 
+# The directory of the binaries: $AXLEWATCH_BIN, or target/release built now.
+route_binaries() {
+  if [ -n "${AXLEWATCH_BIN:-}" ]; then
+    echo "$AXLEWATCH_BIN"
+  else
+    cargo build --release --workspace --quiet >&2 && echo target/release
+  fi
+}
+
 # render_route SEED KM OUT BIN: OUT/runs/route-SEED.{toml,log,truth.json,route.geojson,
 # assets.geojson}, unless its recording is there already. Of every three routes one has a
 # wheel flat, one an out-of-round wheel and one sound wheels.
