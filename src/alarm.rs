@@ -388,6 +388,13 @@ impl AlarmLogic {
         }
     }
 
+    /// Whether a known wheel defect masks `channel`'s sightings of class `k` (0-based).
+    fn masks(&self, channel: usize, k: usize) -> bool {
+        self.masked
+            .get(channel)
+            .is_some_and(|m| m & (1 << k as u16) != 0)
+    }
+
     /// Holds the defects that close before every channel that reports has travelled
     /// `judged_after_m` from its first window (the wheel monitor's verdict), and judges them
     /// then, without the sightings masked by then.
@@ -456,10 +463,7 @@ impl AlarmLogic {
         }
         let (k, p) = crate::model::argmax(&v.probabilities);
         let axle = (v.channel / 2) as usize;
-        let masked = self
-            .masked
-            .get(ch)
-            .is_some_and(|m| m & (1 << k as u16) != 0);
+        let masked = self.masks(ch, k);
         if k != 0 && !masked && p as f64 >= self.settings.min_confidence[k] && axle < 4 {
             let rail = Rail::of_channel(v.channel);
             let r = self.settings.merge_radius_m;
@@ -555,7 +559,7 @@ impl AlarmLogic {
             let k = s
                 .as_ref()
                 .map(|s| crate::model::argmax(&s.verdict.probabilities).0);
-            if k.is_some_and(|k| self.masked[ch] & (1 << k as u16) != 0) {
+            if k.is_some_and(|k| self.masks(ch, k)) {
                 *s = None;
             }
         }

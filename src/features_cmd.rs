@@ -65,17 +65,7 @@ pub fn run(
     let size = file.metadata().map(|m| m.len()).unwrap_or(0);
     let truth = crate::daemon::truth_beside(log)?;
     // Checked whole first: a bad log leaves no output directory behind.
-    let (frames_in_log, damage) = axlewatch::candump::check_damaged_log(log, !strict)?;
-    if frames_in_log == 0 {
-        match damage.first.first() {
-            Some(first) => anyhow::bail!(
-                "{}: no valid frame ({damage}; the first: {first})",
-                log.display()
-            ),
-            None => anyhow::bail!("{}: no frames (an empty log)", log.display()),
-        }
-    }
-    crate::replay_cmd::warn_damage(log, &damage);
+    let damage = crate::replay_cmd::checked_log(log, strict)?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let png_dir = out.join("png");
     if png {

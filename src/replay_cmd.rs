@@ -132,17 +132,7 @@ pub fn replay(
     };
     // The whole log is checked before anything is written: an empty or garbage file is
     // refused without leaving a journal behind, and damaged lines are reported up front.
-    let (frames_in_log, damage) = check_damaged_log(&a.log, !a.strict)?;
-    if frames_in_log == 0 {
-        match damage.first.first() {
-            Some(first) => bail!(
-                "{}: no valid frame ({damage}; the first: {first})",
-                a.log.display()
-            ),
-            None => bail!("{}: no frames (an empty log)", a.log.display()),
-        }
-    }
-    warn_damage(&a.log, &damage);
+    let damage = checked_log(&a.log, a.strict)?;
     let file =
         std::fs::File::open(&a.log).with_context(|| format!("cannot open {}", a.log.display()))?;
     let size = file.metadata().map(|m| m.len()).unwrap_or(0);
@@ -236,8 +226,26 @@ pub fn replay(
     })
 }
 
+/// Reads the whole recording before anything is made from it: an empty one, or one with no
+/// valid frame (or, `strict`, any damaged line), is an error; the damaged lines skipped
+/// are reported.
+pub fn checked_log(log: &Path, strict: bool) -> Result<Damage> {
+    let (frames, damage) = check_damaged_log(log, !strict)?;
+    if frames == 0 {
+        match damage.first.first() {
+            Some(first) => bail!(
+                "{}: no valid frame ({damage}; the first: {first})",
+                log.display()
+            ),
+            None => bail!("{}: no frames (an empty log)", log.display()),
+        }
+    }
+    warn_damage(log, &damage);
+    Ok(damage)
+}
+
 /// The first damaged lines one by one, and how many there are.
-pub fn warn_damage(log: &Path, damage: &Damage) {
+fn warn_damage(log: &Path, damage: &Damage) {
     for d in &damage.first {
         eprintln!("warning: skipped a damaged line: {d}");
     }
