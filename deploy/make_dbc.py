@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes deploy/axlewatch.dbc, the axlewatch CAN FD protocol for other tools (cantools,
-CANdb++, SavvyCAN). The Rust encoder/decoder in src/protocol.rs is the reference; the test
+CANdb++, SavvyCAN). The Rust encoder/decoder in crates/wire/src/protocol.rs is the reference; the test
 suite decodes rendered frames with cantools and this file and compares physical values.
 
     python3 deploy/make_dbc.py

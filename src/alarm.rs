@@ -35,7 +35,9 @@
 
 use crate::config::AlarmSettings;
 use crate::model::CLASSES;
+pub use crate::protocol::Rail;
 use crate::wps::FeatureConfig;
+use axlewatch_wire::utc::rfc3339;
 use serde::{Deserialize, Serialize};
 
 /// A candidate that no axle has added to for this long (sensor lost, train stopped) closes.
@@ -112,35 +114,6 @@ impl Verdict {
             self.low
         } else {
             self.impact
-        }
-    }
-}
-
-/// The rail, seen in the direction of travel (increasing run chainage).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Rail {
-    /// Left rail.
-    Left,
-    /// Right rail.
-    Right,
-}
-
-impl Rail {
-    /// The other rail.
-    pub fn other(self) -> Rail {
-        match self {
-            Rail::Left => Rail::Right,
-            Rail::Right => Rail::Left,
-        }
-    }
-
-    /// The rail of an accelerometer channel.
-    pub fn of_channel(channel: u8) -> Rail {
-        if channel.is_multiple_of(2) {
-            Rail::Left
-        } else {
-            Rail::Right
         }
     }
 }
@@ -298,29 +271,6 @@ pub fn peak_column(features: &[f32], cfg: &FeatureConfig, band_hz: (f64, f64)) -
         .iter()
         .enumerate()
         .fold((0, f64::MIN), |b, (i, &e)| if e > b.1 { (i, e) } else { b })
-}
-
-/// RFC 3339 UTC of Unix seconds, to the millisecond.
-pub fn rfc3339(unix_s: f64) -> String {
-    let ms = (unix_s * 1000.0).round() as i64;
-    let (days, rem) = (ms.div_euclid(86_400_000), ms.rem_euclid(86_400_000));
-    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{:03}Z",
-        rem / 3_600_000,
-        rem / 60_000 % 60,
-        rem / 1000 % 60,
-        rem % 1000
-    )
 }
 
 /// The alarm logic of one run.
@@ -1099,12 +1049,5 @@ mod tests {
         l.finish(&mut out);
         assert_eq!(out.len(), 1);
         assert_eq!(out[0].chainage_m, 104.5);
-    }
-
-    #[test]
-    fn rfc3339_is_right() {
-        assert_eq!(rfc3339(0.0), "1970-01-01T00:00:00.000Z");
-        assert_eq!(rfc3339(1_765_670_400.25), "2025-12-14T00:00:00.250Z");
-        assert_eq!(rfc3339(951_825_600.0), "2000-02-29T12:00:00.000Z");
     }
 }

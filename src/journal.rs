@@ -242,7 +242,7 @@ mod tests {
     fn alarm(id: &str, t: f64) -> Alarm {
         Alarm {
             id: id.into(),
-            time_utc: crate::alarm::rfc3339(t),
+            time_utc: axlewatch_wire::utc::rfc3339(t),
             time_s: t,
             chainage_m: 12.5,
             lat: 31.2,

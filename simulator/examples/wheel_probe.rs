@@ -1,9 +1,9 @@
 //! What the wheel monitor sees, block by block and channel by channel, on a scenario:
 //! `cargo run --release -p axlewatch-sim --example wheel_probe -- SCENARIO.toml`.
 
-use axlewatch::features::{FeatureExtractor, VehicleGeometry};
-use axlewatch::window::WindowRules;
-use axlewatch::wps::FeatureConfig;
+use axlewatch_signal::features::{FeatureExtractor, VehicleGeometry};
+use axlewatch_signal::window::WindowRules;
+use axlewatch_signal::wps::FeatureConfig;
 use axlewatch_sim::geo::route_of_track;
 use axlewatch_sim::render::{Renderer, SensorErrors};
 use axlewatch_sim::scenario::Scenario;

@@ -1,6 +1,6 @@
 //! Labelled training windows: random short runs of several defect sites each (every site
 //! its own class, rail and defect sizes), rendered to CAN frames and turned into windows by
-//! the daemon's own feature chain ([`axlewatch::features`]), so training data and live data
+//! the daemon's own feature chain ([`axlewatch_signal::features`]), so training data and live data
 //! are computed identically.
 //!
 //! Why several sites per run and few windows per site: the windows of one site (four axles,
@@ -12,9 +12,9 @@
 use crate::geo::route_of_track;
 use crate::render::{Renderer, SensorErrors};
 use crate::scenario::{IrregularityClass, Payload, Scenario};
-use axlewatch::features::{FeatureExtractor, VehicleGeometry};
-use axlewatch::window::WindowRules;
-use axlewatch::wps::FeatureConfig;
+use axlewatch_signal::features::{FeatureExtractor, VehicleGeometry};
+use axlewatch_signal::window::WindowRules;
+use axlewatch_signal::wps::FeatureConfig;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -224,7 +224,7 @@ pub fn scenario_windows(
     let mut r = Renderer::new(&sc, route, SensorErrors::default(), "can0");
     let mut ex = FeatureExtractor::new(cfg, WindowRules::default(), VehicleGeometry::default());
     let mut per_site: Vec<Vec<(Vec<f32>, WindowMeta)>> = sites.iter().map(|_| Vec::new()).collect();
-    let mut take = |w: axlewatch::features::LocatedWindow| {
+    let mut take = |w: axlewatch_signal::features::LocatedWindow| {
         let win = &w.window;
         if !win.flags.usable() {
             return;

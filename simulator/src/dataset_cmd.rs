@@ -1,10 +1,10 @@
 //! `axlewatch-sim dataset`: parallel, deterministic, balanced.
 
 use anyhow::{bail, Context, Result};
-use axlewatch::npy::{Dtype, Layout, NpyWriter};
-use axlewatch::wps::FeatureConfig;
+use axlewatch_signal::wps::FeatureConfig;
 use axlewatch_sim::dataset::{scenario_windows, DatasetSpec, WindowMeta, SITES_PER_RUN};
 use axlewatch_sim::scenario::{IrregularityClass, Payload};
+use axlewatch_wire::npy::{Dtype, Layout, NpyWriter};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
 use std::io::Write;

@@ -2,8 +2,8 @@
 //! sensors, odometer and GNSS do wrong. `axlewatch-sim faults IN.log --out OUT.log ...`
 //! rewrites a log; `play` then sends it over vcan, `axlewatch replay` reads it.
 
-use axlewatch::candump::LogRecord;
-use axlewatch::protocol::{ACCEL_BASE_ID, GNSS_ID, MAX_CHANNELS, ODOMETRY_ID};
+use axlewatch_wire::candump::LogRecord;
+use axlewatch_wire::protocol::{ACCEL_BASE_ID, GNSS_ID, MAX_CHANNELS, ODOMETRY_ID};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -224,7 +224,7 @@ impl Injector {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use axlewatch::protocol::RawFrame;
+    use axlewatch_wire::protocol::RawFrame;
 
     fn rec(i: u64, id: u32) -> LogRecord {
         LogRecord {

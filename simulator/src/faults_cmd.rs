@@ -1,9 +1,9 @@
 //! `axlewatch-sim faults`: a recorded run rewritten with faults.
 
 use anyhow::{bail, Context, Result};
-use axlewatch::atomic_file::AtomicFile;
-use axlewatch::candump::{write_record, LogReader};
 use axlewatch_sim::faults::{parse_numbers, FaultSpec, Injector, Span};
+use axlewatch_wire::atomic_file::AtomicFile;
+use axlewatch_wire::candump::{write_record, LogReader};
 use std::path::{Path, PathBuf};
 
 /// Options of `axlewatch-sim faults`.

@@ -1,7 +1,7 @@
 //! Chainage to WGS-84 position along the scenario's route (the daemon's [`Route`]).
 
 use crate::scenario::TrackSpec;
-pub use axlewatch::route::{metres_per_degree, GeoPoint, Route, RouteError};
+pub use axlewatch_position::route::{metres_per_degree, GeoPoint, Route, RouteError};
 
 /// Why a scenario's route could not be built.
 #[derive(Debug, thiserror::Error)]

@@ -1,13 +1,13 @@
 //! `axlewatch-sim`: simulate runs, validate the physics, measure speed.
 
 use anyhow::{bail, Context, Result};
-use axlewatch::atomic_file::AtomicFile;
-use axlewatch::npy::{Dtype, Layout, NpyWriter};
 use axlewatch_sim::geo::route_of_track;
 use axlewatch_sim::scenario::Scenario;
 use axlewatch_sim::sim::{SimOptions, Simulation, CHANNELS, CHANNEL_NAMES};
 use axlewatch_sim::truth::Truth;
 use axlewatch_sim::validation;
+use axlewatch_wire::atomic_file::AtomicFile;
+use axlewatch_wire::npy::{Dtype, Layout, NpyWriter};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -170,7 +170,7 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    axlewatch::end_quietly_on_closed_stdout();
+    axlewatch_wire::end_quietly_on_closed_stdout();
     let result = match cli.command {
         Command::Signals {
             scenario,
@@ -362,7 +362,7 @@ fn render(
     let t0 = axlewatch_sim::render::RUN_EPOCH_S as f64;
     let speed0 = scenario.speed_at(0.0);
     while let Some(rec) = r.next_record() {
-        axlewatch::candump::write_record(&mut w, &rec)
+        axlewatch_wire::candump::write_record(&mut w, &rec)
             .with_context(|| format!("cannot write {}", out.display()))?;
         n += 1;
         if n.is_multiple_of(8192) {
@@ -376,11 +376,11 @@ fn render(
     let truth_path = truth_path_of(out);
     write_json_atomic(&truth_path, &truth)?;
     let map_path = sibling(out, "route.geojson");
-    axlewatch::atomic_file::write(&map_path, (map + "\n").as_bytes())
+    axlewatch_wire::atomic_file::write(&map_path, (map + "\n").as_bytes())
         .with_context(|| format!("cannot write {}", map_path.display()))?;
     if let Some(m) = assets_map {
         let p = sibling(out, "assets.geojson");
-        axlewatch::atomic_file::write(&p, (m + "\n").as_bytes())
+        axlewatch_wire::atomic_file::write(&p, (m + "\n").as_bytes())
             .with_context(|| format!("cannot write {}", p.display()))?;
         eprintln!("wrote the map with its welds and joints to {}", p.display());
     }
@@ -424,7 +424,7 @@ fn track_progress(quiet: bool, length_m: f64, what: &'static str) -> ProgressBar
 
 fn write_json_atomic(path: &Path, value: &impl serde::Serialize) -> Result<()> {
     let text = serde_json::to_string_pretty(value)? + "\n";
-    axlewatch::atomic_file::write(path, text.as_bytes())
+    axlewatch_wire::atomic_file::write(path, text.as_bytes())
         .with_context(|| format!("cannot write {}", path.display()))
 }
 
@@ -455,7 +455,7 @@ fn route(
     let text = scenario_toml(&spec);
     // Checked as every scenario is: a generator bug must not write a file render refuses.
     Scenario::from_toml_str(&text, &out.display().to_string())?;
-    axlewatch::atomic_file::write(out, text.as_bytes())
+    axlewatch_wire::atomic_file::write(out, text.as_bytes())
         .with_context(|| format!("cannot write {}", out.display()))?;
     Ok(())
 }

@@ -2,11 +2,11 @@
 //! and `live` (a simulation rendered and sent in real time).
 
 use anyhow::{bail, Context, Result};
-use axlewatch::can_bus::to_socketcan;
-use axlewatch::candump::{LogReader, LogRecord};
 use axlewatch_sim::geo::route_of_track;
 use axlewatch_sim::render::{Renderer, SensorErrors};
 use axlewatch_sim::scenario::Scenario;
+use axlewatch_wire::candump::{LogReader, LogRecord};
+use axlewatch_wire::socketcan_frame::to_socketcan;
 use socketcan::{CanFdSocket, Socket};
 use std::collections::HashMap;
 use std::io::BufReader;
@@ -110,7 +110,7 @@ pub fn play(log: &Path, ifaces: &[String], rate: f64) -> Result<()> {
         bail!("--rate {rate} must be a finite number >= 0");
     }
     // A bad log fails before anything reaches the bus.
-    axlewatch::candump::check_log(log)?;
+    axlewatch_wire::candump::check_log(log)?;
     let file =
         std::fs::File::open(log).with_context(|| format!("cannot open {}", log.display()))?;
     let mut sender = Sender::new(ifaces)?;

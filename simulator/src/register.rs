@@ -4,7 +4,7 @@
 
 use crate::scenario::DefectKind;
 use crate::truth::TruthDefect;
-use axlewatch::route::{Landmark, LandmarkKind};
+use axlewatch_position::route::{Landmark, LandmarkKind};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

@@ -5,8 +5,8 @@
 use crate::geo::Route;
 use crate::scenario::Scenario;
 use crate::sim::{SimOptions, Simulation, CHANNELS};
-use axlewatch::candump::LogRecord;
-use axlewatch::protocol::{
+use axlewatch_wire::candump::LogRecord;
+use axlewatch_wire::protocol::{
     encode, health, odo_flags, AccelBlock, Frame, Gnss, Odometry, SensorStatus, ACCEL_SCALE_MPS2,
     ACCEL_TIMESTAMP_MODULUS_US, SAMPLES_PER_FRAME,
 };
@@ -403,7 +403,7 @@ fn exp_sample(rng: &mut ChaCha8Rng, mean: f64) -> f64 {
 mod tests {
     use super::*;
     use crate::validation::check_scenario;
-    use axlewatch::protocol::{decode, Frame};
+    use axlewatch_wire::protocol::{decode, Frame};
 
     #[test]
     fn interfaces_pair_up() {

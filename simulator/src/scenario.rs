@@ -13,7 +13,7 @@ use std::path::Path;
 pub enum ScenarioError {
     /// The file could not be read (missing, too large, not text).
     #[error("cannot read scenario {0}")]
-    Io(#[from] axlewatch::input::InputError),
+    Io(#[from] axlewatch_wire::input::InputError),
     /// The TOML is malformed, or has an unknown field, kind or preset.
     #[error("scenario {origin}: {message}")]
     Parse {
@@ -157,7 +157,7 @@ fn default_heading_deg() -> f64 {
     90.0
 }
 
-pub use axlewatch::route::GeoPoint;
+pub use axlewatch_position::route::GeoPoint;
 
 /// Accelerometer model.
 #[derive(Debug, Clone, Deserialize)]
@@ -581,7 +581,7 @@ impl Scenario {
     /// Parses and validates a scenario file.
     pub fn from_file(path: &Path) -> Result<Scenario, ScenarioError> {
         // Refused unread when huge: a scenario is a few kB, a mistaken path may name a disk image.
-        let text = axlewatch::input::read_text(path, MAX_SCENARIO_BYTES)?;
+        let text = axlewatch_wire::input::read_text(path, MAX_SCENARIO_BYTES)?;
         let mut s = Self::from_toml_str(&text, &path.display().to_string())?;
         if let Some(p) = &s.track.path {
             let full = path.parent().unwrap_or(Path::new(".")).join(p);

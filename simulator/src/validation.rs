@@ -582,8 +582,8 @@ struct ExcessPower {
 impl ExcessPower {
     fn new(def: &[f64], healthy: &[f64], fs: f64) -> Self {
         let n = def.len().min(healthy.len());
-        // The daemon's own reference transform (axlewatch::wps), over 20–2500 Hz.
-        let cfg = axlewatch::wps::FeatureConfig {
+        // The daemon's own reference transform (axlewatch_signal::wps), over 20–2500 Hz.
+        let cfg = axlewatch_signal::wps::FeatureConfig {
             f_min_hz: 20.0,
             f_max_hz: 2500.0,
             scales: 96,
@@ -591,8 +591,8 @@ impl ExcessPower {
             ..Default::default()
         };
         let freqs_hz = cfg.frequencies_hz();
-        let pd = axlewatch::wps::batch_power(&def[..n], &cfg);
-        let ph = axlewatch::wps::batch_power(&healthy[..n], &cfg);
+        let pd = axlewatch_signal::wps::batch_power(&def[..n], &cfg);
+        let ph = axlewatch_signal::wps::batch_power(&healthy[..n], &cfg);
         let (a, b) = (n / 6, n - n / 6);
         let (mut max_defect, mut max_healthy) = (0.0_f64, 0.0_f64);
         let excess = freqs_hz

@@ -100,7 +100,7 @@ fn signals_writes_every_file_with_consistent_shapes() {
     assert!(d
         .iter()
         .all(|d| d["lat"].is_number() && d["lon"].is_number() && d["start_m"].is_number()));
-    assert!(!out.join("accel.npy.partial").exists());
+    assert_no_partial_files(&out);
 }
 
 #[test]
@@ -234,7 +234,7 @@ fn render_writes_a_candump_log_and_its_truth() {
     let truth: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("RUN.truth.json")).unwrap()).unwrap();
     assert_eq!(truth["defects"][0]["kind"], "squat");
-    assert!(!dir.path().join("RUN.log.partial").exists());
+    assert_no_partial_files(dir.path());
 }
 
 #[test]
@@ -271,9 +271,11 @@ fn render_with_assets_writes_a_map_listing_the_welds_and_joints() {
     }
     assert!(expect.len() >= 2, "{expect:?}");
     let map =
-        axlewatch::route::Route::from_geojson(&dir.path().join("RUN.assets.geojson")).unwrap();
+        axlewatch_position::route::Route::from_geojson(&dir.path().join("RUN.assets.geojson"))
+            .unwrap();
     let line =
-        axlewatch::route::Route::from_geojson(&dir.path().join("RUN.route.geojson")).unwrap();
+        axlewatch_position::route::Route::from_geojson(&dir.path().join("RUN.route.geojson"))
+            .unwrap();
     assert!((map.length_m() - line.length_m()).abs() < 1e-9);
     let mut got: Vec<(String, f64)> = map
         .landmarks()
@@ -478,4 +480,14 @@ fn route_writes_a_deterministic_valid_scenario_with_the_wheels_asked_for() {
         assert!(err.contains(needle), "{args:?}: {err}");
         assert!(!out.exists());
     }
+}
+
+/// Every output was committed: no `*.partial` file is left in `dir`.
+fn assert_no_partial_files(dir: &Path) {
+    let left: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .filter(|n| n.to_string_lossy().ends_with(".partial"))
+        .collect();
+    assert!(left.is_empty(), "partial files left: {left:?}");
 }

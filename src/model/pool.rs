@@ -130,6 +130,31 @@ pub fn speed_up(model: &mut TypedModel) -> TractResult<usize> {
 mod tests {
     use super::*;
 
+    /// The tract release this op was written and checked against (its `internal` API and
+    /// the optimised pool it replaces change between releases without notice).
+    const WRITTEN_AGAINST_TRACT: &str = "0.23.10";
+
+    #[test]
+    fn tract_is_the_version_pool_rs_was_written_against() {
+        let lock = include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/Cargo.lock"));
+        let mut packages = lock.split("[[package]]");
+        let tract_core = packages
+            .find(|p| p.contains("\nname = \"tract-core\"\n"))
+            .expect("tract-core in Cargo.lock");
+        let version = tract_core
+            .lines()
+            .find_map(|l| l.strip_prefix("version = "))
+            .expect("a version line")
+            .trim_matches('"');
+        assert_eq!(
+            version, WRITTEN_AGAINST_TRACT,
+            "tract changed: src/model/pool.rs uses tract's internal API and replaces its \
+             optimised max-pool; check that it still compiles to the same bits (the tests \
+             below) and still swaps in (`speed_up` on both models), then update \
+             WRITTEN_AGAINST_TRACT and the exact pin in Cargo.toml"
+        );
+    }
+
     /// tract's own pool and ours on the same input: the same bits.
     #[test]
     fn computes_what_the_pool_it_replaces_computes() {

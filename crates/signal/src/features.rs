@@ -2,16 +2,16 @@
 //! (training data, inspection) and the daemon. Frames → decode → sensor clocks → sequence
 //! gaps filled and marked → streaming WPS per channel → position fusion → distance windows.
 
-use crate::axle_lag::AxleLagScale;
-use crate::candump::LogRecord;
-use crate::position::{ClockSync, Position, PositionFusion};
-use crate::protocol::{
-    odo_flags, DecodeStats, Frame, ACCEL_SCALE_MPS2, ACCEL_TIMESTAMP_MODULUS_US, MAX_CHANNELS,
-    SAMPLES_PER_FRAME,
-};
 use crate::wheel::{VehicleAlarm, WheelMonitor};
 use crate::window::{FeaturePool, PlacedRun, Window, WindowRules, Windower};
 use crate::wps::{FeatureConfig, PowerSink, StreamingWps};
+use axlewatch_position::axle_lag::AxleLagScale;
+use axlewatch_position::position::{ClockSync, Position, PositionFusion};
+use axlewatch_wire::candump::LogRecord;
+use axlewatch_wire::protocol::{
+    odo_flags, DecodeStats, Frame, ACCEL_SCALE_MPS2, ACCEL_TIMESTAMP_MODULUS_US, MAX_CHANNELS,
+    SAMPLES_PER_FRAME,
+};
 use std::collections::VecDeque;
 
 /// Where each axle is, behind the odometer's reference point (axle 1), in metres.
@@ -360,18 +360,18 @@ impl FeatureExtractor {
         self.pool = pool;
     }
 
-    /// Places every position on this track map (see [`crate::route`]).
-    pub fn set_route(&mut self, route: crate::route::RunOnRoute) {
+    /// Places every position on this track map (see [`axlewatch_position::route`]).
+    pub fn set_route(&mut self, route: axlewatch_position::route::RunOnRoute) {
         self.fusion.set_route(route);
     }
 
     /// The GNSS receiver's error model the placement on the map assumes.
-    pub fn set_gnss_model(&mut self, model: crate::placement::GnssErrorModel) {
+    pub fn set_gnss_model(&mut self, model: axlewatch_position::placement::GnssErrorModel) {
         self.fusion.set_gnss_model(model);
     }
 
-    /// Where the run lies on the map so far (see [`crate::placement`]).
-    pub fn placement(&self) -> Option<crate::placement::Placement> {
+    /// Where the run lies on the map so far (see [`axlewatch_position::placement`]).
+    pub fn placement(&self) -> Option<axlewatch_position::placement::Placement> {
         self.fusion.placement()
     }
 
@@ -432,7 +432,7 @@ impl FeatureExtractor {
         self.locate()
     }
 
-    fn accel(&mut self, host: f64, a: &crate::protocol::AccelBlock) {
+    fn accel(&mut self, host: f64, a: &axlewatch_wire::protocol::AccelBlock) {
         let fs = self.cfg.sample_rate_hz;
         let ch = a.channel as usize;
         let cfg = &self.cfg;
@@ -654,7 +654,7 @@ mod tests {
     }
 
     fn accel(seq: u16, ts_us: u32) -> LogRecord {
-        let a = crate::protocol::AccelBlock {
+        let a = axlewatch_wire::protocol::AccelBlock {
             channel: 0,
             flags: 0,
             sequence: seq,
@@ -666,7 +666,7 @@ mod tests {
             sec: t.floor() as u64,
             usec: ((t - t.floor()) * 1e6) as u32,
             iface: "can0".into(),
-            frame: crate::protocol::encode(&Frame::Accel(a)),
+            frame: axlewatch_wire::protocol::encode(&Frame::Accel(a)),
         }
     }
 

@@ -18,7 +18,8 @@
 //! a row make one vehicle alarm per wheel and defect. A synchronous average whose power lies
 //! mostly in one harmonic is an out-of-round tread of that order; otherwise a flat.
 
-use crate::alarm::{rfc3339, Rail};
+use axlewatch_wire::protocol::Rail;
+use axlewatch_wire::utc::rfc3339;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 

@@ -2,7 +2,7 @@
 """Reference wavelet power from pycwt (PyPI; a Torrence & Compo implementation), for the
 axlewatch WPS test. Regenerate only on purpose:
 
-    pip install pycwt numpy && python3 tests/reference/make_pycwt_reference.py
+    pip install pycwt numpy && python3 crates/signal/tests/reference/make_pycwt_reference.py
 
 The signal is a formula the Rust test regenerates; only pycwt's power is stored.
 """

@@ -17,6 +17,36 @@ pub const ODOMETRY_ID: u32 = 0x200;
 pub const GNSS_ID: u32 = 0x300;
 /// Number of accelerometer channels the protocol addresses.
 pub const MAX_CHANNELS: u8 = 8;
+
+/// The rail, seen in the direction of travel (increasing run chainage).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Rail {
+    /// Left rail.
+    Left,
+    /// Right rail.
+    Right,
+}
+
+impl Rail {
+    /// The other rail.
+    pub fn other(self) -> Rail {
+        match self {
+            Rail::Left => Rail::Right,
+            Rail::Right => Rail::Left,
+        }
+    }
+
+    /// The rail of an accelerometer channel.
+    pub fn of_channel(channel: u8) -> Rail {
+        if channel.is_multiple_of(2) {
+            Rail::Left
+        } else {
+            Rail::Right
+        }
+    }
+}
+
 /// Samples in one accelerometer block (a 6-byte header leaves 58 of the 64 bytes).
 pub const SAMPLES_PER_FRAME: usize = 29;
 /// Accelerometer timestamps wrap at 2^24 µs (16.8 s); receivers unwrap them.

@@ -2,7 +2,7 @@
 //! without holding them in memory, and a reader for the arrays the tools exchange (C order,
 //! little-endian `f32`, `f64` or `u8`).
 
-use std::fs::File;
+use crate::atomic_file::AtomicFile;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
@@ -44,9 +44,7 @@ pub enum Layout {
 /// An `.npy` file being written record by record; the header is finalised by
 /// [`NpyWriter::finish`].
 pub struct NpyWriter {
-    /// `None` once finished.
-    out: Option<BufWriter<File>>,
-    tmp: PathBuf,
+    out: BufWriter<AtomicFile>,
     path: PathBuf,
     dtype: Dtype,
     layout: Layout,
@@ -54,14 +52,12 @@ pub struct NpyWriter {
 }
 
 impl NpyWriter {
-    /// Starts writing `path` (via a temporary file renamed on finish).
+    /// Starts writing `path` (as an [`AtomicFile`]: it appears when finished, whole).
     pub fn create(path: &Path, dtype: Dtype, layout: Layout) -> std::io::Result<NpyWriter> {
-        let tmp = path.with_extension("npy.partial");
-        let mut out = BufWriter::new(File::create(&tmp)?);
+        let mut out = BufWriter::new(AtomicFile::create(path)?);
         out.write_all(&[0u8; HEADER_LEN])?;
         Ok(NpyWriter {
-            out: Some(out),
-            tmp,
+            out,
             path: path.to_path_buf(),
             dtype,
             layout,
@@ -94,7 +90,7 @@ impl NpyWriter {
     /// Appends one record of f32 values.
     pub fn push_f32(&mut self, v: &[f32]) -> std::io::Result<()> {
         self.check_record(Dtype::F32, v.len())?;
-        let out = self.out.as_mut().expect("not finished");
+        let out = &mut self.out;
         for x in v {
             out.write_all(&x.to_le_bytes())?;
         }
@@ -105,7 +101,7 @@ impl NpyWriter {
     /// Appends one record of bytes.
     pub fn push_u8(&mut self, v: &[u8]) -> std::io::Result<()> {
         self.check_record(Dtype::U8, v.len())?;
-        self.out.as_mut().expect("not finished").write_all(v)?;
+        self.out.write_all(v)?;
         self.rows += 1;
         Ok(())
     }
@@ -113,7 +109,7 @@ impl NpyWriter {
     /// Appends one record of f64 values.
     pub fn push_f64(&mut self, v: &[f64]) -> std::io::Result<()> {
         self.check_record(Dtype::F64, v.len())?;
-        let out = self.out.as_mut().expect("not finished");
+        let out = &mut self.out;
         for x in v {
             out.write_all(&x.to_le_bytes())?;
         }
@@ -122,7 +118,7 @@ impl NpyWriter {
     }
 
     /// Writes the header and moves the file into place.
-    pub fn finish(mut self) -> std::io::Result<()> {
+    pub fn finish(self) -> std::io::Result<()> {
         let (shape, fortran) = match &self.layout {
             Layout::Columns(c) => (format!("({}, {})", c, self.rows), true),
             Layout::Records(r) if r.is_empty() => (format!("({},)", self.rows), false),
@@ -147,22 +143,11 @@ impl NpyWriter {
         }
         header.resize(HEADER_LEN - 1, b' ');
         header.push(b'\n');
-        let mut out = self.out.take().expect("finished once");
-        out.flush()?;
-        let mut f = out.into_inner().map_err(|e| e.into_error())?;
+        let mut f = self.out.into_inner().map_err(|e| e.into_error())?;
         f.seek(SeekFrom::Start(0))?;
         f.write_all(&header)?;
-        f.sync_all()?;
-        std::fs::rename(&self.tmp, &self.path)
-    }
-}
-
-impl Drop for NpyWriter {
-    /// An unfinished file (an error or panic on the way) leaves nothing behind.
-    fn drop(&mut self) {
-        if self.out.take().is_some() {
-            let _ = std::fs::remove_file(&self.tmp);
-        }
+        // An unfinished writer, dropped, leaves nothing behind: the AtomicFile removes it.
+        f.commit()
     }
 }
 
@@ -387,7 +372,8 @@ mod tests {
             f32::from_le_bytes(b[128 + 4..128 + 8].try_into().unwrap()),
             2.0
         );
-        assert!(!p.with_extension("npy.partial").exists());
+        // Nothing but the finished file (no partial file left beside it).
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
         let q = dir.path().join("b.npy");
         let mut w = NpyWriter::create(&q, Dtype::F32, Layout::Records(vec![2, 3])).unwrap();
         w.push_f32(&[0.0; 6]).unwrap();

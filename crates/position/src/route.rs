@@ -3,7 +3,7 @@
 //! position on the track at its fused chainage, instead of on the GNSS fixes, whose own error
 //! (metres, correlated over tens of seconds) no filter removes.
 
-use crate::input::{read_text, InputError};
+use axlewatch_wire::input::{read_text, InputError};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
