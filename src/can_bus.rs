@@ -3,12 +3,13 @@
 //! reopening with back-off when the interface goes away.
 
 use crate::protocol::RawFrame;
+use crate::shutdown::Shutdown;
 pub use axlewatch_wire::socketcan_frame::{from_socketcan, to_socketcan};
 use socketcan::SocketOptions;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, SystemTime};
-use tokio::sync::{mpsc, watch};
+use tokio::sync::mpsc;
 
 /// A frame as it arrived.
 #[derive(Debug, Clone)]
@@ -53,26 +54,26 @@ impl SourceStats {
 /// First and largest wait between reopen attempts.
 const BACKOFF: (Duration, Duration) = (Duration::from_millis(50), Duration::from_secs(2));
 
-/// Receives from `iface` until `shutdown` turns true, passing frames to `tx` (bounded; when
+/// Receives from `iface` until a shutdown is asked for, passing frames to `tx` (bounded; when
 /// it is full the frame is dropped and counted rather than stalling the socket).
 pub async fn run_source(
     iface: String,
     index: usize,
     tx: mpsc::Sender<Received>,
     stats: Arc<SourceStats>,
-    mut shutdown: watch::Receiver<bool>,
+    mut shutdown: Shutdown,
 ) {
     let mut backoff = BACKOFF.0;
     let span = tracing::info_span!("can_source", iface = %iface);
     let _g = span.enter();
-    while !*shutdown.borrow() {
+    while !shutdown.is_requested() {
         let sock = match socketcan::tokio::CanFdSocket::open(&iface) {
             Ok(s) => s,
             Err(e) => {
                 tracing::warn!(error = %e, wait_ms = backoff.as_millis() as u64, "cannot open CAN interface; retrying");
                 tokio::select! {
                     _ = tokio::time::sleep(backoff) => {}
-                    _ = shutdown.changed() => {}
+                    _ = shutdown.requested() => {}
                 }
                 backoff = (backoff * 2).min(BACKOFF.1);
                 continue;
@@ -89,10 +90,7 @@ pub async fn run_source(
         loop {
             let r = tokio::select! {
                 r = sock.read_frame_with_timestamp() => r,
-                _ = shutdown.changed() => {
-                    if *shutdown.borrow() { return; }
-                    continue;
-                }
+                _ = shutdown.requested() => return,
             };
             match r {
                 Ok((f, ts)) => {
@@ -129,7 +127,7 @@ pub async fn run_source(
         }
         tokio::select! {
             _ = tokio::time::sleep(backoff) => {}
-            _ = shutdown.changed() => {}
+            _ = shutdown.requested() => {}
         }
         backoff = (backoff * 2).min(BACKOFF.1);
     }

@@ -9,8 +9,6 @@ use axlewatch::model::Classifier;
 use axlewatch::pipeline::Sinks;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 /// Loads the configuration, naming the file in every error.
 pub fn settings(config: Option<&Path>) -> Result<Settings> {
@@ -68,33 +66,19 @@ pub fn bus_settings(s: &Settings) -> ServiceSettings {
     }
 }
 
-/// A flag raised by SIGINT or SIGTERM (watched on a thread of its own).
-pub fn shutdown_flag() -> Arc<AtomicBool> {
-    let flag = Arc::new(AtomicBool::new(false));
-    let f = flag.clone();
-    std::thread::spawn(move || {
-        let Ok(rt) = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-        else {
-            return;
-        };
-        rt.block_on(async {
-            let Ok(mut term) =
-                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-            else {
-                return;
-            };
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
-            }
-            tracing::info!("shutdown requested: draining the windows in flight");
-            f.store(true, Ordering::SeqCst);
-        });
-    });
-    flag
+/// A failure after the work started (the pipeline stopped part way, or an output of the
+/// run could not be written whole): exit status 3, where what the user handed over being
+/// wrong is 2. Its message is the error's.
+#[derive(Debug)]
+pub struct RunFailed(pub anyhow::Error);
+
+impl std::fmt::Display for RunFailed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:#}", self.0)
+    }
 }
+
+impl std::error::Error for RunFailed {}
 
 /// A defect of `RUN.truth.json`.
 #[derive(Debug, Clone, Deserialize)]

@@ -9,6 +9,7 @@ use anyhow::{bail, Context, Result};
 use axlewatch::alarm::Rail;
 use axlewatch::bus;
 use axlewatch::image::{write_strip_png, StripAlarm, StripDefect};
+use axlewatch::shutdown::Shutdown;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -27,7 +28,7 @@ fn simulator() -> Result<PathBuf> {
     Ok(sim)
 }
 
-pub fn run(out: &Path, scenario: &Path) -> Result<()> {
+pub fn run(out: &Path, scenario: &Path, shutdown: Shutdown) -> Result<()> {
     if !scenario.exists() {
         bail!(
             "no scenario at {} (run the demo from the repository root or pass --scenario)",
@@ -153,6 +154,7 @@ pub fn run(out: &Path, scenario: &Path) -> Result<()> {
         &args,
         settings,
         Box::new(|_r: &axlewatch::alarm::Record| {}),
+        &shutdown,
     )?;
     std::thread::sleep(Duration::from_millis(300));
     done.store(true, Ordering::Relaxed);

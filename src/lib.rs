@@ -6,7 +6,8 @@
 //! ONNX classifier), [`alarm`] (from classified windows to alarms), [`geotag`] (alarms on the
 //! map, corrected as the run's placement improves), [`image`] (a window as a picture),
 //! [`journal`] (the SQLite alarm journal), [`bus`] (iceoryx2 publication), [`config`] (the
-//! daemon's settings) and [`pipeline`] (all of them in a row).
+//! daemon's settings), [`pipeline`] (all of them in a row) and [`shutdown`] (one for the
+//! process, seen by every loop).
 //!
 //! Below it, in crates of their own: `axlewatch-wire` ([`protocol`], [`candump`], [`npy`],
 //! [`atomic_file`], [`input`]), `axlewatch-position` ([`position`], [`axle_lag`], [`route`],
@@ -22,6 +23,7 @@ pub mod image;
 pub mod journal;
 pub mod model;
 pub mod pipeline;
+pub mod shutdown;
 
 // The stages below the detector live in their own crates (the simulator builds on them
 // without the detector's machinery); they are re-exported so that `axlewatch::wps` and the

@@ -6,13 +6,23 @@ use anyhow::{bail, Context, Result};
 use axlewatch::can_bus::{run_source, Received, SourceStats};
 use axlewatch::candump::{write_record, LogRecord};
 use axlewatch::protocol::{DecodeStats, Frame, MAX_CHANNELS};
+use axlewatch::shutdown::Shutdown;
 use clap::{Parser, Subcommand};
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::{Duration, Instant, UNIX_EPOCH};
-use tokio::sync::{mpsc, watch};
+use tokio::sync::mpsc;
+
+/// Exit statuses (docs/reference.md, "Exit status"): a check the command ran failed (`eval`
+/// below its gate) …
+const EXIT_CHECK_FAILED: u8 = 1;
+/// … what was handed over was refused before anything ran: usage, configuration, input …
+const EXIT_REFUSED: u8 = 2;
+/// … the work started and failed part way (the pipeline stopped, an output of the run could
+/// not be written whole).
+const EXIT_RUN_FAILED: u8 = 3;
 
 mod alarms_cmd;
 mod daemon;
@@ -42,7 +52,9 @@ fn progress_bar(quiet: bool, len: u64, template: &str) -> indicatif::ProgressBar
 #[command(
     name = "axlewatch",
     version,
-    about = "Onboard track-defect detection from axle-box vibration"
+    about = "Onboard track-defect detection from axle-box vibration",
+    after_help = "Exit status: 0 done; 1 a check failed (eval below its gate); 2 refused before \
+                  anything ran (usage, configuration, input); 3 started and failed part way."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -175,6 +187,7 @@ fn main() -> ExitCode {
         LogFormat::Text => logs.with_ansi(colour).init(),
         LogFormat::Json => logs.json().with_current_span(true).init(),
     }
+    // The one runtime of the process: the CAN sources, the signals, `listen`.
     let rt = match tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -183,14 +196,23 @@ fn main() -> ExitCode {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("axlewatch: error: cannot start the runtime: {e}");
-            return ExitCode::from(2);
+            return ExitCode::from(EXIT_RUN_FAILED);
         }
     };
+    // Commands that drain what is in flight on SIGINT/SIGTERM; the others die of them.
+    let shutdown = |deadline: Option<f64>| {
+        Shutdown::on_signals(rt.handle(), deadline.map(Duration::from_secs_f64))
+            .context("cannot install the signal handlers")
+    };
     let r = match cli.command {
-        Command::Run { config, max_s } => run_cmd::run(&config, max_s),
-        Command::Replay(a) => replay_cmd::run(a),
+        Command::Run { config, max_s } => {
+            shutdown(max_s).and_then(|s| run_cmd::run(&config, rt.handle(), s))
+        }
+        Command::Replay(a) => shutdown(None).and_then(|s| replay_cmd::run(a, s)),
         Command::Score(a) => score_cmd::run(&a),
-        Command::Demo { out, scenario } => demo_cmd::run(&out, &scenario),
+        Command::Demo { out, scenario } => {
+            shutdown(None).and_then(|s| demo_cmd::run(&out, &scenario, s))
+        }
         Command::Alarms {
             db,
             config,
@@ -210,7 +232,9 @@ fn main() -> ExitCode {
             idle_s,
             max_s,
             log,
-        } => rt.block_on(listen(ifaces, blocks, idle_s, max_s, log)),
+        } => {
+            shutdown(None).and_then(|s| rt.block_on(listen(ifaces, blocks, idle_s, max_s, log, s)))
+        }
         Command::Features {
             log,
             out,
@@ -229,7 +253,7 @@ fn main() -> ExitCode {
         ),
         Command::Eval(a) => match eval_cmd::run(a) {
             Ok(true) => Ok(()),
-            Ok(false) => return ExitCode::from(1),
+            Ok(false) => return ExitCode::from(EXIT_CHECK_FAILED),
             Err(e) => Err(e),
         },
     };
@@ -237,7 +261,11 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("axlewatch: error: {e:#}");
-            ExitCode::from(2)
+            if e.downcast_ref::<daemon::RunFailed>().is_some() {
+                ExitCode::from(EXIT_RUN_FAILED)
+            } else {
+                ExitCode::from(EXIT_REFUSED)
+            }
         }
     }
 }
@@ -259,13 +287,13 @@ async fn listen(
     idle_s: f64,
     max_s: f64,
     log: Option<PathBuf>,
+    mut shutdown: Shutdown,
 ) -> Result<()> {
     if !(idle_s > 0.0 && max_s > 0.0) {
         bail!("--idle-s and --max-s must be > 0");
     }
     run_cmd::check_interfaces(&ifaces, "the command line")?;
     let (tx, mut rx) = mpsc::channel::<Received>(8192);
-    let (stop_tx, stop_rx) = watch::channel(false);
     let stats: Vec<Arc<SourceStats>> = ifaces
         .iter()
         .map(|_| Arc::new(SourceStats::default()))
@@ -277,7 +305,7 @@ async fn listen(
             i,
             tx.clone(),
             stats[i].clone(),
-            stop_rx.clone(),
+            shutdown.clone(),
         )));
     }
     drop(tx);
@@ -301,7 +329,7 @@ async fn listen(
         let msg = tokio::select! {
             m = rx.recv() => m,
             _ = tokio::time::sleep(wait) => None,
-            _ = tokio::signal::ctrl_c() => None,
+            _ = shutdown.requested() => None,
         };
         let Some(m) = msg else { break };
         last_frame = Some(Instant::now());
@@ -340,8 +368,9 @@ async fn listen(
             break;
         }
     }
-    let _ = stop_tx.send(true);
+    // Done listening (enough blocks, time, or a shutdown): the sources go with their sockets.
     for t in tasks {
+        t.abort();
         let _ = t.await;
     }
     if let Some(mut w) = out {

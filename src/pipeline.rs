@@ -68,6 +68,11 @@ pub struct Counters {
     pub duplicate_alarms: AtomicU64,
     /// Windows whose classification failed.
     pub model_errors: AtomicU64,
+    /// Alarms and vehicle alarms missing from the JSON-lines log because writing it failed
+    /// (the journal and iceoryx2 have them; the log is not written again after a failure).
+    pub unlogged_alarms: AtomicU64,
+    /// Status samples that could not be published.
+    pub status_errors: AtomicU64,
     /// Last fused position of axle 1: (host time, chainage, lat, lon, speed, valid).
     pub last_position: Mutex<(f64, f64, f64, f64, f64, bool)>,
     /// Alarm latency: from the close of the window that completed the alarm to its
@@ -169,6 +174,10 @@ pub struct Summary {
     pub duplicate_alarms: u64,
     /// Failed classifications.
     pub model_errors: u64,
+    /// Alarms missing from the JSON-lines log because writing it failed (journalled).
+    pub unlogged_alarms: u64,
+    /// Status samples that could not be published.
+    pub status_errors: u64,
     /// Alarm latency (window close → published), median, ms.
     pub alarm_latency_p50_ms: Option<f64>,
     /// Alarm latency, 99th percentile, ms.
@@ -204,9 +213,6 @@ pub enum PipelineError {
     /// iceoryx2 failed.
     #[error(transparent)]
     Bus(#[from] crate::bus::BusError),
-    /// The JSON-lines log could not be written.
-    #[error("cannot write the alarm log: {0}")]
-    Log(std::io::Error),
     /// A stage thread panicked.
     #[error("the {0} thread panicked")]
     Panic(&'static str),
@@ -469,6 +475,8 @@ pub fn run(
         wheel_sightings: g(&counters.wheel_sightings),
         duplicate_alarms: g(&counters.duplicate_alarms),
         model_errors: g(&counters.model_errors),
+        unlogged_alarms: g(&counters.unlogged_alarms),
+        status_errors: g(&counters.status_errors),
         alarm_latency_p50_ms: counters.alarm_latency.quantile_s(0.5).map(|s| s * 1e3),
         alarm_latency_p99_ms: counters.alarm_latency.quantile_s(0.99).map(|s| s * 1e3),
         journal_commit_p50_ms: counters.journal_commit.quantile_s(0.5).map(|s| s * 1e3),
@@ -624,7 +632,7 @@ fn deliver(
     }
     journal.mark_published(&a.id)?;
     let record = Record::Track(a.clone());
-    write_line(jsonl, &record)?;
+    write_line(jsonl, &record, c);
     if a.revision == 0 {
         c.alarms.fetch_add(1, Ordering::Relaxed);
     } else {
@@ -652,18 +660,37 @@ fn deliver_vehicle(
         b.publish_vehicle(&v)?;
     }
     let record = Record::Vehicle(v);
-    write_line(jsonl, &record)?;
+    write_line(jsonl, &record, c);
     c.vehicle_alarms.fetch_add(1, Ordering::Relaxed);
     on_alarm(&record);
     Ok(())
 }
 
-fn write_line(jsonl: &mut Option<std::fs::File>, record: &Record) -> Result<(), PipelineError> {
-    if let Some(f) = jsonl.as_mut() {
-        let line = serde_json::to_string(record).expect("alarm records serialise") + "\n";
-        f.write_all(line.as_bytes()).map_err(PipelineError::Log)?;
+/// Appends one record to the JSON-lines log, an optional sink: a failure is reported and
+/// counted, and detection goes on. After one the log is closed, so that no torn line is
+/// followed by whole ones; the journal keeps every alarm (`axlewatch alarms` exports it).
+fn write_line(jsonl: &mut Option<std::fs::File>, record: &Record, c: &Counters) {
+    let Some(f) = jsonl.as_mut() else {
+        if c.unlogged_alarms.load(Ordering::Relaxed) > 0 {
+            c.unlogged_alarms.fetch_add(1, Ordering::Relaxed);
+        }
+        return;
+    };
+    let line = serde_json::to_string(record).expect("alarm records serialise") + "\n";
+    if let Err(e) = f.write_all(line.as_bytes()) {
+        c.unlogged_alarms.fetch_add(1, Ordering::Relaxed);
+        tracing::error!(error = %e, "cannot write the JSON-lines alarm log: closed; alarms go on to the journal and iceoryx2");
+        *jsonl = None;
     }
-    Ok(())
+}
+
+/// Reports a failure of an optional sink once, then at 2, 4, 8 … failures, so that a sink
+/// failing for hours does not flood the log.
+fn report_sink_error(counter: &AtomicU64, what: &str, e: &dyn std::fmt::Display) {
+    let n = counter.fetch_add(1, Ordering::Relaxed) + 1;
+    if n.is_power_of_two() {
+        tracing::error!(error = %e, failures = n, "{what}; detection goes on");
+    }
 }
 
 fn sink_loop(
@@ -732,7 +759,7 @@ fn sink_loop(
                 let (frames, windows, lost) = (g(&c.frames), g(&c.windows), g(&c.lost_blocks));
                 let pos = c.last_position.lock().map(|p| *p).unwrap_or_default();
                 let dt = period.as_secs_f64();
-                b.status(StatusPayload {
+                let sent = b.status(StatusPayload {
                     time_s: std::time::SystemTime::now()
                         .duration_since(std::time::UNIX_EPOCH)
                         .map(|d| d.as_secs_f64())
@@ -757,13 +784,19 @@ fn sink_loop(
                     healthy: u8::from(frames > last_frames && lost == last_lost),
                     position_valid: u8::from(pos.5),
                     reserved: [0; 6],
-                })?;
+                });
+                if let Err(e) = sent {
+                    report_sink_error(&c.status_errors, "cannot publish the status", &e);
+                }
                 (last_frames, last_windows, last_lost) = (frames, windows, lost);
             }
         }
     }
     if let Some(f) = jsonl.as_mut() {
-        f.sync_all().map_err(PipelineError::Log)?;
+        if let Err(e) = f.sync_all() {
+            c.unlogged_alarms.fetch_add(1, Ordering::Relaxed);
+            tracing::error!(error = %e, "cannot sync the JSON-lines alarm log: its last lines may be lost");
+        }
     }
     Ok(())
 }

@@ -1,11 +1,12 @@
 //! `axlewatch replay RUN.log`: a recorded run through the daemon's pipeline.
 
-use crate::daemon::{self, Score, Truth};
+use crate::daemon::{self, RunFailed, Score, Truth};
 use anyhow::{bail, Context, Result};
 use axlewatch::alarm::{Alarm, Record};
 use axlewatch::candump::{check_damaged_log, Damage, LogReader, LogRecord};
 use axlewatch::config::{RouteSettings, Settings};
 use axlewatch::pipeline::{self, Counters, Summary};
+use axlewatch::shutdown::Shutdown;
 use axlewatch::wheel::VehicleAlarm;
 use sha2::{Digest, Sha256};
 use std::io::{BufReader, Read};
@@ -92,6 +93,7 @@ pub fn replay(
     a: &ReplayArgs,
     mut settings: Settings,
     mut on_alarm: Box<dyn FnMut(&Record) + Send>,
+    shutdown: &Shutdown,
 ) -> Result<Replayed> {
     if let Some(j) = &a.journal {
         settings.journal.path = j.clone();
@@ -156,14 +158,14 @@ pub fn replay(
         size,
         "replay [{bar:40}] {bytes}/{total_bytes} ({eta} left) {msg}",
     );
-    let stop = daemon::shutdown_flag();
+    let shutdown = shutdown.clone();
     let read_error: Arc<Mutex<Option<anyhow::Error>>> = Arc::new(Mutex::new(None));
     let counters = Arc::new(Counters::default());
     let (mut bytes, mut first) = (0u64, None::<(f64, Instant)>);
     let realtime = a.realtime;
     let (err_slot, bar2, counters2) = (read_error.clone(), bar.clone(), counters.clone());
     let frames = std::iter::from_fn(move || {
-        if stop.load(Ordering::Relaxed) {
+        if shutdown.is_requested() {
             return None;
         }
         // A log that changes after the check still stops at its first unreadable record.
@@ -197,14 +199,16 @@ pub fn replay(
     let batch = if realtime { 1 } else { pipeline::FILE_BATCH };
     let summary = pipeline::run(
         &settings, classifier, &source, frames, batch, sinks, counters,
-    )?;
+    )
+    .map_err(|e| RunFailed(e.into()))?;
     bar.finish_and_clear();
     if let Some(e) = read_error.lock().ok().and_then(|mut e| e.take()) {
-        return Err(e.context(format!(
+        return Err(RunFailed(e.context(format!(
             "replay stopped at a bad record; {} alarms delivered before it are journalled in {}",
             summary.alarms,
             settings.journal.path.display()
-        )));
+        )))
+        .into());
     }
     let records: Vec<Record> = collected.lock().map(|v| v.clone()).unwrap_or_default();
     let (mut alarms, mut vehicle_alarms) = (Vec::new(), Vec::new());
@@ -264,7 +268,7 @@ fn warn_damage(log: &Path, damage: &Damage) {
     }
 }
 
-pub fn run(a: ReplayArgs) -> Result<()> {
+pub fn run(a: ReplayArgs, shutdown: Shutdown) -> Result<()> {
     let settings = daemon::settings(a.config.as_deref())?;
     let quiet = a.quiet;
     let r = replay(
@@ -312,6 +316,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
                 al.axles
             )
         }),
+        &shutdown,
     )?;
     let s = &r.summary;
     println!(
@@ -336,7 +341,17 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     if let Some(p) = &a.json {
         let doc = serde_json::json!({"summary": s, "recording": r.damage, "score": r.score, "alarms": r.alarms, "vehicle_alarms": r.vehicle_alarms});
         axlewatch::atomic_file::write(p, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())
-            .with_context(|| format!("cannot write {}", p.display()))?;
+            .with_context(|| format!("cannot write {}", p.display()))
+            .map_err(RunFailed)?;
+    }
+    // The run went on without the log; the user asked for it, so the command has failed.
+    if s.unlogged_alarms > 0 {
+        return Err(RunFailed(anyhow::anyhow!(
+            "{} alarms are missing from the alarm log (--alarms / output.alarms_jsonl): \
+             writing it failed (see above); every alarm is in the journal",
+            s.unlogged_alarms
+        ))
+        .into());
     }
     Ok(())
 }

@@ -6,12 +6,14 @@ use axlewatch::alarm::Record;
 use axlewatch::can_bus::{run_source, Received, SourceStats};
 use axlewatch::candump::{LogRecord, Recorder};
 use axlewatch::pipeline::{self, Counters};
+use axlewatch::shutdown::Shutdown;
 use std::io::Write;
 use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
-use std::time::{Duration, UNIX_EPOCH};
-use tokio::sync::{mpsc, watch};
+use std::time::UNIX_EPOCH;
+use tokio::runtime::Handle;
+use tokio::sync::mpsc;
 
 /// Interfaces that do not exist are a configuration error, not something to retry forever
 /// (an interface that exists but is down is retried: it may come up). `from` says where the
@@ -49,7 +51,9 @@ fn recorder(dir: &Path, source: &str) -> Result<Option<Recorder<std::fs::File>>>
     Ok(Some(Recorder::new(file, path.display().to_string())))
 }
 
-pub fn run(config: &Path, max_s: Option<f64>) -> Result<()> {
+/// The service until `shutdown` (SIGTERM, SIGINT, `--max-s`): the CAN sources are tasks on
+/// `rt`, the pipeline runs on this thread and drains what is in flight before it returns.
+pub fn run(config: &Path, rt: &Handle, shutdown: Shutdown) -> Result<()> {
     let settings = daemon::settings(Some(config))?;
     let from = format!("can.interfaces in {}", config.display());
     let classifier = daemon::classifier(&settings, Some(config))?;
@@ -84,13 +88,7 @@ pub fn run(config: &Path, max_s: Option<f64>) -> Result<()> {
         journal = %settings.journal.path.display(),
         "axlewatch running"
     );
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .context("cannot start the runtime")?;
     let (tx, mut rx) = mpsc::channel::<Received>(settings.can.queue_frames);
-    let (stop_tx, stop_rx) = watch::channel(false);
     let stats: Vec<Arc<SourceStats>> = settings
         .can
         .interfaces
@@ -103,23 +101,10 @@ pub fn run(config: &Path, max_s: Option<f64>) -> Result<()> {
             i,
             tx.clone(),
             stats[i].clone(),
-            stop_rx.clone(),
+            shutdown.clone(),
         ));
     }
     drop(tx);
-    let stop = daemon::shutdown_flag();
-    let stop2 = stop.clone();
-    rt.spawn(async move {
-        let deadline = max_s.map(Duration::from_secs_f64);
-        let t0 = tokio::time::Instant::now();
-        loop {
-            tokio::time::sleep(Duration::from_millis(100)).await;
-            if stop2.load(Ordering::Relaxed) || deadline.is_some_and(|d| t0.elapsed() >= d) {
-                let _ = stop_tx.send(true);
-                return;
-            }
-        }
-    });
     let counters = Arc::new(Counters::default());
     let c2 = counters.clone();
     let ifaces = settings.can.interfaces.clone();
@@ -147,7 +132,8 @@ pub fn run(config: &Path, max_s: Option<f64>) -> Result<()> {
         }
         Some(rec)
     });
-    let summary = pipeline::run(&settings, classifier, &source, frames, 1, sinks, counters)?;
+    let summary = pipeline::run(&settings, classifier, &source, frames, 1, sinks, counters)
+        .map_err(|e| daemon::RunFailed(e.into()))?;
     tracing::info!(?summary, "axlewatch stopped");
     // The summary is in the log too: a closed stdout (journald restarted) is no failure of
     // the run, and `run` keeps SIGPIPE ignored so that it comes back here as an error.

@@ -1004,3 +1004,80 @@ fn replay_takes_the_model_to_use() {
         "{err}"
     );
 }
+
+/// The JSON-lines log is an optional sink: when writing it fails (a full disk), detection
+/// goes on — every alarm is journalled and published — and the command says so and exits
+/// with status 3 (the work started and could not finish whole), not 2 (refused).
+#[test]
+fn a_failing_alarm_log_is_reported_and_detection_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = rendered(dir.path(), "simulator/scenarios/short.toml");
+    let svc = service("full-log");
+    let whole = dir.path().join("whole.db");
+    assert!(replay(&log, &svc, &whole, &[]).status().unwrap().success());
+    let db = dir.path().join("j.db");
+    let json = dir.path().join("replay.json");
+    let out = replay(
+        &log,
+        &svc,
+        &db,
+        &["--alarms", "/dev/full", "--json", json.to_str().unwrap()],
+    )
+    .output()
+    .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    assert!(
+        stderr.contains("cannot write the JSON-lines alarm log")
+            && stderr.contains("missing from the alarm log"),
+        "{stderr}"
+    );
+    let journal = journal_ids(&db);
+    assert!(!journal.is_empty());
+    assert_eq!(journal, journal_ids(&whole), "every alarm is journalled");
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let s = &doc["summary"];
+    let delivered = s["alarms"].as_u64().unwrap()
+        + s["alarm_revisions"].as_u64().unwrap()
+        + s["vehicle_alarms"].as_u64().unwrap();
+    assert_eq!(s["alarms"].as_u64().unwrap() as usize, journal.len());
+    assert_eq!(s["unlogged_alarms"].as_u64().unwrap(), delivered, "{s}");
+}
+
+/// SIGTERM (systemd's stop) or SIGINT during a replay stops the reading, drains the windows
+/// in flight and exits 0 with the summary of what was read — the service's stop, on a file.
+#[test]
+fn sigterm_during_a_replay_drains_and_exits_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = rendered(dir.path(), "simulator/scenarios/short.toml");
+    let frames_in_log = std::fs::read_to_string(&log).unwrap().lines().count() as u64;
+    let svc = service("sigterm");
+    let db = dir.path().join("j.db");
+    let json = dir.path().join("replay.json");
+    let mut child = replay(
+        &log,
+        &svc,
+        &db,
+        &["--realtime", "--json", json.to_str().unwrap()],
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    std::thread::sleep(Duration::from_secs(4));
+    let st = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{:?}: {stderr}", out.status);
+    let doc: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let read = doc["summary"]["frames"].as_u64().unwrap();
+    assert!(
+        read > 0 && read < frames_in_log,
+        "stopped part way: {read} of {frames_in_log} frames"
+    );
+}

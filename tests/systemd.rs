@@ -64,6 +64,7 @@ fn systemd_runs_the_unit_unprivileged_and_hardened_and_it_journals_alarms() {
         "stopped on SIGTERM",
         "alarms journalled",
         "frames received, none lost",
+        "a refused configuration stops the unit",
     ] {
         assert!(
             lines

@@ -95,4 +95,25 @@ case "$summary" in
   *"\"frames\":$played,"*'"lost_blocks":0,'*) ok "all $played frames received, none lost: $summary" ;;
   *) fail "$played frames played, the daemon's summary: $summary" ;;
 esac
+
+# A configuration it refuses (exit status 2) is not restarted over and over: the unit fails
+# once and says why.
+printf '[Service]\nEnvironment=AXLEWATCH__CAN__INTERFACES=nosuchcan0\n' \
+  > /etc/systemd/system/axlewatch.service.d/bad.conf
+systemctl daemon-reload || fail "daemon-reload"
+systemctl reset-failed axlewatch 2>/dev/null
+systemctl start axlewatch
+i=0
+while [ "$(systemctl show -p ActiveState --value axlewatch)" != failed ] && [ $i -lt 40 ]; do
+  sleep 0.5
+  i=$((i + 1))
+done
+sleep 3 # RestartSec=2: a restart, were there one, would have come by now
+state=$(systemctl show -p ActiveState --value axlewatch)
+code=$(systemctl show -p ExecMainStatus --value axlewatch)
+restarts=$(systemctl show -p NRestarts --value axlewatch)
+[ "$state" = failed ] && [ "$code" = 2 ] && [ "$restarts" = 0 ] ||
+  fail "refused configuration: state $state, exit status $code, $restarts restarts"
+grep -q 'nosuchcan0' "$daemon_log" || fail "the refusal does not name the interface"
+ok "a refused configuration stops the unit (exit status 2) without restarts"
 exit 0
