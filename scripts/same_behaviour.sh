@@ -49,8 +49,14 @@ for s in $scenarios; do
     done
     # The replay summary holds wall-clock timings; compare everything else.
     strip='del(.summary.seconds, .summary.alarm_latency_p50_ms, .summary.alarm_latency_p99_ms, .summary.journal_commit_p50_ms, .summary.journal_commit_p99_ms)'
+    # Counters the new build added are listed, not compared.
     if command -v jq >/dev/null; then
-        cmp -s <(jq -S "$strip" "$o/replay.json") <(jq -S "$strip" "$n/replay.json") ||
+        keys=$(jq -c '.summary | keys' "$o/replay.json")
+        added=$(jq -r --argjson k "$keys" '.summary | keys - $k | join(", ")' "$n/replay.json")
+        [ -n "$added" ] && echo "$s: new summary counters: $added"
+        common="$strip | .summary |= with_entries(select(.key as \$x | \$k | index(\$x)))"
+        cmp -s <(jq -S --argjson k "$keys" "$common" "$o/replay.json") \
+            <(jq -S --argjson k "$keys" "$common" "$n/replay.json") ||
             differs "$s: replay.json (timings aside)"
     fi
     echo "$s: $(wc -l <"$n/alarms.jsonl") alarms, $(stat -c %s "$n/features/windows.npy") bytes of windows compared"

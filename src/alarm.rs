@@ -1,10 +1,8 @@
 //! From classified windows to alarms a maintenance crew can act on.
 //!
 //! A window whose most probable class is a defect (TSS2..TSS10) above that class's threshold
-//! is a *sighting*, located within the window at the column of peak power in the band where
-//! that class's signature lies (the study's section 5): impacts — squats, joints,
-//! corrugation, and the combinations with a fastener defect — at or above
-//! [`LOCATE_IMPACT_MIN_HZ`]; welds and fastener defects alone in [`LOCATE_LOW_HZ`]. Sightings
+//! is a *sighting*, located within the window where that class's signature is loudest
+//! ([`crate::locate`]). Sightings
 //! on one rail within `merge_radius_m` are one defect: the two overlapping windows of one axle
 //! count once, successive axles are *confirmations*. A defect closes once every axle that
 //! reports on its rail has passed it (or nothing has been seen near it for
@@ -34,26 +32,18 @@
 //! one's echo and raises no alarm.
 
 use crate::config::AlarmSettings;
+use crate::locate::{located_low, Spot};
 use crate::model::CLASSES;
 pub use crate::protocol::Rail;
-use crate::wps::FeatureConfig;
 use axlewatch_wire::utc::rfc3339;
 use serde::{Deserialize, Serialize};
 
 /// A candidate that no axle has added to for this long (sensor lost, train stopped) closes.
 pub const STALE_AFTER_S: f64 = 30.0;
 
-/// Lowest Fourier frequency of the rows used to locate an impact in its window: impacts are
-/// broadband, and the high rows have the shortest wavelets along the track.
-pub const LOCATE_IMPACT_MIN_HZ: f64 = 200.0;
-
-/// The band that locates welds (30–60 Hz) and fastener defects (40–60 Hz): they barely
-/// show above 200 Hz, where a stray impact elsewhere in the window would win.
-pub const LOCATE_LOW_HZ: (f64, f64) = (30.0, 60.0);
-
-/// How much more impact power (≥ [`LOCATE_IMPACT_MIN_HZ`], at the peak column) the other
-/// rail must show at the same place for a defect to be its echo through the wheelset. In the
-/// simulator an impact's echo is 14–20× weaker than the impact; real defects on both rails
+/// How much more impact power (≥ [`crate::locate::LOCATE_IMPACT_MIN_HZ`], at the peak
+/// column) the other rail must show at the same place for a defect to be its echo through the
+/// wheelset. In the simulator an impact's echo is 14–20× weaker than the impact; real defects on both rails
 /// (corrugation, fasteners) and welds, which have little impact power, are within 3×.
 pub const CROSSTALK_RATIO: f64 = 4.0;
 
@@ -63,22 +53,6 @@ const CLOSED_MEMORY: usize = 32;
 /// How far behind a channel's latest window its clean coverage is remembered, m: past the
 /// last axle (14.8 m behind the first) with room for a candidate that waits on a silent one.
 const COVERAGE_MEMORY_M: f64 = 2000.0;
-
-/// Whether class `k` (0-based) is located in [`LOCATE_LOW_HZ`]: TSS6 welds, TSS7 fasteners.
-pub fn located_low(k: usize) -> bool {
-    matches!(k, 5 | 6)
-}
-
-/// A place on the track: a chainage and its latitude/longitude.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Spot {
-    /// Chainage, m.
-    pub chainage_m: f64,
-    /// Latitude, degrees.
-    pub lat: f64,
-    /// Longitude, degrees.
-    pub lon: f64,
-}
 
 /// One classified window.
 #[derive(Debug, Clone, PartialEq)]
@@ -97,13 +71,15 @@ pub struct Verdict {
     pub sigma_m: f64,
     /// Whether some of its samples were lost and bridged.
     pub bridged: bool,
-    /// Power in the impact band (≥ [`LOCATE_IMPACT_MIN_HZ`]) at the impact spot's column.
+    /// Power in the impact band (≥ [`crate::locate::LOCATE_IMPACT_MIN_HZ`]) at the impact
+    /// spot's column.
     pub impact_power: f64,
     /// Class probabilities TSS1..TSS10.
     pub probabilities: [f32; CLASSES],
-    /// Where in the window the most power at or above [`LOCATE_IMPACT_MIN_HZ`] is.
+    /// Where in the window the most power at or above
+    /// [`crate::locate::LOCATE_IMPACT_MIN_HZ`] is.
     pub impact: Spot,
-    /// Where in the window the most power in [`LOCATE_LOW_HZ`] is.
+    /// Where in the window the most power in [`crate::locate::LOCATE_LOW_HZ`] is.
     pub low: Spot,
 }
 
@@ -243,34 +219,6 @@ impl Candidate {
             .map(|s| s.confidence)
             .fold(0.0, f32::max)
     }
-}
-
-/// The column (0-based) of a window `[scales × columns]` with the most power in the rows
-/// whose frequency lies in `band_hz` (inclusive), and that power (sum over those rows).
-pub fn peak_column(features: &[f32], cfg: &FeatureConfig, band_hz: (f64, f64)) -> (usize, f64) {
-    let ratio = (cfg.f_max_hz / cfg.f_min_hz).ln();
-    let row = |hz: f64| (hz / cfg.f_min_hz).ln() / ratio * (cfg.scales - 1) as f64;
-    let last = (cfg.scales - 1) as f64;
-    let first_row = row(band_hz.0).ceil().clamp(0.0, last) as usize;
-    let last_row = row(band_hz.1).floor().clamp(first_row as f64, last) as usize;
-    // Back from the feature to power, 10^(f·scale + offset) = e^(f·a + b): the log would let
-    // quiet rows dominate. (f32 exp: several times cheaper than f64 powf, ample for an argmax.)
-    let a = (cfg.log_scale * std::f64::consts::LN_10) as f32;
-    let b = (cfg.log_offset * std::f64::consts::LN_10) as f32;
-    let mut energy = vec![0f64; cfg.columns];
-    for row in features
-        .chunks_exact(cfg.columns)
-        .skip(first_row)
-        .take(last_row + 1 - first_row)
-    {
-        for (e, &f) in energy.iter_mut().zip(row) {
-            *e += (f * a + b).exp() as f64;
-        }
-    }
-    energy
-        .iter()
-        .enumerate()
-        .fold((0, f64::MIN), |b, (i, &e)| if e > b.1 { (i, e) } else { b })
 }
 
 /// The alarm logic of one run.
@@ -1002,35 +950,6 @@ mod tests {
         l.push(verdict(2, 50.0, 53.0, 1, 0.9, 1.0), &mut out);
         l.push(verdict(0, 300.0, 303.0, 1, 0.9, 40.0), &mut out);
         assert_eq!(out.len(), 1);
-    }
-
-    #[test]
-    fn peak_column_finds_the_loud_column() {
-        let cfg = FeatureConfig::default();
-        let mut f = vec![-1.0f32; cfg.scales * cfg.columns];
-        for row in 100..cfg.scales {
-            f[row * cfg.columns + 77] = 1.5;
-        }
-        // Loud low rows elsewhere do not move it.
-        for row in 0..20 {
-            f[row * cfg.columns + 10] = 3.0;
-        }
-        assert_eq!(
-            peak_column(&f, &cfg, (LOCATE_IMPACT_MIN_HZ, f64::INFINITY)).0,
-            77
-        );
-        // A weld or fastener defect is where its band is loudest, whatever the high rows say.
-        let row_hz = |r: usize| {
-            cfg.f_min_hz * (cfg.f_max_hz / cfg.f_min_hz).powf(r as f64 / (cfg.scales - 1) as f64)
-        };
-        for row in (0..cfg.scales).filter(|&r| (35.0..55.0).contains(&row_hz(r))) {
-            f[row * cfg.columns + 200] = 4.0;
-        }
-        assert_eq!(peak_column(&f, &cfg, LOCATE_LOW_HZ).0, 200);
-        assert_eq!(
-            peak_column(&f, &cfg, (LOCATE_IMPACT_MIN_HZ, f64::INFINITY)).0,
-            77
-        );
     }
 
     #[test]

@@ -21,6 +21,7 @@ pub mod config;
 pub mod geotag;
 pub mod image;
 pub mod journal;
+pub mod locate;
 pub mod model;
 pub mod pipeline;
 pub mod shutdown;

@@ -8,15 +8,14 @@
 //! the caller's: an iterator that ends when the run ends or a shutdown is asked for; the
 //! pipeline then drains every window in flight before it returns.
 
-use crate::alarm::{
-    peak_column, Alarm, AlarmLogic, Record, Spot, Verdict, LOCATE_IMPACT_MIN_HZ, LOCATE_LOW_HZ,
-};
+use crate::alarm::{Alarm, AlarmLogic, Record, Verdict};
 use crate::bus::{AlarmBus, ServiceSettings, StatusPayload};
 use crate::candump::LogRecord;
 use crate::config::Settings;
 use crate::features::{FeatureExtractor, LocatedWindow};
 use crate::geotag::AlarmPlacer;
 use crate::journal::Journal;
+use crate::locate::{locate, Located};
 use crate::model::Classifier;
 use crate::wheel::VehicleAlarm;
 use crate::window::FeaturePool;
@@ -508,52 +507,6 @@ fn placement_news(
                 || (l.start.start_m - now.start.start_m).abs() > 0.02
                 || now.sigma_m < 0.97 * l.sigma_m
         }
-    }
-}
-
-/// A window with where a defect in it most likely is: by the impact band and by the low band.
-struct Located {
-    window: LocatedWindow,
-    impact: Spot,
-    impact_power: f64,
-    low: Spot,
-    /// When the feature stage closed the window; None when the end of the stream closed it.
-    closed_at: Option<Instant>,
-}
-
-fn locate(
-    ex: &FeatureExtractor,
-    w: LocatedWindow,
-    cfg: &crate::wps::FeatureConfig,
-    closed_at: Option<Instant>,
-) -> Located {
-    let spot = |band_hz: (f64, f64)| {
-        if !w.window.flags.usable() {
-            let at = Spot {
-                chainage_m: 0.5 * (w.window.start_m + w.window.end_m),
-                lat: w.lat,
-                lon: w.lon,
-            };
-            return (at, 0.0);
-        }
-        let (col, power) = peak_column(&w.window.features, cfg, band_hz);
-        let span = w.window.end_m - w.window.start_m;
-        let chainage_m = w.window.start_m + (col as f64 + 0.5) * span / cfg.columns as f64;
-        let (lat, lon) = ex.latlon_of(chainage_m);
-        let at = Spot {
-            chainage_m,
-            lat,
-            lon,
-        };
-        (at, power)
-    };
-    let (impact, impact_power) = spot((LOCATE_IMPACT_MIN_HZ, f64::INFINITY));
-    Located {
-        impact,
-        impact_power,
-        low: spot(LOCATE_LOW_HZ).0,
-        window: w,
-        closed_at,
     }
 }
 

@@ -1054,7 +1054,7 @@ fn sigterm_during_a_replay_drains_and_exits_cleanly() {
     let svc = service("sigterm");
     let db = dir.path().join("j.db");
     let json = dir.path().join("replay.json");
-    let mut child = replay(
+    let child = replay(
         &log,
         &svc,
         &db,
@@ -1073,8 +1073,7 @@ fn sigterm_during_a_replay_drains_and_exits_cleanly() {
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{:?}: {stderr}", out.status);
-    let doc: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let read = doc["summary"]["frames"].as_u64().unwrap();
     assert!(
         read > 0 && read < frames_in_log,
