@@ -2,12 +2,13 @@
 //!
 //! Onboard, real-time railway track-defect detection from axle-box vibration acceleration.
 //!
-//! The detector, one module per concept: [`can_bus`] (the SocketCAN source), [`model`] (the
-//! ONNX classifier), [`alarm`] (from classified windows to alarms), [`geotag`] (alarms on the
-//! map, corrected as the run's placement improves), [`image`] (a window as a picture),
-//! [`journal`] (the SQLite alarm journal), [`bus`] (iceoryx2 publication), [`config`] (the
-//! daemon's settings), [`pipeline`] (all of them in a row) and [`shutdown`] (one for the
-//! process, seen by every loop).
+//! The detector, one module per concept: [`can_bus`] (the SocketCAN source), [`locate`]
+//! (where in its window a defect lies), [`model`] (the ONNX classifier), [`alarm`] (from
+//! classified windows to alarms), [`geotag`] (alarms on the map, corrected as the run's
+//! placement improves), [`sink`] (journal, publication, log, status), [`counters`] (what a
+//! run counts), [`image`] (a window as a picture), [`journal`] (the SQLite alarm journal),
+//! [`bus`] (iceoryx2 publication), [`config`] (the daemon's settings), [`shutdown`] (one for
+//! the process, seen by every loop) and [`pipeline`] (the stages wired in a row).
 //!
 //! Below it, in crates of their own: `axlewatch-wire` ([`protocol`], [`candump`], [`npy`],
 //! [`atomic_file`], [`input`]), `axlewatch-position` ([`position`], [`axle_lag`], [`route`],
@@ -18,6 +19,7 @@ pub mod alarm;
 pub mod bus;
 pub mod can_bus;
 pub mod config;
+pub mod counters;
 pub mod geotag;
 pub mod image;
 pub mod journal;
@@ -25,6 +27,7 @@ pub mod locate;
 pub mod model;
 pub mod pipeline;
 pub mod shutdown;
+pub mod sink;
 
 // The stages below the detector live in their own crates (the simulator builds on them
 // without the detector's machinery); they are re-exported so that `axlewatch::wps` and the
