@@ -236,7 +236,7 @@ impl Default for BusSettings {
 /// `[route]`: the track map. With one, every position (window, alarm) is the map's point at
 /// the fused chainage; without, the GNSS fixes interpolated by distance (metres off: the
 /// receiver's own error).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RouteSettings {
     /// GeoJSON LineString of the track (WGS-84, `[lon, lat]`), its length along it the route
@@ -247,28 +247,9 @@ pub struct RouteSettings {
     pub start_m: Option<f64>,
     /// With `start_m`: the train runs towards decreasing route chainage.
     pub reverse: bool,
-    /// The map, read and checked when the settings are loaded.
-    #[serde(skip)]
-    map: Option<RunOnRoute>,
-}
-
-impl Default for RouteSettings {
-    fn default() -> Self {
-        RouteSettings {
-            geojson: PathBuf::new(),
-            start_m: None,
-            reverse: false,
-            map: None,
-        }
-    }
 }
 
 impl RouteSettings {
-    /// The map with the run's place on it, when `geojson` names one.
-    pub fn map(&self) -> Option<&RunOnRoute> {
-        self.map.as_ref()
-    }
-
     /// A map named on a command line: `start` is the route chainage of the run's start in
     /// metres (the run going towards increasing chainage), or `gnss` to find start and
     /// direction from the fixes.
@@ -282,21 +263,18 @@ impl RouteSettings {
                 reason: "metres along the route, or gnss".into(),
             })?),
         };
-        let mut r = RouteSettings {
+        Ok(RouteSettings {
             geojson: geojson.to_path_buf(),
             start_m,
             ..RouteSettings::default()
-        };
-        r.load("the command line")?;
-        Ok(r)
+        })
     }
 
-    /// Reads and checks the map `geojson` names (none when empty); `origin` names the
-    /// settings in errors.
-    pub fn load(&mut self, origin: &str) -> Result<(), SettingsError> {
-        self.map = None;
+    /// Reads and checks the map `geojson` names (none when empty): the map with the run's
+    /// place on it. `origin` names the settings in errors.
+    pub fn build(&self, origin: &str) -> Result<Option<RunOnRoute>, SettingsError> {
         if self.geojson.as_os_str().is_empty() {
-            return Ok(());
+            return Ok(None);
         }
         let bad = |key: &str, value: String, reason: String| SettingsError::Value {
             origin: origin.to_string(),
@@ -320,14 +298,13 @@ impl RouteSettings {
                 ));
             }
         }
-        self.map = Some(RunOnRoute {
+        Ok(Some(RunOnRoute {
             route,
             start: self.start_m.map(|start_m| RunStart {
                 start_m,
                 reverse: self.reverse,
             }),
-        });
-        Ok(())
+        }))
     }
 }
 
@@ -476,7 +453,6 @@ impl Settings {
             }
         }
         s.validate(origin)?;
-        s.route.load(origin)?;
         Ok(s)
     }
 
@@ -785,20 +761,23 @@ mod tests {
     }
 
     #[test]
-    fn the_route_map_is_read_at_load_and_its_faults_name_key_file_and_value() {
+    fn the_route_map_is_built_from_its_settings_and_its_faults_name_key_file_and_value() {
         let dir = tempfile::tempdir().unwrap();
         let cfg = dir.path().join("a.toml");
+        // The settings are plain data; building them reads and checks the map.
         let load = |text: &str| {
             std::fs::write(&cfg, text).unwrap();
-            Settings::load_with_env(Some(&cfg), [])
+            let s = Settings::load_with_env(Some(&cfg), []).unwrap();
+            s.route.build(&cfg.display().to_string())
         };
         std::fs::write(
             dir.path().join("line.geojson"),
             r#"{"type":"LineString","coordinates":[[121.4,31.2],[121.41,31.2]]}"#,
         )
         .unwrap();
-        let s = load("[route]\ngeojson = \"line.geojson\"\nstart_m = 100.0\n").unwrap();
-        let map = s.route.map().expect("map loaded");
+        let map = load("[route]\ngeojson = \"line.geojson\"\nstart_m = 100.0\n")
+            .unwrap()
+            .expect("a map");
         assert_eq!(
             map.start,
             Some(RunStart {
@@ -806,10 +785,12 @@ mod tests {
                 reverse: false
             })
         );
-        let s = load("[route]\ngeojson = \"line.geojson\"\n").unwrap();
-        assert_eq!(s.route.map().unwrap().start, None, "absent: from the fixes");
+        let from_fixes = load("[route]\ngeojson = \"line.geojson\"\n")
+            .unwrap()
+            .unwrap();
+        assert_eq!(from_fixes.start, None, "absent: from the fixes");
         assert!((map.route.length_m() - 952.0).abs() < 2.0);
-        assert!(Settings::default().route.map().is_none());
+        assert!(Settings::default().route.build("").unwrap().is_none());
         let e = load("[route]\ngeojson = \"none.geojson\"\n")
             .unwrap_err()
             .to_string();

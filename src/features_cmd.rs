@@ -57,9 +57,10 @@ pub fn run(
 ) -> Result<()> {
     let cfg = FeatureConfig::default();
     cfg.validate()?;
-    let map = route
-        .map(|(p, start)| RouteSettings::from_args(p, start))
-        .transpose()?;
+    let map = match route {
+        Some((p, start)) => RouteSettings::from_args(p, start)?.build("the command line")?,
+        None => None,
+    };
     let file =
         std::fs::File::open(log).with_context(|| format!("cannot open {}", log.display()))?;
     let size = file.metadata().map(|m| m.len()).unwrap_or(0);
@@ -80,7 +81,7 @@ pub fn run(
     )
     .with_context(|| format!("cannot write {}", npy_path.display()))?;
     let mut ex = FeatureExtractor::new(&cfg, WindowRules::default(), VehicleGeometry::default());
-    if let Some(m) = map.as_ref().and_then(|r| r.map()) {
+    if let Some(m) = &map {
         ex.set_route(m.clone());
     }
     let bar = crate::progress_bar(

@@ -10,12 +10,13 @@
 
 use crate::alarm::{Alarm, AlarmLogic, Record, Verdict};
 use crate::candump::LogRecord;
-use crate::config::Settings;
+use crate::config::{Settings, SettingsError};
 pub use crate::counters::{Counters, LatencyHistogram, Summary};
 use crate::features::{FeatureExtractor, LocatedWindow};
 use crate::geotag::AlarmPlacer;
 use crate::locate::{locate, Located};
 use crate::model::Classifier;
+use crate::route::RunOnRoute;
 use crate::sink::sink_loop;
 pub use crate::sink::{SinkError, Sinks};
 use crate::wheel::VehicleAlarm;
@@ -48,20 +49,62 @@ const WINDOW_QUEUE: usize = 64;
 /// windows one frame can complete (a transform block of one channel, ~12 at 33 m/s), with room.
 const FEATURE_BUFFERS: usize = WINDOW_QUEUE + 32;
 
-/// Runs the pipeline over `frames` until they end; returns the summary. `source` makes alarm
-/// ids unique per run (replays of one log share it, so a restart records nothing twice).
-/// Frames go to the feature thread in batches of up to `batch`: 1 for a live or paced source
-/// (no frame waits for the next), [`FILE_BATCH`] for a file read as fast as possible.
-#[allow(clippy::too_many_arguments)]
-pub fn run(
-    settings: &Settings,
+/// The detector built from its settings: what the stages run with that is read and checked
+/// once, before any frame (the classifier, the track map). Settings stay plain data.
+pub struct Detector {
+    settings: Settings,
     classifier: Classifier,
+    route: Option<RunOnRoute>,
+}
+
+impl Detector {
+    /// Builds the stages' inputs from `settings` (`origin` names them in errors: the file,
+    /// the command line).
+    pub fn build(
+        settings: Settings,
+        classifier: Classifier,
+        origin: &str,
+    ) -> Result<Detector, SettingsError> {
+        let route = settings.route.build(origin)?;
+        Ok(Detector {
+            settings,
+            classifier,
+            route,
+        })
+    }
+
+    /// Runs the pipeline over `frames` until they end; returns the summary. `source` makes
+    /// alarm ids unique per run (replays of one log share it, so a restart records nothing
+    /// twice). Frames go to the feature thread in batches of up to `batch`: 1 for a live or
+    /// paced source (no frame waits for the next), [`FILE_BATCH`] for a file read as fast
+    /// as possible.
+    pub fn run(
+        self,
+        source: &str,
+        frames: impl Iterator<Item = LogRecord> + Send,
+        batch: usize,
+        sinks: Sinks,
+        counters: Arc<Counters>,
+    ) -> Result<Summary, PipelineError> {
+        run(self, source, frames, batch, sinks, counters)
+    }
+}
+
+fn run(
+    detector: Detector,
     source: &str,
     frames: impl Iterator<Item = LogRecord> + Send,
     batch: usize,
     sinks: Sinks,
     counters: Arc<Counters>,
 ) -> Result<Summary, PipelineError> {
+    let Detector {
+        settings,
+        classifier,
+        route,
+    } = detector;
+    let settings = &settings;
+    let route = &route;
     let t0 = Instant::now();
     let batch = batch.max(1);
     let (frame_tx, frame_rx) = sync_channel::<Vec<LogRecord>>((FRAME_QUEUE / batch).max(1));
@@ -72,10 +115,12 @@ pub fn run(
     let result = std::thread::scope(|s| {
         let c = counters.clone();
         let features =
-            s.spawn(move || feature_stage(settings, source, frame_rx, spent_rx, win_tx, &c));
+            s.spawn(move || feature_stage(settings, route, source, frame_rx, spent_rx, win_tx, &c));
         let c = counters.clone();
         let classify = s.spawn(move || {
-            classify_stage(settings, source, classifier, win_rx, spent_tx, alarm_tx, &c)
+            classify_stage(
+                settings, route, source, classifier, win_rx, spent_tx, alarm_tx, &c,
+            )
         });
         let c = counters.clone();
         let (ready_tx, ready_rx) = sync_channel::<bool>(1);
@@ -111,6 +156,7 @@ pub fn run(
 /// both bands; wheels found defective and a better placement on the map go first.
 fn feature_stage(
     settings: &Settings,
+    route: &Option<RunOnRoute>,
     source: &str,
     frames: Receiver<Vec<LogRecord>>,
     spent: Receiver<Vec<f32>>,
@@ -123,7 +169,7 @@ fn feature_stage(
     let mut ex = FeatureExtractor::new(cfg_f, settings.window_rules(), settings.geometry());
     ex.watch_wheels(source);
     ex.set_gnss_model(settings.gnss.model());
-    if let Some(r) = settings.route.map().cloned() {
+    if let Some(r) = route.clone() {
         ex.set_route(r);
     }
     ex.set_feature_pool(FeaturePool::filled(
@@ -175,8 +221,10 @@ fn feature_stage(
 /// The classifier stage (its own thread, lowered priority): each usable window through the
 /// model, the verdicts through the alarm logic, the alarms placed on the map and handed to
 /// the sink with the close of the window that completed them (for the latency).
+#[allow(clippy::too_many_arguments)]
 fn classify_stage(
     settings: &Settings,
+    route: &Option<RunOnRoute>,
     source: &str,
     classifier: Classifier,
     windows: Receiver<Staged>,
@@ -195,7 +243,7 @@ fn classify_stage(
     // The feature thread watches the wheels.
     logic.hold_until_wheels_judged(crate::wheel::JUDGED_AFTER_M);
     let mut placer = AlarmPlacer::new(
-        settings.route.map().map(|m| m.route.clone()),
+        route.as_ref().map(|m| m.route.clone()),
         settings.gnss.sigma_m,
     );
     let mut out = Vec::new();

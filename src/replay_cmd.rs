@@ -5,7 +5,7 @@ use anyhow::{bail, Context, Result};
 use axlewatch::alarm::{Alarm, Record};
 use axlewatch::candump::{check_damaged_log, Damage, LogReader, LogRecord};
 use axlewatch::config::{RouteSettings, Settings};
-use axlewatch::pipeline::{self, Counters, Summary};
+use axlewatch::pipeline::{self, Counters, Detector, Summary};
 use axlewatch::shutdown::Shutdown;
 use axlewatch::wheel::VehicleAlarm;
 use sha2::{Digest, Sha256};
@@ -115,6 +115,12 @@ pub fn replay(
         }
         None => daemon::classifier(&settings, a.config.as_deref())?,
     };
+    let origin = match (&a.route, &a.config) {
+        (Some(_), _) => "the command line".to_string(),
+        (None, Some(c)) => c.display().to_string(),
+        (None, None) => "the defaults".to_string(),
+    };
+    let detector = Detector::build(settings.clone(), classifier, &origin)?;
     let source = source_id(&a.log)?;
     let stem = a
         .log
@@ -197,10 +203,9 @@ pub fn replay(
         Some(rec)
     });
     let batch = if realtime { 1 } else { pipeline::FILE_BATCH };
-    let summary = pipeline::run(
-        &settings, classifier, &source, frames, batch, sinks, counters,
-    )
-    .map_err(|e| RunFailed(e.into()))?;
+    let summary = detector
+        .run(&source, frames, batch, sinks, counters)
+        .map_err(|e| RunFailed(e.into()))?;
     bar.finish_and_clear();
     if let Some(e) = read_error.lock().ok().and_then(|mut e| e.take()) {
         return Err(RunFailed(e.context(format!(

@@ -5,7 +5,7 @@ use anyhow::{bail, Context, Result};
 use axlewatch::alarm::Record;
 use axlewatch::can_bus::{run_source, Received, SourceStats};
 use axlewatch::candump::{LogRecord, Recorder};
-use axlewatch::pipeline::{self, Counters};
+use axlewatch::pipeline::{Counters, Detector};
 use axlewatch::shutdown::Shutdown;
 use std::io::Write;
 use std::path::Path;
@@ -57,6 +57,8 @@ pub fn run(config: &Path, rt: &Handle, shutdown: Shutdown) -> Result<()> {
     let settings = daemon::settings(Some(config))?;
     let from = format!("can.interfaces in {}", config.display());
     let classifier = daemon::classifier(&settings, Some(config))?;
+    let model = classifier.info().label();
+    let detector = Detector::build(settings.clone(), classifier, &config.display().to_string())?;
     check_interfaces(&settings.can.interfaces, &from)?;
     let sinks = daemon::sinks(
         &settings,
@@ -83,7 +85,7 @@ pub fn run(config: &Path, rt: &Handle, shutdown: Shutdown) -> Result<()> {
     );
     let mut recorder = recorder(&settings.can.record_dir, &source)?;
     tracing::info!(
-        model = %classifier.info().label(),
+        model = %model,
         interfaces = ?settings.can.interfaces,
         journal = %settings.journal.path.display(),
         "axlewatch running"
@@ -132,7 +134,8 @@ pub fn run(config: &Path, rt: &Handle, shutdown: Shutdown) -> Result<()> {
         }
         Some(rec)
     });
-    let summary = pipeline::run(&settings, classifier, &source, frames, 1, sinks, counters)
+    let summary = detector
+        .run(&source, frames, 1, sinks, counters)
         .map_err(|e| daemon::RunFailed(e.into()))?;
     tracing::info!(?summary, "axlewatch stopped");
     // The summary is in the log too: a closed stdout (journald restarted) is no failure of

@@ -143,16 +143,16 @@ fn main() {
         status_period_s: 1.0,
     };
     let wall = Instant::now();
-    let summary = pipeline::run(
-        &settings,
-        classifier,
-        "soak",
-        frames,
-        axlewatch::pipeline::FILE_BATCH,
-        sinks,
-        counters.clone(),
-    )
-    .unwrap();
+    let summary = pipeline::Detector::build(settings.clone(), classifier, "the soak settings")
+        .unwrap()
+        .run(
+            "soak",
+            frames,
+            axlewatch::pipeline::FILE_BATCH,
+            sinks,
+            counters.clone(),
+        )
+        .unwrap();
     let wall_s = wall.elapsed().as_secs_f64();
     std::thread::sleep(Duration::from_millis(200));
     done.store(true, Ordering::Release);
