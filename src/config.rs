@@ -348,8 +348,10 @@ pub struct Settings {
     pub can: CanSettings,
     /// Axle geometry.
     pub vehicle: VehicleSettings,
-    /// The features; must match the model's (its hash is checked).
-    pub features: FeatureConfig,
+    /// The features. Absent (the usual): the model's own, from its metadata — the model is
+    /// the contract. Given: they must be the model's (the hash is checked), for a check that
+    /// a configuration was written for this model.
+    pub features: Option<FeatureConfig>,
     /// Window flagging.
     pub windows: WindowSettings,
     /// The classifier.
@@ -465,7 +467,7 @@ impl Settings {
                 reason: reason.to_string(),
             })
         };
-        if let Err(e) = self.features.validate() {
+        if let Some(Err(e)) = self.features.as_ref().map(FeatureConfig::validate) {
             return bad(&format!("features.{}", e.field), e.value, e.reason);
         }
         if self.can.queue_frames == 0 {

@@ -18,7 +18,7 @@ pub fn settings(config: Option<&Path>) -> Result<Settings> {
 /// Loads and checks the model the settings name.
 pub fn classifier(s: &Settings, config: Option<&Path>) -> Result<Classifier> {
     let from = config.map_or("the defaults".to_string(), |c| c.display().to_string());
-    Classifier::load_pinned(&s.model.path, &s.features, &s.model.sha256)
+    Classifier::load_pinned(&s.model.path, s.features.as_ref(), &s.model.sha256)
         .with_context(|| format!("model.path from {from}"))
 }
 

@@ -68,8 +68,9 @@ pub enum ModelError {
     },
     /// The model was trained on features computed otherwise.
     #[error(
-        "the model {path} was trained on features with hash {model}, the running feature \
-         configuration has hash {running}: retrain it or use the matching [features] settings"
+        "the model {path} was trained on features with hash {model}, the [features] settings \
+         given have hash {running}: leave [features] out (the model's own are used) or \
+         retrain the model on these"
     )]
     FeatureHash {
         /// The model file.
@@ -119,6 +120,7 @@ impl ModelInfo {
 pub struct Classifier {
     plan: Arc<TypedSimplePlan>,
     info: ModelInfo,
+    features: FeatureConfig,
     shape: [usize; 4],
 }
 
@@ -134,10 +136,11 @@ fn metadata(model: &InferenceModel, key: &str) -> Option<String> {
 }
 
 impl Classifier {
-    /// Loads `path` and checks it against `cfg` and, when `pin` is not empty, its SHA-256.
+    /// Loads `path`, checks it against `cfg` when given and, when `pin` is not empty, its
+    /// SHA-256.
     pub fn load_pinned(
         path: &Path,
-        cfg: &FeatureConfig,
+        cfg: Option<&FeatureConfig>,
         pin: &str,
     ) -> Result<Classifier, ModelError> {
         if !pin.is_empty() {
@@ -157,11 +160,28 @@ impl Classifier {
                 });
             }
         }
-        Classifier::load(path, cfg)
+        match cfg {
+            Some(cfg) => Classifier::load(path, cfg),
+            None => Classifier::open(path),
+        }
     }
 
-    /// Loads `path` and checks it against `cfg`.
+    /// Loads `path` and checks that it was trained on `cfg`.
     pub fn load(path: &Path, cfg: &FeatureConfig) -> Result<Classifier, ModelError> {
+        let c = Classifier::open(path)?;
+        if c.features.hash() != cfg.hash() {
+            return Err(ModelError::FeatureHash {
+                path: path.to_path_buf(),
+                model: c.info.feature_hash,
+                running: cfg.hash(),
+            });
+        }
+        Ok(c)
+    }
+
+    /// Loads `path` with the feature settings its metadata names (`features`, checked
+    /// against its `feature_hash`): the model is the contract for the features it takes.
+    pub fn open(path: &Path) -> Result<Classifier, ModelError> {
         let _span = tracing::info_span!("model_load", path = %path.display()).entered();
         let p = path.to_path_buf();
         let bytes = std::fs::read(path).map_err(|cause| ModelError::Io {
@@ -184,11 +204,25 @@ impl Classifier {
             })
         };
         let feature_hash = meta("feature_hash")?;
-        if feature_hash != cfg.hash() {
-            return Err(ModelError::FeatureHash {
+        let features_json = meta("features")?;
+        let cfg: FeatureConfig =
+            serde_json::from_str(&features_json).map_err(|e| ModelError::Metadata {
                 path: p.clone(),
-                model: feature_hash,
-                running: cfg.hash(),
+                what: format!("its `features` {features_json} are not feature settings: {e}"),
+            })?;
+        if let Err(e) = cfg.validate() {
+            return Err(ModelError::Metadata {
+                path: p.clone(),
+                what: format!("its `features`: {e}"),
+            });
+        }
+        if cfg.hash() != feature_hash {
+            return Err(ModelError::Metadata {
+                path: p.clone(),
+                what: format!(
+                    "its `features` have hash {}, its `feature_hash` says {feature_hash}",
+                    cfg.hash()
+                ),
             });
         }
         let (arch, version) = (meta("arch")?, meta("version")?);
@@ -250,6 +284,7 @@ impl Classifier {
                 feature_hash,
                 sha256,
             },
+            features: cfg,
             shape,
         })
     }
@@ -257,6 +292,11 @@ impl Classifier {
     /// What the model says about itself.
     pub fn info(&self) -> &ModelInfo {
         &self.info
+    }
+
+    /// The feature settings it was trained on: what the daemon computes for it.
+    pub fn features(&self) -> &FeatureConfig {
+        &self.features
     }
 
     /// Class probabilities (TSS1..TSS10) of one window `[scales × columns]`, row-major.

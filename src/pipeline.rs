@@ -21,6 +21,7 @@ use crate::sink::sink_loop;
 pub use crate::sink::{SinkError, Sinks};
 use crate::wheel::VehicleAlarm;
 use crate::window::FeaturePool;
+use crate::wps::FeatureConfig;
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 use std::sync::Arc;
@@ -52,8 +53,15 @@ const FEATURE_BUFFERS: usize = WINDOW_QUEUE + 32;
 /// The detector built from its settings: what the stages run with that is read and checked
 /// once, before any frame (the classifier, the track map). Settings stay plain data.
 pub struct Detector {
-    settings: Settings,
+    plan: Plan,
     classifier: Classifier,
+}
+
+/// What the stages read: the settings and what was built from them.
+struct Plan {
+    settings: Settings,
+    /// The model's feature settings (see [`Classifier::features`]).
+    features: FeatureConfig,
     route: Option<RunOnRoute>,
 }
 
@@ -66,10 +74,14 @@ impl Detector {
         origin: &str,
     ) -> Result<Detector, SettingsError> {
         let route = settings.route.build(origin)?;
+        let features = classifier.features().clone();
         Ok(Detector {
-            settings,
+            plan: Plan {
+                settings,
+                features,
+                route,
+            },
             classifier,
-            route,
         })
     }
 
@@ -98,13 +110,8 @@ fn run(
     sinks: Sinks,
     counters: Arc<Counters>,
 ) -> Result<Summary, PipelineError> {
-    let Detector {
-        settings,
-        classifier,
-        route,
-    } = detector;
-    let settings = &settings;
-    let route = &route;
+    let Detector { plan, classifier } = detector;
+    let plan = &plan;
     let t0 = Instant::now();
     let batch = batch.max(1);
     let (frame_tx, frame_rx) = sync_channel::<Vec<LogRecord>>((FRAME_QUEUE / batch).max(1));
@@ -114,13 +121,10 @@ fn run(
     let (alarm_tx, alarm_rx) = sync_channel::<(Record, Option<Instant>)>(1024);
     let result = std::thread::scope(|s| {
         let c = counters.clone();
-        let features =
-            s.spawn(move || feature_stage(settings, route, source, frame_rx, spent_rx, win_tx, &c));
+        let features = s.spawn(move || feature_stage(plan, source, frame_rx, spent_rx, win_tx, &c));
         let c = counters.clone();
         let classify = s.spawn(move || {
-            classify_stage(
-                settings, route, source, classifier, win_rx, spent_tx, alarm_tx, &c,
-            )
+            classify_stage(plan, source, classifier, win_rx, spent_tx, alarm_tx, &c)
         });
         let c = counters.clone();
         let (ready_tx, ready_rx) = sync_channel::<bool>(1);
@@ -155,8 +159,7 @@ fn run(
 /// The feature stage (its own thread, lowered priority): frames → windows, each located by
 /// both bands; wheels found defective and a better placement on the map go first.
 fn feature_stage(
-    settings: &Settings,
-    route: &Option<RunOnRoute>,
+    plan: &Plan,
     source: &str,
     frames: Receiver<Vec<LogRecord>>,
     spent: Receiver<Vec<f32>>,
@@ -165,11 +168,11 @@ fn feature_stage(
 ) {
     let _span = tracing::info_span!("features").entered();
     lower_priority();
-    let cfg_f = &settings.features;
+    let (settings, cfg_f) = (&plan.settings, &plan.features);
     let mut ex = FeatureExtractor::new(cfg_f, settings.window_rules(), settings.geometry());
     ex.watch_wheels(source);
     ex.set_gnss_model(settings.gnss.model());
-    if let Some(r) = route.clone() {
+    if let Some(r) = plan.route.clone() {
         ex.set_route(r);
     }
     ex.set_feature_pool(FeaturePool::filled(
@@ -221,10 +224,8 @@ fn feature_stage(
 /// The classifier stage (its own thread, lowered priority): each usable window through the
 /// model, the verdicts through the alarm logic, the alarms placed on the map and handed to
 /// the sink with the close of the window that completed them (for the latency).
-#[allow(clippy::too_many_arguments)]
 fn classify_stage(
-    settings: &Settings,
-    route: &Option<RunOnRoute>,
+    plan: &Plan,
     source: &str,
     classifier: Classifier,
     windows: Receiver<Staged>,
@@ -235,16 +236,16 @@ fn classify_stage(
     let _span = tracing::info_span!("classify").entered();
     lower_priority();
     let mut logic = AlarmLogic::new(
-        settings.alarms.clone(),
-        settings.features.window_m,
+        plan.settings.alarms.clone(),
+        plan.features.window_m,
         source,
         &classifier.info().label(),
     );
     // The feature thread watches the wheels.
     logic.hold_until_wheels_judged(crate::wheel::JUDGED_AFTER_M);
     let mut placer = AlarmPlacer::new(
-        route.as_ref().map(|m| m.route.clone()),
-        settings.gnss.sigma_m,
+        plan.route.as_ref().map(|m| m.route.clone()),
+        plan.settings.gnss.sigma_m,
     );
     let mut out = Vec::new();
     // Alarms carry the close of the window that completed them, for the latency.

@@ -97,7 +97,37 @@ fn both_shipped_models_load_and_say_what_they_are() {
         assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-4, "{arch}: {p:?}");
         let e = m.classify(&[0.0; 10]).unwrap_err().to_string();
         assert!(e.contains("10 values") && e.contains("32768"), "{e}");
+        // The model carries its feature settings: opened without any, it names them.
+        let own = Classifier::open(&path).unwrap();
+        assert_eq!(own.features(), &cfg, "{arch}");
+        assert_eq!(own.features().hash(), own.info().feature_hash);
     }
+}
+
+/// A model whose metadata lacks its feature settings, or whose settings disagree with its
+/// own hash, is refused with what is wrong; the daemon never guesses the features.
+#[test]
+fn a_model_without_its_feature_settings_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = std::fs::read(repo().join(MODEL)).unwrap();
+    // The metadata value is stored as plain text in the protobuf: change it in place (same
+    // length, so the protobuf stays valid).
+    let find = |needle: &[u8]| bytes.windows(needle.len()).position(|w| w == needle);
+    let at = find(b"\"scales\": 128").expect("the features in the metadata");
+    let mut other = bytes.clone();
+    other[at..at + 13].copy_from_slice(b"\"scales\": 127");
+    let p = dir.path().join("other.onnx");
+    std::fs::write(&p, &other).unwrap();
+    let e = Classifier::open(&p).err().unwrap().to_string();
+    assert!(e.contains("features") && e.contains("hash"), "{e}");
+    // The metadata entry's key: protobuf field 1, length 8, then its value (field 2).
+    let key = find(b"\x0a\x08features\x12").expect("the key") + 2;
+    let mut unnamed = bytes.clone();
+    unnamed[key..key + 8].copy_from_slice(b"featureZ");
+    let p = dir.path().join("unnamed.onnx");
+    std::fs::write(&p, &unnamed).unwrap();
+    let e = Classifier::open(&p).err().unwrap().to_string();
+    assert!(e.contains("no `features` in its metadata"), "{e}");
 }
 
 /// The card compares the two architectures on the same held-out set: their metrics files

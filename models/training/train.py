@@ -282,7 +282,8 @@ def main():
     )
     om = onnx.load(onnx_path)
     for k, v in {
-        "classes": json.dumps(CLASSES), "feature_hash": meta["feature_hash"], "train_seed": ",".join(str(s) for s in seeds),
+        "classes": json.dumps(CLASSES), "feature_hash": meta["feature_hash"],
+        "features": json.dumps(meta["feature_config"], sort_keys=True), "train_seed": ",".join(str(s) for s in seeds),
         "test_seed": str(meta_t["seed"]), "arch": a.arch, "version": a.version,
         **({"fine_tuned_from": init_version} if a.init is not None else {}),
     }.items():

@@ -50,7 +50,7 @@ fn main() {
         subscriber_buffer: settings.iceoryx2.subscriber_buffer,
         root_path: settings.iceoryx2.root_path.clone(),
     };
-    let classifier = Classifier::load(&settings.model.path, &settings.features).unwrap();
+    let classifier = Classifier::open(&settings.model.path).unwrap();
 
     // The subscriber: counts what it receives until told to stop.
     let done = Arc::new(AtomicBool::new(false));
