@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
-"""Cost model of the streaming WPS (crates/signal/src/wps.rs), to see what a change of block layout could
+"""Cost model of the streaming WPS (crates/signal/src/wps/), to see what a change of block layout could
 buy before writing it. Per input sample it counts each scale's inverse FFT (m·log2 m) and the
 power points it turns out (m), divided by the samples a block yields (n − 2·half support),
 plus the forward FFT, weighted by the profile of the column-sum bench (perf, docs/features.md:
 ~45% FFTs, ~25% power points and clearing, ~14% run sums, ~16% the rest, which no layout
-changes). Prints the speed-up over the one 16384-point layout that crates/signal/src/wps.rs had before its
+changes). Prints the speed-up over the one 16384-point layout that crates/signal/src/wps/ had before its
 frames of 6144 and 2048 points for the high scales (predicted ~1.27x with three lengths;
 measured 1.32x, docs/features.md) for:
   - two or three block lengths (low scales in long blocks, high scales in short ones),
