@@ -98,8 +98,9 @@ esac
 
 # A configuration it refuses (exit status 2) is not restarted over and over: the unit fails
 # once and says why.
+# Named to sort after test.conf, whose interface it overrides.
 printf '[Service]\nEnvironment=AXLEWATCH__CAN__INTERFACES=nosuchcan0\n' \
-  > /etc/systemd/system/axlewatch.service.d/bad.conf
+  > /etc/systemd/system/axlewatch.service.d/zz-refused.conf
 systemctl daemon-reload || fail "daemon-reload"
 systemctl reset-failed axlewatch 2>/dev/null
 systemctl start axlewatch
