@@ -9,6 +9,14 @@ use axlewatch::wheel::VehicleAlarm;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
+mod calibration;
+mod curve;
+mod position;
+pub use calibration::{alarm_calibration, AlarmCalibration};
+use curve::filtered;
+pub use curve::{choose, curve};
+pub use position::{position_score, PositionScore, POSITION_AFTER_M};
+
 /// A vehicle alarm counts as early when it came within this distance of the run's start.
 pub const WHEEL_ALARM_WITHIN_M: f64 = 200.0;
 
@@ -39,188 +47,16 @@ pub struct ScoreArgs {
     min_alarm_confidence: Option<Vec<f64>>,
 }
 
-/// Thresholds the operating curve and `--choose` try.
-pub const THRESHOLDS: [f64; 15] = [
-    0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.92, 0.94, 0.95, 0.96, 0.97, 0.98, 0.99, 0.995, 0.999,
-];
-
-/// One point of a class's operating curve.
-#[derive(Debug, Clone, Serialize)]
-pub struct CurvePoint {
-    /// 1..=10: the class whose alarms the threshold applies to.
-    pub tss: u8,
-    /// Its alarm confidence threshold (the other classes' at 0).
-    pub threshold: f64,
-    /// Sites of that class found.
-    pub class_found: u64,
-    /// Sites found, all classes.
-    pub found: u64,
-    /// Recall, all classes.
-    pub recall: f64,
-    /// False alarms of that class.
-    pub class_false_alarms: u64,
-    /// False alarms per km, all classes.
-    pub false_alarms_per_km: f64,
-}
-
+/// One run: its truth, its track alarms and its vehicle alarms.
 type Run = (Truth, Vec<Alarm>, Vec<VehicleAlarm>);
 
-/// `runs` with the track alarms below their class's threshold dropped.
-fn filtered(runs: &[Run], thresholds: &[f64; 10]) -> Vec<Run> {
-    runs.iter()
-        .map(|(t, track, v)| {
-            let kept = track
-                .iter()
-                .filter(|a| a.confidence as f64 >= thresholds[(a.tss.clamp(1, 10) - 1) as usize])
-                .cloned()
-                .collect();
-            (t.clone(), kept, v.clone())
-        })
-        .collect()
-}
-
-fn class_false_alarms(runs: &[Run], tss: u8) -> u64 {
-    runs.iter()
-        .map(|(t, track, _)| {
-            let s = score(track, t);
-            s.false_alarm_index
-                .iter()
-                .filter(|&&i| track[i].tss == tss)
-                .count() as u64
-        })
-        .sum()
-}
-
-/// Every class's operating curve over [`THRESHOLDS`].
-pub fn curve(runs: &[Run]) -> Vec<CurvePoint> {
-    let mut out = Vec::new();
-    for tss in 2..=10u8 {
-        for &t in &THRESHOLDS {
-            let mut th = [0.0; 10];
-            th[(tss - 1) as usize] = t;
-            let f = filtered(runs, &th);
-            let p = pool(&f);
-            out.push(CurvePoint {
-                tss,
-                threshold: t,
-                class_found: p
-                    .classes
-                    .iter()
-                    .find(|c| c.tss == tss)
-                    .map_or(0, |c| c.found),
-                found: p.found,
-                recall: p.recall,
-                class_false_alarms: class_false_alarms(&f, tss),
-                false_alarms_per_km: p.false_alarms_per_km,
-            });
-        }
-    }
-    out
-}
-
-/// Per class, the highest threshold of the curve that finds as many sites as no threshold.
-pub fn choose(runs: &[Run], curve: &[CurvePoint]) -> [f64; 10] {
-    let base = pool(runs).found;
-    let mut th = [0.0; 10];
-    for tss in 2..=10u8 {
-        th[(tss - 1) as usize] = curve
-            .iter()
-            .filter(|c| c.tss == tss && c.found >= base)
-            .map(|c| c.threshold)
-            .fold(0.0, f64::max);
-    }
-    th
-}
-
-/// Positions are graded on alarms raised after this much of a run: before it the placement
-/// on the map rests on a few fixes.
-pub const POSITION_AFTER_M: f64 = 500.0;
-
-/// How far alarms' positions lie from the truth, and whether their own `position_sigma_m`
-/// says so. Two errors: the **placement** error — the alarm's latitude/longitude against the
-/// true position of its own chainage (the run's trajectory there), over every track alarm
-/// placed on a map, the positioning alone; and the error **against the defect** — its latitude/longitude against the true
-/// centre of the point defect it found, the detector's own localisation included.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct PositionScore {
-    /// Track alarms on a map after [`POSITION_AFTER_M`].
-    pub placed_alarms: u64,
-    /// Placement error, 95th percentile, m.
-    pub placement_error_p95_m: Option<f64>,
-    /// Largest placement error, m.
-    pub placement_error_max_m: Option<f64>,
-    /// Share of those alarms whose placement error is within 2 × their `position_sigma_m`
-    /// (a true Gaussian σ: 95.4%).
-    pub placement_within_2_sigma: Option<f64>,
-    /// Median `position_sigma_m` of those alarms, m.
-    pub sigma_p50_m: Option<f64>,
-    /// Point defects found after [`POSITION_AFTER_M`] whose truth has a position.
-    pub point_defects: u64,
-    /// Their latitude/longitude error against the defect, median, m.
-    pub error_p50_m: Option<f64>,
-    /// 95th percentile, m.
-    pub error_p95_m: Option<f64>,
-    /// Largest, m.
-    pub error_max_m: Option<f64>,
-    /// Share within 2 × `position_sigma_m`.
-    pub within_2_sigma: Option<f64>,
-}
-
+/// The `q`-quantile of `v` (nearest rank); `None` when empty.
 fn quantile(mut v: Vec<f64>, q: f64) -> Option<f64> {
     if v.is_empty() {
         return None;
     }
     v.sort_by(f64::total_cmp);
     Some(v[((v.len() as f64 * q).ceil() as usize).clamp(1, v.len()) - 1])
-}
-
-/// How far an alarm's latitude/longitude lie from the true position of its own chainage:
-/// the run's true trajectory at that chainage (so for a run either way along any map), or for
-/// a truth without one, `route_chainage_m − chainage_m` (a run from the map's chainage 0).
-fn placement_error_m(a: &Alarm, truth: &Truth) -> Option<f64> {
-    let Some(t) = truth.trajectory.as_ref().filter(|t| t.len() >= 2) else {
-        return Some((a.route_chainage_m? - a.chainage_m).abs());
-    };
-    let k = t
-        .partition_point(|p| p[1] <= a.chainage_m)
-        .clamp(1, t.len() - 1);
-    let (p, q) = (t[k - 1], t[k]);
-    let w = (a.chainage_m - p[1]) / (q[1] - p[1]).max(1e-9);
-    let (lat, lon) = (p[2] + w * (q[2] - p[2]), p[3] + w * (q[3] - p[3]));
-    let (mlat, mlon) = axlewatch::route::metres_per_degree(lat);
-    Some(((a.lat - lat) * mlat).hypot((a.lon - lon) * mlon))
-}
-
-/// The position figures: `findings` of every run, and every run's track alarms.
-pub fn position_score<'a>(
-    findings: impl Iterator<Item = &'a crate::daemon::Finding>,
-    alarms: impl Iterator<Item = (&'a Alarm, &'a Truth)>,
-) -> PositionScore {
-    let share = |v: &[(f64, f64)]| {
-        (!v.is_empty())
-            .then(|| v.iter().filter(|(e, s)| *e <= 2.0 * s).count() as f64 / v.len() as f64)
-    };
-    let placed: Vec<(f64, f64)> = alarms
-        .filter(|(a, _)| a.chainage_m >= POSITION_AFTER_M && a.route_chainage_m.is_some())
-        .filter_map(|(a, t)| Some((placement_error_m(a, t)?, a.position_sigma_m)))
-        .collect();
-    let found: Vec<(f64, f64)> = findings
-        .filter(|f| f.alarm_chainage_m.is_some_and(|c| c >= POSITION_AFTER_M))
-        .filter_map(|f| Some((f.position_error_m?, f.position_sigma_m?)))
-        .collect();
-    let errors = |v: &[(f64, f64)]| v.iter().map(|p| p.0).collect::<Vec<_>>();
-    PositionScore {
-        placed_alarms: placed.len() as u64,
-        placement_error_p95_m: quantile(errors(&placed), 0.95),
-        placement_error_max_m: quantile(errors(&placed), 1.0),
-        placement_within_2_sigma: share(&placed),
-        sigma_p50_m: quantile(placed.iter().map(|p| p.1).collect(), 0.5),
-        point_defects: found.len() as u64,
-        error_p50_m: quantile(errors(&found), 0.5),
-        error_p95_m: quantile(errors(&found), 0.95),
-        error_max_m: quantile(errors(&found), 1.0),
-        within_2_sigma: share(&found),
-    }
 }
 
 /// One class's sites.
@@ -261,64 +97,6 @@ pub struct WheelScore {
     pub amplitude_mm: Option<[Option<f64>; 2]>,
     /// Flat: the true length, mm, and the alarm's impact peak, m/s².
     pub flat: Option<(Option<f64>, Option<f64>)>,
-}
-
-/// One bin of the alarms' reliability: alarms whose confidence fell in `[from, to)`.
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct ReliabilityBin {
-    pub from: f64,
-    pub to: f64,
-    pub alarms: u64,
-    /// Mean published confidence.
-    pub confidence: f64,
-    /// Share at a defect of the class they name.
-    pub right: f64,
-}
-
-/// Whether the published confidence means what it says: alarms binned by confidence, each
-/// bin's share of right alarms against its mean confidence.
-#[derive(Debug, Clone, Default, Serialize, PartialEq)]
-pub struct AlarmCalibration {
-    /// Track alarms scored.
-    pub alarms: u64,
-    /// Expected calibration error: the bins' |right − confidence|, weighted by their alarms.
-    pub ece: Option<f64>,
-    pub bins: Vec<ReliabilityBin>,
-}
-
-/// Reliability bins of width 0.1.
-pub fn alarm_calibration(scored: &[(f32, bool)]) -> AlarmCalibration {
-    let mut bins = Vec::new();
-    let mut ece = 0.0;
-    for k in 0..10 {
-        let (from, to) = (k as f64 / 10.0, (k + 1) as f64 / 10.0);
-        let inside: Vec<&(f32, bool)> = scored
-            .iter()
-            .filter(|(c, _)| {
-                let c = *c as f64;
-                c >= from && (c < to || (k == 9 && c <= 1.0))
-            })
-            .collect();
-        if inside.is_empty() {
-            continue;
-        }
-        let n = inside.len() as f64;
-        let confidence = inside.iter().map(|(c, _)| *c as f64).sum::<f64>() / n;
-        let right = inside.iter().filter(|(_, r)| *r).count() as f64 / n;
-        ece += n * (right - confidence).abs();
-        bins.push(ReliabilityBin {
-            from,
-            to,
-            alarms: inside.len() as u64,
-            confidence,
-            right,
-        });
-    }
-    AlarmCalibration {
-        alarms: scored.len() as u64,
-        ece: (!scored.is_empty()).then(|| ece / scored.len() as f64),
-        bins,
-    }
 }
 
 /// The pooled score.
@@ -746,46 +524,4 @@ pub fn run(a: &ScoreArgs) -> Result<()> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn alarm_calibration_bins_confidence_against_being_right() {
-        let scored: Vec<(f32, bool)> = [(0.95, true); 9]
-            .into_iter()
-            .chain([(0.95, false)])
-            .chain([(0.55, true), (0.55, false), (0.55, false), (0.55, false)])
-            .chain([(1.0, true)])
-            .collect();
-        let c = alarm_calibration(&scored);
-        assert_eq!(c.alarms, 15);
-        assert_eq!(c.bins.len(), 2);
-        let (lo, hi) = (&c.bins[0], &c.bins[1]);
-        assert_eq!(
-            (lo.alarms, hi.alarms),
-            (4, 11),
-            "a confidence of 1.0 is in the top bin"
-        );
-        assert!((lo.right - 0.25).abs() < 1e-9 && (hi.right - 10.0 / 11.0).abs() < 1e-9);
-        let want =
-            (4.0 * (0.55f64 - 0.25).abs() + 11.0 * (hi.confidence - 10.0 / 11.0).abs()) / 15.0;
-        assert!(
-            (c.ece.unwrap() - want).abs() < 1e-6,
-            "{:?} vs {want}",
-            c.ece
-        );
-        assert_eq!(alarm_calibration(&[]).ece, None);
-    }
-
-    #[test]
-    fn the_poisson_interval_is_garwoods() {
-        // Reference values: chi2.ppf(0.025, 2k)/2 and chi2.ppf(0.975, 2k+2)/2.
-        let close = |a: f64, b: f64| (a - b).abs() < 1e-3 * b.max(1.0);
-        let [lo, hi] = poisson_interval_95(0);
-        assert!(lo == 0.0 && close(hi, 3.6889), "{hi}");
-        let [lo, hi] = poisson_interval_95(1);
-        assert!(close(lo, 0.025318) && close(hi, 5.5716), "{lo} {hi}");
-        let [lo, hi] = poisson_interval_95(10);
-        assert!(close(lo, 4.7954) && close(hi, 18.3904), "{lo} {hi}");
-    }
-}
+mod tests;

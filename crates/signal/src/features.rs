@@ -3,8 +3,8 @@
 //! gaps filled and marked → streaming WPS per channel → position fusion → distance windows.
 
 use crate::wheel::{VehicleAlarm, WheelMonitor};
-use crate::window::{FeaturePool, PlacedRun, Window, WindowRules, Windower};
-use crate::wps::{FeatureConfig, PowerSink, StreamingWps};
+use crate::window::{FeaturePool, Window, WindowRules, Windower};
+use crate::wps::{FeatureConfig, StreamingWps};
 use axlewatch_position::axle_lag::AxleLagScale;
 use axlewatch_position::position::{ClockSync, Position, PositionFusion};
 use axlewatch_wire::candump::LogRecord;
@@ -13,6 +13,9 @@ use axlewatch_wire::protocol::{
     SAMPLES_PER_FRAME,
 };
 use std::collections::VecDeque;
+
+mod placer;
+use placer::{Placer, RunPlace};
 
 /// Where each axle is, behind the odometer's reference point (axle 1), in metres.
 #[derive(Debug, Clone, PartialEq)]
@@ -135,113 +138,6 @@ impl Channel {
             next_run: 0,
         };
         (&mut self.wps, placer)
-    }
-}
-
-/// Where the samples of one run of a channel's transform output lie: one column, lost or not.
-#[derive(Debug, Clone, Copy)]
-struct RunPlace {
-    /// None: the transform's padding past the last sample (nothing pending for it).
-    column: Option<i64>,
-    chainage_m: f64,
-    samples: u32,
-    time_s: (f64, f64),
-    speed_sum_mps: f64,
-    lost: bool,
-    no_position: u32,
-}
-
-/// Cuts a channel's transform output into runs of samples sharing a column and a lost flag,
-/// and windows each run's summed power. Each placed sample also goes, with its odometer
-/// distance, to the axle-lag scale estimate (as channel `ch`).
-struct Placer<'a> {
-    ch: usize,
-    pending: &'a mut VecDeque<(f64, bool, f32)>,
-    fusion: &'a PositionFusion,
-    axle_lag: &'a mut AxleLagScale,
-    wheels: Option<&'a mut WheelMonitor>,
-    axle_offset_m: f64,
-    windower: &'a mut Windower,
-    pool: &'a mut FeaturePool,
-    out: &'a mut Vec<Window>,
-    runs: &'a mut Vec<RunPlace>,
-    next_run: usize,
-}
-
-impl PowerSink for Placer<'_> {
-    fn runs(&mut self, _first: u64, count: usize, lengths: &mut Vec<usize>) {
-        self.runs.clear();
-        self.next_run = 0;
-        for _ in 0..count {
-            let place = match self.pending.pop_front() {
-                None => RunPlace {
-                    column: None,
-                    chainage_m: 0.0,
-                    samples: 1,
-                    time_s: (0.0, 0.0),
-                    speed_sum_mps: 0.0,
-                    lost: true,
-                    no_position: 0,
-                },
-                Some((host, lost, value)) => {
-                    let p = self.fusion.along(host);
-                    let no_position = p.odometry_gap_s > MAX_ODOMETRY_GAP_S;
-                    if !lost && !no_position {
-                        self.axle_lag.push(self.ch, p.odometer_m, value as f64);
-                    }
-                    let chainage_m = p.chainage_m - self.axle_offset_m;
-                    if let (false, false, Some(w)) = (lost, no_position, self.wheels.as_mut()) {
-                        w.push(self.ch, chainage_m, host, value as f64);
-                    }
-                    RunPlace {
-                        column: Some(self.windower.column_of(chainage_m)),
-                        chainage_m,
-                        samples: 1,
-                        time_s: (host, host),
-                        speed_sum_mps: p.speed_mps,
-                        lost,
-                        no_position: no_position as u32,
-                    }
-                }
-            };
-            match self.runs.last_mut() {
-                Some(r) if r.column == place.column && r.lost == place.lost => {
-                    r.samples += 1;
-                    r.time_s = (
-                        r.time_s.0.min(place.time_s.0),
-                        r.time_s.1.max(place.time_s.1),
-                    );
-                    r.speed_sum_mps += place.speed_sum_mps;
-                    r.no_position += place.no_position;
-                    *lengths.last_mut().expect("one per run") += 1;
-                }
-                _ => {
-                    self.runs.push(place);
-                    lengths.push(1);
-                }
-            }
-        }
-    }
-
-    fn power(&mut self, sums: &[f32]) {
-        let r = self.runs[self.next_run];
-        self.next_run += 1;
-        if r.column.is_none() {
-            return;
-        }
-        self.windower.push(
-            PlacedRun {
-                chainage_m: r.chainage_m,
-                samples: r.samples,
-                time_s: r.time_s,
-                speed_sum_mps: r.speed_sum_mps,
-                power: sums,
-                lost: r.lost,
-                no_position: r.no_position,
-            },
-            self.pool,
-            self.out,
-        );
     }
 }
 
@@ -620,107 +516,4 @@ impl FeatureExtractor {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn isolated_spikes_are_repaired_and_real_signals_kept() {
-        // A sine near the anti-alias cutoff (0.4 fs): fast, but no sample stands alone.
-        let mut x: Vec<f64> = (0..29)
-            .map(|i| 30.0 * (2.0 * std::f64::consts::PI * 0.4 * i as f64).sin())
-            .collect();
-        let clean = x.clone();
-        assert_eq!(repair_spikes(&mut x, 0.0), 0);
-        assert_eq!(x, clean);
-        // A band-limited impulse (a real impact after the filter) is kept.
-        let mut imp: Vec<f64> = (0..29)
-            .map(|i| {
-                let t = (i as f64 - 14.0) * 0.8 * std::f64::consts::PI;
-                if t == 0.0 {
-                    200.0
-                } else {
-                    200.0 * t.sin() / t
-                }
-            })
-            .collect();
-        let orig = imp.clone();
-        assert_eq!(repair_spikes(&mut imp, 0.0), 0, "{imp:?}");
-        assert_eq!(imp, orig);
-        // A corrupted high byte: +256 LSB × 0.02 × 40 = 204.8 m/s² on one sample.
-        let mut y = clean.clone();
-        y[10] += 204.8;
-        assert_eq!(repair_spikes(&mut y, 0.0), 1);
-        assert!((y[10] - 0.5 * (clean[9] + clean[11])).abs() < 1e-9);
-    }
-
-    fn accel(seq: u16, ts_us: u32) -> LogRecord {
-        let a = axlewatch_wire::protocol::AccelBlock {
-            channel: 0,
-            flags: 0,
-            sequence: seq,
-            timestamp_us: ts_us,
-            samples: [10; SAMPLES_PER_FRAME],
-        };
-        let t = 1000.0 + ts_us as f64 * 1e-6;
-        LogRecord {
-            sec: t.floor() as u64,
-            usec: ((t - t.floor()) * 1e6) as u32,
-            iface: "can0".into(),
-            frame: axlewatch_wire::protocol::encode(&Frame::Accel(a)),
-        }
-    }
-
-    #[test]
-    fn a_corrupted_last_sample_of_a_block_is_repaired_once_the_next_block_arrives() {
-        let step = SAMPLES_PER_FRAME as f64 / 10240.0 * 1e6;
-        let run = |corrupt: Option<(u16, usize)>| {
-            let mut ex = FeatureExtractor::new(
-                &FeatureConfig::default(),
-                WindowRules::default(),
-                VehicleGeometry::default(),
-            );
-            for k in 0..20u16 {
-                let mut r = accel(k, (k as f64 * step) as u32);
-                if let Some((_, i)) = corrupt.filter(|&(at, _)| at == k) {
-                    // A corrupted high byte: 10 → −18934 LSB (−379 m/s²), like fault seed 8's.
-                    r.frame.data[7 + 2 * i] ^= 0xb6;
-                }
-                ex.push(&r);
-            }
-            ex.finish();
-            ex.stats().repaired_samples
-        };
-        assert_eq!(run(None), 0);
-        let last = SAMPLES_PER_FRAME - 1;
-        assert_eq!(run(Some((5, last))), 1, "the last sample of a block");
-        assert_eq!(run(Some((5, 0))), 1, "the first sample of a block");
-        assert_eq!(run(Some((5, 13))), 1, "a sample inside a block");
-    }
-
-    #[test]
-    fn a_corrupted_sequence_number_is_dropped_not_taken_for_a_gap() {
-        let mut ex = FeatureExtractor::new(
-            &FeatureConfig::default(),
-            WindowRules::default(),
-            VehicleGeometry::default(),
-        );
-        let step = SAMPLES_PER_FRAME as f64 / 10240.0 * 1e6;
-        for k in 0..20u16 {
-            let seq = if k == 10 { 5000 } else { k };
-            ex.push(&accel(seq, (k as f64 * step) as u32));
-        }
-        let s = ex.stats();
-        assert_eq!(
-            (s.corrupt_blocks, s.lost_blocks, s.blocks),
-            (1, 1, 19),
-            "{s:?}"
-        );
-        // A real clock jump: every later block agrees with the new timeline.
-        for k in 20..30u16 {
-            ex.push(&accel(k, (k as f64 * step) as u32 + 3_000_000));
-        }
-        let s = ex.stats();
-        assert_eq!((s.resyncs, s.corrupt_blocks), (1, 1), "{s:?}");
-        assert_eq!(s.blocks, 28);
-    }
-}
+mod tests;

@@ -1,0 +1,111 @@
+//! What the alarm logic reads and what it writes: a classified window ([`Verdict`]), a track
+//! alarm ([`Alarm`]) and a line of the JSON-lines log ([`Record`]). The record is the
+//! contract with the journal, the log's readers and the iceoryx2 payload, so it lives apart
+//! from the logic that decides when one is raised.
+
+use crate::locate::{located_low, Spot};
+use crate::model::CLASSES;
+use crate::protocol::Rail;
+use serde::{Deserialize, Serialize};
+
+/// One classified window.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Verdict {
+    /// Accelerometer channel (axle = channel / 2 + 1, rail = channel % 2: 0 left, 1 right).
+    pub channel: u8,
+    /// Window start chainage (of this axle), m.
+    pub start_m: f64,
+    /// Window end chainage, m.
+    pub end_m: f64,
+    /// Host time at the window's end, Unix seconds.
+    pub time_s: f64,
+    /// Mean speed over the window.
+    pub speed_mps: f64,
+    /// Chainage uncertainty.
+    pub sigma_m: f64,
+    /// Whether some of its samples were lost and bridged.
+    pub bridged: bool,
+    /// Power in the impact band (≥ [`crate::locate::LOCATE_IMPACT_MIN_HZ`]) at the impact
+    /// spot's column.
+    pub impact_power: f64,
+    /// Class probabilities TSS1..TSS10.
+    pub probabilities: [f32; CLASSES],
+    /// Where in the window the most power at or above
+    /// [`crate::locate::LOCATE_IMPACT_MIN_HZ`] is.
+    pub impact: Spot,
+    /// Where in the window the most power in [`crate::locate::LOCATE_LOW_HZ`] is.
+    pub low: Spot,
+}
+
+impl Verdict {
+    /// Where a defect of class `k` (0-based) lies in this window.
+    pub fn spot(&self, k: usize) -> Spot {
+        if located_low(k) {
+            self.low
+        } else {
+            self.impact
+        }
+    }
+}
+
+/// An alarm: the JSON-lines record, the journal's row and the iceoryx2 payload's content.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Alarm {
+    /// Unique and deterministic for a source: replaying a run gives the same ids.
+    pub id: String,
+    /// When the first confirming window ended, RFC 3339 UTC.
+    pub time_utc: String,
+    /// The same, Unix seconds.
+    pub time_s: f64,
+    /// Located chainage (mean of the confirming axles' peak locations), m.
+    pub chainage_m: f64,
+    /// Latitude, degrees (WGS 84).
+    pub lat: f64,
+    /// Longitude, degrees (WGS 84).
+    pub lon: f64,
+    /// 1σ along-track uncertainty of `lat`/`lon` (and `route_chainage_m`), m: with a track
+    /// map the placement filter's ([`crate::placement`]), without one the GNSS receiver's.
+    pub position_sigma_m: f64,
+    /// With a track map: where `lat`/`lon` lie along the map's line from its first vertex, m
+    /// (the key passes are merged on); absent without a map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub route_chainage_m: Option<f64>,
+    /// With a track map: the rail named in the map's direction (left of a traveller going
+    /// towards increasing route chainage): `rail` on a run along the map, the other one on a
+    /// run against it. Absent without a map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub route_rail: Option<Rail>,
+    /// 0 when first published; a later, better position publishes the alarm again with the
+    /// same id and a higher revision (the latest revision replaces the earlier ones).
+    #[serde(default)]
+    pub revision: u32,
+    /// Speed when seen.
+    pub speed_mps: f64,
+    /// Which rail.
+    pub rail: Rail,
+    /// The axles (1..4) that saw it.
+    pub axles: Vec<u8>,
+    /// 1..=10.
+    pub tss: u8,
+    /// The class's name.
+    pub class: String,
+    /// Mean probability of `tss` over the confirming windows.
+    pub confidence: f32,
+    /// Mean class probabilities over the confirming windows.
+    pub probabilities: [f32; CLASSES],
+    /// Axles that saw it.
+    pub confirmations: u32,
+    /// The model that classified it.
+    pub model: String,
+}
+
+/// A line of the JSON-lines alarm log: `"target": "track"` for a track defect, `"vehicle"`
+/// for a defective wheel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "target", rename_all = "lowercase")]
+pub enum Record {
+    /// A defect on the track.
+    Track(Alarm),
+    /// A defect of the car's own wheels.
+    Vehicle(crate::wheel::VehicleAlarm),
+}

@@ -1,0 +1,89 @@
+//! How far alarms' positions lie from the truth, and whether their own σ says so.
+
+use super::quantile;
+use crate::daemon::Truth;
+use axlewatch::alarm::Alarm;
+use serde::Serialize;
+
+/// Positions are graded on alarms raised after this much of a run: before it the placement
+/// on the map rests on a few fixes.
+pub const POSITION_AFTER_M: f64 = 500.0;
+
+/// How far alarms' positions lie from the truth, and whether their own `position_sigma_m`
+/// says so. Two errors: the **placement** error — the alarm's latitude/longitude against the
+/// true position of its own chainage (the run's trajectory there), over every track alarm
+/// placed on a map, the positioning alone; and the error **against the defect** — its latitude/longitude against the true
+/// centre of the point defect it found, the detector's own localisation included.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct PositionScore {
+    /// Track alarms on a map after [`POSITION_AFTER_M`].
+    pub placed_alarms: u64,
+    /// Placement error, 95th percentile, m.
+    pub placement_error_p95_m: Option<f64>,
+    /// Largest placement error, m.
+    pub placement_error_max_m: Option<f64>,
+    /// Share of those alarms whose placement error is within 2 × their `position_sigma_m`
+    /// (a true Gaussian σ: 95.4%).
+    pub placement_within_2_sigma: Option<f64>,
+    /// Median `position_sigma_m` of those alarms, m.
+    pub sigma_p50_m: Option<f64>,
+    /// Point defects found after [`POSITION_AFTER_M`] whose truth has a position.
+    pub point_defects: u64,
+    /// Their latitude/longitude error against the defect, median, m.
+    pub error_p50_m: Option<f64>,
+    /// 95th percentile, m.
+    pub error_p95_m: Option<f64>,
+    /// Largest, m.
+    pub error_max_m: Option<f64>,
+    /// Share within 2 × `position_sigma_m`.
+    pub within_2_sigma: Option<f64>,
+}
+
+/// How far an alarm's latitude/longitude lie from the true position of its own chainage:
+/// the run's true trajectory at that chainage (so for a run either way along any map), or for
+/// a truth without one, `route_chainage_m − chainage_m` (a run from the map's chainage 0).
+fn placement_error_m(a: &Alarm, truth: &Truth) -> Option<f64> {
+    let Some(t) = truth.trajectory.as_ref().filter(|t| t.len() >= 2) else {
+        return Some((a.route_chainage_m? - a.chainage_m).abs());
+    };
+    let k = t
+        .partition_point(|p| p[1] <= a.chainage_m)
+        .clamp(1, t.len() - 1);
+    let (p, q) = (t[k - 1], t[k]);
+    let w = (a.chainage_m - p[1]) / (q[1] - p[1]).max(1e-9);
+    let (lat, lon) = (p[2] + w * (q[2] - p[2]), p[3] + w * (q[3] - p[3]));
+    let (mlat, mlon) = axlewatch::route::metres_per_degree(lat);
+    Some(((a.lat - lat) * mlat).hypot((a.lon - lon) * mlon))
+}
+
+/// The position figures: `findings` of every run, and every run's track alarms.
+pub fn position_score<'a>(
+    findings: impl Iterator<Item = &'a crate::daemon::Finding>,
+    alarms: impl Iterator<Item = (&'a Alarm, &'a Truth)>,
+) -> PositionScore {
+    let share = |v: &[(f64, f64)]| {
+        (!v.is_empty())
+            .then(|| v.iter().filter(|(e, s)| *e <= 2.0 * s).count() as f64 / v.len() as f64)
+    };
+    let placed: Vec<(f64, f64)> = alarms
+        .filter(|(a, _)| a.chainage_m >= POSITION_AFTER_M && a.route_chainage_m.is_some())
+        .filter_map(|(a, t)| Some((placement_error_m(a, t)?, a.position_sigma_m)))
+        .collect();
+    let found: Vec<(f64, f64)> = findings
+        .filter(|f| f.alarm_chainage_m.is_some_and(|c| c >= POSITION_AFTER_M))
+        .filter_map(|f| Some((f.position_error_m?, f.position_sigma_m?)))
+        .collect();
+    let errors = |v: &[(f64, f64)]| v.iter().map(|p| p.0).collect::<Vec<_>>();
+    PositionScore {
+        placed_alarms: placed.len() as u64,
+        placement_error_p95_m: quantile(errors(&placed), 0.95),
+        placement_error_max_m: quantile(errors(&placed), 1.0),
+        placement_within_2_sigma: share(&placed),
+        sigma_p50_m: quantile(placed.iter().map(|p| p.1).collect(), 0.5),
+        point_defects: found.len() as u64,
+        error_p50_m: quantile(errors(&found), 0.5),
+        error_p95_m: quantile(errors(&found), 0.95),
+        error_max_m: quantile(errors(&found), 1.0),
+        within_2_sigma: share(&found),
+    }
+}
