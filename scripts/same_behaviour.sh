@@ -43,9 +43,16 @@ for s in $scenarios; do
         mv "$d" "$work/$s/$side"
     done
     o=$work/$s/old n=$work/$s/new
-    for f in run.log run.truth.json run.route.geojson run.assets.geojson features/windows.npy \
-        features/index.json alarms.jsonl; do
+    for f in run.log run.truth.json features/windows.npy features/index.json alarms.jsonl; do
         cmp -s "$o/$f" "$n/$f" || differs "$s: $f"
+    done
+    # Maps compare by content: the GeoJSON writer may order an object's keys its own way.
+    for f in run.route.geojson run.assets.geojson; do
+        if command -v jq >/dev/null; then
+            cmp -s <(jq -S . "$o/$f") <(jq -S . "$n/$f") || differs "$s: $f"
+        else
+            cmp -s "$o/$f" "$n/$f" || differs "$s: $f"
+        fi
     done
     # The replay summary holds wall-clock timings; compare everything else.
     strip='del(.summary.seconds, .summary.alarm_latency_p50_ms, .summary.alarm_latency_p99_ms, .summary.journal_commit_p50_ms, .summary.journal_commit_p99_ms)'

@@ -3,7 +3,7 @@
 use anyhow::{bail, Context, Result};
 use axlewatch::alarm::Alarm;
 use axlewatch::journal::Journal;
-use serde_json::json;
+use geojson::{feature, Feature, FeatureCollection, GeoJson, Geometry, GeometryValue};
 use std::path::Path;
 
 /// Which alarms.
@@ -23,60 +23,42 @@ pub enum Format {
     Geojson,
 }
 
-/// Unix seconds of `2026-12-14T10:00:00Z` (fraction and `Z` optional; UTC) or of a number.
+/// Unix seconds of `2026-12-14T10:00:00Z` (RFC 3339; without an offset, UTC) or of a number.
 pub fn parse_time(s: &str) -> Result<f64> {
-    if let Ok(v) = s.parse::<f64>() {
-        return Ok(v);
-    }
-    let bad = || {
-        anyhow::anyhow!(
-            "--since {s:?}: expected RFC 3339 UTC (2026-12-14T10:00:00Z) or Unix seconds"
-        )
-    };
-    let t = s.trim_end_matches('Z');
-    let (date, time) = t.split_once('T').unwrap_or((t, "00:00:00"));
-    let d: Vec<i64> = date
-        .split('-')
-        .map(|x| x.parse().map_err(|_| bad()))
-        .collect::<Result<_>>()?;
-    let hms: Vec<f64> = time
-        .split(':')
-        .map(|x| x.parse().map_err(|_| bad()))
-        .collect::<Result<_>>()?;
-    if d.len() != 3 || hms.len() != 3 || !(1..=12).contains(&d[1]) || !(1..=31).contains(&d[2]) {
-        return Err(bad());
-    }
-    // Days from civil (H. Hinnant).
-    let (y, m, day) = (d[0] - i64::from(d[1] <= 2), d[1], d[2]);
-    let era = y.div_euclid(400);
-    let yoe = y - era * 400;
-    let mp = (m + 9) % 12;
-    let doy = (153 * mp + 2) / 5 + day - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    let days = era * 146_097 + doe - 719_468;
-    Ok(days as f64 * 86_400.0 + hms[0] * 3600.0 + hms[1] * 60.0 + hms[2])
+    s.parse::<f64>()
+        .ok()
+        .or_else(|| axlewatch_wire::utc::unix_s(s))
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "--since {s:?}: expected RFC 3339 (2026-12-14T10:00:00Z) or Unix seconds"
+            )
+        })
 }
 
-/// The alarms as an RFC 7946 FeatureCollection of Points ([lon, lat]); alarms without a
-/// position (no GNSS fix yet) are left out of the geometry but kept with `null`.
-pub fn geojson(alarms: &[Alarm]) -> serde_json::Value {
-    let features: Vec<serde_json::Value> = alarms
+/// The alarms as an RFC 7946 FeatureCollection of Points ([lon, lat]), each with the alarm's
+/// id and its fields as properties; an alarm without a position (no GNSS fix yet) is kept
+/// with a `null` geometry.
+pub fn geojson(alarms: &[Alarm]) -> GeoJson {
+    let features = alarms
         .iter()
         .map(|a| {
-            let geometry = if a.lat.is_finite() && a.lon.is_finite() {
-                json!({"type": "Point", "coordinates": [a.lon, a.lat]})
-            } else {
-                serde_json::Value::Null
+            let geometry = (a.lat.is_finite() && a.lon.is_finite())
+                .then(|| Geometry::new(GeometryValue::new_point([a.lon, a.lat])));
+            let mut properties = match serde_json::to_value(a).expect("alarms serialise") {
+                serde_json::Value::Object(o) => o,
+                _ => unreachable!("an alarm serialises to an object"),
             };
-            let mut props = serde_json::to_value(a).expect("alarms serialise");
-            if let Some(o) = props.as_object_mut() {
-                o.remove("lat");
-                o.remove("lon");
+            properties.remove("lat");
+            properties.remove("lon");
+            Feature {
+                id: Some(feature::Id::String(a.id.clone())),
+                geometry,
+                properties: Some(properties),
+                ..Feature::default()
             }
-            json!({"type": "Feature", "id": a.id, "geometry": geometry, "properties": props})
         })
-        .collect();
-    json!({"type": "FeatureCollection", "features": features})
+        .collect::<Vec<_>>();
+    GeoJson::from(FeatureCollection::new(features))
 }
 
 pub fn run(db: &Path, since: Option<&str>, format: Format, target: Target) -> Result<()> {

@@ -1,6 +1,7 @@
 //! What a run counts: the counters the stages share (read by the status publisher while it
 //! runs), the latency histograms, and the summary a finished run returns.
 
+use hdrhistogram::Histogram;
 use serde::Serialize;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
@@ -65,21 +66,24 @@ pub struct Counters {
     pub journal_commit: LatencyHistogram,
 }
 
-/// A latency histogram with log-spaced bins (2.5% wide, 10 µs..100 s): constant memory on a
-/// run of any length, quantiles to within a bin.
+/// A latency histogram (HdrHistogram, microseconds from 10 µs to 100 s, two significant
+/// digits): constant memory on a run of any length, quantiles to within 1%.
 #[derive(Debug)]
 pub struct LatencyHistogram {
-    bins: Mutex<Vec<u64>>,
+    us: Mutex<Histogram<u64>>,
 }
 
-const LATENCY_MIN_S: f64 = 1e-5;
-const LATENCY_BIN_RATIO: f64 = 1.025;
-const LATENCY_BINS: usize = 653; // 1.025^653 ≈ 1e7: up to 100 s
+/// The shortest and the longest latency told apart, µs; those outside are counted at the end.
+const LATENCY_MIN_US: u64 = 10;
+const LATENCY_MAX_US: u64 = 100_000_000;
 
 impl Default for LatencyHistogram {
     fn default() -> Self {
         LatencyHistogram {
-            bins: Mutex::new(vec![0; LATENCY_BINS]),
+            us: Mutex::new(
+                Histogram::new_with_bounds(LATENCY_MIN_US, LATENCY_MAX_US, 2)
+                    .expect("valid histogram bounds"),
+            ),
         }
     }
 }
@@ -87,34 +91,21 @@ impl Default for LatencyHistogram {
 impl LatencyHistogram {
     /// Records one latency.
     pub fn record(&self, d: Duration) {
-        let s = d.as_secs_f64().max(LATENCY_MIN_S);
-        let i = ((s / LATENCY_MIN_S).ln() / LATENCY_BIN_RATIO.ln()) as usize;
-        if let Ok(mut b) = self.bins.lock() {
-            b[i.min(LATENCY_BINS - 1)] += 1;
+        let us = u64::try_from(d.as_micros()).unwrap_or(u64::MAX);
+        if let Ok(mut h) = self.us.lock() {
+            h.saturating_record(us.clamp(LATENCY_MIN_US, LATENCY_MAX_US));
         }
     }
 
     /// Latencies recorded.
     pub fn count(&self) -> u64 {
-        self.bins.lock().map(|b| b.iter().sum()).unwrap_or(0)
+        self.us.lock().map(|h| h.len()).unwrap_or(0)
     }
 
-    /// The `q`-quantile in seconds (upper edge of its bin); `None` before any record.
+    /// The `q`-quantile in seconds (the upper edge of its bucket); `None` before any record.
     pub fn quantile_s(&self, q: f64) -> Option<f64> {
-        let b = self.bins.lock().ok()?;
-        let n: u64 = b.iter().sum();
-        if n == 0 {
-            return None;
-        }
-        let rank = ((q.clamp(0.0, 1.0) * n as f64).ceil() as u64).max(1);
-        let mut seen = 0;
-        for (i, &k) in b.iter().enumerate() {
-            seen += k;
-            if seen >= rank {
-                return Some(LATENCY_MIN_S * LATENCY_BIN_RATIO.powi(i as i32 + 1));
-            }
-        }
-        None
+        let h = self.us.lock().ok()?;
+        (!h.is_empty()).then(|| h.value_at_quantile(q.clamp(0.0, 1.0)) as f64 * 1e-6)
     }
 }
 
@@ -206,7 +197,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn latency_quantiles_are_within_a_bin_of_the_exact_ones() {
+    fn latency_quantiles_are_within_one_percent_of_the_exact_ones() {
         let h = LatencyHistogram::default();
         assert_eq!(h.quantile_s(0.5), None);
         // 1..=1000 ms: exact median 500 ms, p99 990 ms.
@@ -216,8 +207,8 @@ mod tests {
         assert_eq!(h.count(), 1000);
         let p50 = h.quantile_s(0.5).unwrap();
         let p99 = h.quantile_s(0.99).unwrap();
-        assert!((0.5..0.5 * 1.026).contains(&p50), "{p50}");
-        assert!((0.99..0.99 * 1.026).contains(&p99), "{p99}");
+        assert!((0.5..0.5 * 1.01).contains(&p50), "{p50}");
+        assert!((0.99..0.99 * 1.01).contains(&p99), "{p99}");
         // Out of range values land in the end bins instead of being lost.
         h.record(Duration::from_secs(1000));
         h.record(Duration::ZERO);

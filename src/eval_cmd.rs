@@ -2,8 +2,9 @@
 
 use anyhow::{bail, Context, Result};
 use axlewatch::model::{argmax, Classifier, Evaluation, CLASSES};
-use axlewatch::npy::{read_npy, Dtype, Layout, NpyData, NpyWriter};
+use axlewatch::npy::{Dtype, Layout, NpyWriter};
 use axlewatch::wps::FeatureConfig;
+use ndarray::{concatenate, Array1, Array3, ArrayView3, Axis};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -32,8 +33,9 @@ pub struct EvalArgs {
     pub quiet: bool,
 }
 
-/// The windows and labels of a dataset directory, shard by shard.
-fn load(dir: &Path, cfg: &FeatureConfig) -> Result<(Vec<f32>, Vec<u8>)> {
+/// The windows (`[n, scales, columns]`) and labels of a dataset directory, its shards in
+/// order.
+fn load(dir: &Path, cfg: &FeatureConfig) -> Result<(Array3<f32>, Array1<u8>)> {
     let meta_path = dir.join("dataset.json");
     let meta: serde_json::Value = serde_json::from_str(
         &axlewatch::input::read_text(&meta_path, 16 << 20).context("not a dataset directory")?,
@@ -42,7 +44,7 @@ fn load(dir: &Path, cfg: &FeatureConfig) -> Result<(Vec<f32>, Vec<u8>)> {
     let hash = meta["feature_hash"].as_str().unwrap_or("");
     if hash != cfg.hash() {
         bail!(
-            "{} was computed with feature hash {hash:?}, the running configuration has {}",
+            "{} was computed with feature hash {hash:?}, the model takes {}",
             meta_path.display(),
             cfg.hash()
         );
@@ -60,51 +62,54 @@ fn load(dir: &Path, cfg: &FeatureConfig) -> Result<(Vec<f32>, Vec<u8>)> {
     if shards.is_empty() {
         bail!("{}: no features_NNN.npy shards", dir.display());
     }
-    let per = cfg.scales * cfg.columns;
     let (mut x, mut y) = (Vec::new(), Vec::new());
     for s in shards {
         let name = s.file_name().and_then(|n| n.to_str()).unwrap_or_default();
         let l = s.with_file_name(name.replace("features_", "labels_"));
-        let f = read_npy(&s)?;
-        let NpyData::F32(v) = f.data else {
-            bail!("{}: windows must be float32", s.display());
-        };
-        if f.shape.len() != 3 || f.shape[1] * f.shape[2] != per {
-            bail!(
-                "{}: shape {:?}, the configuration's windows are [n, {}, {}]",
+        let windows: Array3<f32> = ndarray_npy::read_npy(&s).with_context(|| {
+            format!(
+                "{}: not float32 windows [n, {}, {}]",
                 s.display(),
-                f.shape,
+                cfg.scales,
+                cfg.columns
+            )
+        })?;
+        if windows.shape()[1..] != [cfg.scales, cfg.columns] {
+            bail!(
+                "{}: shape {:?}, the model's windows are [n, {}, {}]",
+                s.display(),
+                windows.shape(),
                 cfg.scales,
                 cfg.columns
             );
         }
-        let labels = read_npy(&l)?;
-        let NpyData::U8(lv) = labels.data else {
-            bail!("{}: labels must be uint8", l.display());
-        };
-        if lv.len() != f.shape[0] {
+        let labels: Array1<u8> = ndarray_npy::read_npy(&l)
+            .with_context(|| format!("{}: not uint8 labels [n]", l.display()))?;
+        if labels.len() != windows.len_of(Axis(0)) {
             bail!(
                 "{} has {} labels for {} windows in {}",
                 l.display(),
-                lv.len(),
-                f.shape[0],
+                labels.len(),
+                windows.len_of(Axis(0)),
                 s.display()
             );
         }
-        if let Some(bad) = lv.iter().find(|&&t| !(1..=CLASSES as u8).contains(&t)) {
+        if let Some(bad) = labels.iter().find(|&&t| !(1..=CLASSES as u8).contains(&t)) {
             bail!("{}: label {bad} is not a TSS (1..=10)", l.display());
         }
-        x.extend_from_slice(&v);
-        y.extend_from_slice(&lv);
+        x.push(windows);
+        y.push(labels);
     }
+    let x = concatenate(Axis(0), &x.iter().map(|a| a.view()).collect::<Vec<_>>())
+        .context("shards of different window shapes")?;
+    let y = concatenate(Axis(0), &y.iter().map(|a| a.view()).collect::<Vec<_>>())
+        .context("labels of different shapes")?;
     Ok((x, y))
 }
 
 pub fn run(a: EvalArgs) -> Result<bool> {
-    let cfg = FeatureConfig::default();
-    let model = Classifier::load(&a.model, &cfg)?;
-    let (x, y) = load(&a.dir, &cfg)?;
-    let per = cfg.scales * cfg.columns;
+    let model = Classifier::open(&a.model)?;
+    let (x, y) = load(&a.dir, model.features())?;
     let n = y.len();
     let bar = crate::progress_bar(
         a.quiet,
@@ -117,12 +122,13 @@ pub fn run(a: EvalArgs) -> Result<bool> {
     let chunk = n.div_ceil(threads).max(1);
     let probs: Vec<[f32; CLASSES]> = std::thread::scope(|s| {
         let workers: Vec<_> = x
-            .chunks(chunk * per)
-            .map(|part| {
+            .axis_chunks_iter(Axis(0), chunk)
+            .map(|part: ArrayView3<f32>| {
                 let (model, done, bar) = (&model, &done, &bar);
                 s.spawn(move || {
-                    part.chunks(per)
+                    part.outer_iter()
                         .map(|w| {
+                            let w = w.as_slice().expect("a window of a C-order array");
                             let p = model.classify(w);
                             bar.set_position(done.fetch_add(1, Ordering::Relaxed) + 1);
                             p

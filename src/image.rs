@@ -1,9 +1,10 @@
 //! PNG pictures of feature windows for people: perceptual colour map (viridis), frequency axis
-//! in Hz (log), chainage axis in metres, a title line. Text uses a built-in 5×7 pixel font,
-//! so no font files are needed.
+//! in Hz (log), chainage axis in metres, a title line. Text is drawn with the public-domain
+//! 8×8 bitmap font of the `font8x8` crate, compiled in: no font files to install.
 
 use crate::window::Window;
 use crate::wps::FeatureConfig;
+use font8x8::{UnicodeFonts, BASIC_FONTS, GREEK_FONTS, LATIN_FONTS};
 use std::path::Path;
 
 /// Viridis, as a degree-6 polynomial fit (within ~5/255 of the published map per channel).
@@ -29,55 +30,19 @@ fn viridis(t: f32) -> [u8; 3] {
     out
 }
 
-/// 5×7 glyphs, one row per byte (bit 4 = leftmost pixel).
-fn glyph(c: char) -> [u8; 7] {
-    match c {
-        '0' => [0x0E, 0x11, 0x13, 0x15, 0x19, 0x11, 0x0E],
-        '1' => [0x04, 0x0C, 0x04, 0x04, 0x04, 0x04, 0x0E],
-        '2' => [0x0E, 0x11, 0x01, 0x02, 0x04, 0x08, 0x1F],
-        '3' => [0x1F, 0x02, 0x04, 0x02, 0x01, 0x11, 0x0E],
-        '4' => [0x02, 0x06, 0x0A, 0x12, 0x1F, 0x02, 0x02],
-        '5' => [0x1F, 0x10, 0x1E, 0x01, 0x01, 0x11, 0x0E],
-        '6' => [0x06, 0x08, 0x10, 0x1E, 0x11, 0x11, 0x0E],
-        '7' => [0x1F, 0x01, 0x02, 0x04, 0x08, 0x08, 0x08],
-        '8' => [0x0E, 0x11, 0x11, 0x0E, 0x11, 0x11, 0x0E],
-        '9' => [0x0E, 0x11, 0x11, 0x0F, 0x01, 0x02, 0x0C],
-        '.' => [0, 0, 0, 0, 0, 0x0C, 0x0C],
-        '-' => [0, 0, 0, 0x1F, 0, 0, 0],
-        '/' => [0x01, 0x01, 0x02, 0x04, 0x08, 0x10, 0x10],
-        ':' => [0, 0x0C, 0x0C, 0, 0x0C, 0x0C, 0],
-        'H' => [0x11, 0x11, 0x11, 0x1F, 0x11, 0x11, 0x11],
-        'S' => [0x0F, 0x10, 0x10, 0x0E, 0x01, 0x01, 0x1E],
-        'T' => [0x1F, 0x04, 0x04, 0x04, 0x04, 0x04, 0x04],
-        'a' => [0, 0, 0x0E, 0x01, 0x0F, 0x11, 0x0F],
-        'c' => [0, 0, 0x0E, 0x10, 0x10, 0x11, 0x0E],
-        'e' => [0, 0, 0x0E, 0x11, 0x1F, 0x10, 0x0E],
-        'f' => [0x06, 0x09, 0x08, 0x1C, 0x08, 0x08, 0x08],
-        'g' => [0, 0x0F, 0x11, 0x11, 0x0F, 0x01, 0x0E],
-        'h' => [0x10, 0x10, 0x16, 0x19, 0x11, 0x11, 0x11],
-        'i' => [0x04, 0, 0x0C, 0x04, 0x04, 0x04, 0x0E],
-        'k' => [0x10, 0x10, 0x12, 0x14, 0x18, 0x14, 0x12],
-        'l' => [0x0C, 0x04, 0x04, 0x04, 0x04, 0x04, 0x0E],
-        'm' => [0, 0, 0x1A, 0x15, 0x15, 0x11, 0x11],
-        'n' => [0, 0, 0x16, 0x19, 0x11, 0x11, 0x11],
-        'p' => [0, 0, 0x1E, 0x11, 0x1E, 0x10, 0x10],
-        'r' => [0, 0, 0x16, 0x19, 0x10, 0x10, 0x10],
-        's' => [0, 0, 0x0E, 0x10, 0x0E, 0x01, 0x1E],
-        't' => [0x08, 0x08, 0x1C, 0x08, 0x08, 0x09, 0x06],
-        'x' => [0, 0, 0x11, 0x0A, 0x04, 0x0A, 0x11],
-        'z' => [0, 0, 0x1F, 0x02, 0x04, 0x08, 0x1F],
-        'o' => [0, 0, 0x0E, 0x11, 0x11, 0x11, 0x0E],
-        'd' => [0x01, 0x01, 0x0D, 0x13, 0x11, 0x11, 0x0F],
-        'u' => [0, 0, 0x11, 0x11, 0x11, 0x13, 0x0D],
-        '+' => [0, 0x04, 0x04, 0x1F, 0x04, 0x04, 0],
-        '|' => [0x04, 0x04, 0x04, 0x04, 0x04, 0x04, 0x04],
-        'w' => [0, 0, 0x11, 0x11, 0x15, 0x15, 0x0A],
-        'b' => [0x10, 0x10, 0x16, 0x19, 0x11, 0x11, 0x1E],
-        'y' => [0, 0, 0x11, 0x11, 0x0F, 0x01, 0x0E],
-        'v' => [0, 0, 0x11, 0x11, 0x11, 0x0A, 0x04],
-        ';' => [0, 0x0C, 0x0C, 0, 0x0C, 0x04, 0x08],
-        _ => [0; 7],
-    }
+/// Pixels a character advances; the font's glyphs are 8×8.
+const ADVANCE: usize = 8;
+/// Rows of a glyph.
+const GLYPH_H: usize = 8;
+
+/// A character's 8×8 glyph, one row per byte (bit 0 = leftmost pixel); blank for one the
+/// font lacks.
+fn glyph(c: char) -> [u8; 8] {
+    BASIC_FONTS
+        .get(c)
+        .or_else(|| LATIN_FONTS.get(c))
+        .or_else(|| GREEK_FONTS.get(c))
+        .unwrap_or([0; 8])
 }
 
 struct Canvas {
@@ -101,9 +66,9 @@ impl Canvas {
     fn text_rgb(&mut self, x: usize, y: usize, s: &str, rgb: [u8; 3]) {
         for (i, ch) in s.chars().enumerate() {
             for (r, bits) in glyph(ch).iter().enumerate() {
-                for b in 0..5 {
-                    if bits & (0x10 >> b) != 0 {
-                        self.set(x + 6 * i + b, y + r, rgb);
+                for b in 0..8 {
+                    if bits & (1 << b) != 0 {
+                        self.set(x + ADVANCE * i + b, y + r, rgb);
                     }
                 }
             }
@@ -192,7 +157,7 @@ pub fn write_strip_png(
                     c.set(x, y, [0xdd, 0xdd, 0xdd]);
                 }
             }
-            c.text(a.saturating_sub(3), y0 + 2, &format!("{}", d.tss));
+            c.text(a.saturating_sub(ADVANCE / 2), y0 + 2, &format!("{}", d.tss));
         }
         for a in alarms.iter().filter(|a| a.rail == lane) {
             let x = x_of(a.chainage_m);
@@ -204,8 +169,8 @@ pub fn write_strip_png(
                 }
             }
             c.text_rgb(
-                x.saturating_sub(2),
-                top_y.saturating_sub(9),
+                x.saturating_sub(ADVANCE / 2 - 1),
+                top_y.saturating_sub(GLYPH_H + 2),
                 &format!("{}", a.tss),
                 rgb,
             );
@@ -222,7 +187,11 @@ pub fn write_strip_png(
             for dx in 0..4 {
                 c.set(left - 1 - dx, y, [0, 0, 0]);
             }
-            c.text(left - 8 - 6 * label.len(), y.saturating_sub(3), label);
+            c.text(
+                left - 6 - ADVANCE * label.len(),
+                y.saturating_sub(GLYPH_H / 2),
+                label,
+            );
         }
         c.text(2, y0 + 2, if lane == 0 { "left" } else { "right" });
         let step = if length_m > 2000.0 { 500.0 } else { 100.0 };
@@ -233,11 +202,19 @@ pub fn write_strip_png(
                 c.set(x, base + dy, [0, 0, 0]);
             }
             let label = format!("{m:.0}");
-            c.text(x.saturating_sub(3 * label.len()), base + 6, &label);
+            c.text(
+                x.saturating_sub(ADVANCE / 2 * label.len()),
+                base + 6,
+                &label,
+            );
             m += step;
         }
     }
-    c.text(left + plot_w / 2 - 30, h - 10, "chainage m");
+    c.text(
+        left + plot_w / 2 - 5 * ADVANCE,
+        h - GLYPH_H - 3,
+        "chainage m",
+    );
     c.text(
         left,
         4,
@@ -255,7 +232,7 @@ pub fn write_window_png(
 ) -> std::io::Result<()> {
     let (cols, rows) = (cfg.columns, cfg.scales);
     let (sx, sy) = (2usize, 2usize);
-    let (left, top, bottom) = (44usize, 14usize, 24usize);
+    let (left, top, bottom) = (44usize, 14usize, 28usize);
     let (iw, ih) = (cols * sx, rows * sy);
     let mut c = Canvas {
         w: left + iw + 8,
@@ -285,7 +262,7 @@ pub fn write_window_png(
         for dx in 0..4 {
             c.set(left - 1 - dx, y, [0, 0, 0]);
         }
-        c.text(2, y.saturating_sub(3), &format!("{f:>4.0}"));
+        c.text(2, y.saturating_sub(GLYPH_H / 2), &format!("{f:>4.0}"));
     }
     c.text(2, top + ih + 2, "Hz");
     for k in 0..=4 {
@@ -295,9 +272,13 @@ pub fn write_window_png(
         }
         let m = w.start_m + k as f64 * (w.end_m - w.start_m) / 4.0;
         let label = format!("{m:.1}");
-        c.text(x.saturating_sub(3 * label.len()), top + ih + 6, &label);
+        c.text(
+            x.saturating_sub(ADVANCE / 2 * label.len()),
+            top + ih + 6,
+            &label,
+        );
     }
-    c.text(left + iw / 2 - 3, top + ih + 15, "m");
+    c.text(left + iw / 2 - ADVANCE / 2, top + ih + 17, "m");
     c.text(left, 3, title);
     c.write(path)
 }
@@ -318,5 +299,15 @@ mod tests {
         {
             assert!((*x as i32 - y as i32).abs() <= 5, "{a:?} {b:?}");
         }
+    }
+
+    #[test]
+    fn every_printable_ascii_character_has_a_glyph_of_its_own() {
+        // The hand-drawn font this replaced drew "g" as "9" and left most capitals blank.
+        assert_ne!(glyph('g'), glyph('9'));
+        for c in '!'..='~' {
+            assert_ne!(glyph(c), [0; 8], "{c:?} is blank");
+        }
+        assert_ne!(glyph('σ'), [0; 8]);
     }
 }

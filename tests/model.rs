@@ -197,3 +197,75 @@ fn eval_refuses_a_dataset_of_other_features() {
         "{e}"
     );
 }
+
+/// A shard that is not what the model takes is refused naming the file and what it should
+/// be: float32 windows of the model's shape, uint8 labels, one per window.
+#[test]
+fn eval_names_the_shard_it_cannot_use() {
+    let cfg = FeatureConfig::default();
+    let npy = |shape: &str, descr: &str, body: &[u8]| {
+        let dict = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+        let mut h = b"\x93NUMPY\x01\x00".to_vec();
+        let pad = 64 - (10 + dict.len() + 1) % 64;
+        h.extend_from_slice(&((dict.len() + pad + 1) as u16).to_le_bytes());
+        h.extend_from_slice(dict.as_bytes());
+        h.extend(std::iter::repeat_n(b' ', pad));
+        h.push(b'\n');
+        h.extend_from_slice(body);
+        h
+    };
+    let window = vec![0u8; 4 * cfg.scales * cfg.columns];
+    let cases = [
+        (
+            "float64 windows",
+            npy(
+                &format!("(1, {}, {})", cfg.scales, cfg.columns),
+                "<f8",
+                &[window.clone(), window.clone()].concat(),
+            ),
+            npy("(1,)", "|u1", &[1]),
+            &["features_000.npy", "float32"],
+        ),
+        (
+            "windows of another shape",
+            npy(
+                &format!("(1, {}, {})", cfg.scales, cfg.columns / 2),
+                "<f4",
+                &window[..window.len() / 2],
+            ),
+            npy("(1,)", "|u1", &[1]),
+            &["features_000.npy", "shape"],
+        ),
+        (
+            "two labels for one window",
+            npy(
+                &format!("(1, {}, {})", cfg.scales, cfg.columns),
+                "<f4",
+                &window,
+            ),
+            npy("(2,)", "|u1", &[1, 1]),
+            &["labels_000.npy", "2 labels for 1 windows"],
+        ),
+    ];
+    for (what, features, labels, needles) in cases {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(
+            dir.path().join("dataset.json"),
+            format!(r#"{{"feature_hash": "{}"}}"#, cfg.hash()),
+        )
+        .unwrap();
+        std::fs::write(dir.path().join("features_000.npy"), features).unwrap();
+        std::fs::write(dir.path().join("labels_000.npy"), labels).unwrap();
+        let out = Command::new(bin("axlewatch"))
+            .args(["eval", "--quiet", "--model"])
+            .arg(repo().join(MODEL))
+            .arg(dir.path())
+            .output()
+            .unwrap();
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{what}: accepted");
+        for n in needles {
+            assert!(e.contains(n), "{what}: {n:?} not in {e}");
+        }
+    }
+}

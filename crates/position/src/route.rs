@@ -4,6 +4,7 @@
 //! (metres, correlated over tens of seconds) no filter removes.
 
 use axlewatch_wire::input::{read_text, InputError};
+use geojson::{Feature, FeatureCollection, GeoJson, Geometry, GeometryValue, JsonObject, Position};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -31,7 +32,16 @@ pub enum RouteError {
     /// The file could not be read.
     #[error("cannot read route {0}")]
     Input(#[from] InputError),
-    /// The file is not a GeoJSON LineString with at least two distinct positions.
+    /// The file is not GeoJSON.
+    #[error("route {path}: not GeoJSON: {source}")]
+    GeoJson {
+        /// The file.
+        path: String,
+        /// What the GeoJSON reader found.
+        source: geojson::Error,
+    },
+    /// The file is GeoJSON but not a LineString with at least two distinct positions (or a
+    /// landmark is not one).
     #[error("route {path}: {reason}")]
     Format {
         /// The file.
@@ -123,36 +133,32 @@ impl Route {
     /// are `[lon, lat]` (RFC 7946).
     pub fn from_geojson(path: &Path) -> Result<Route, RouteError> {
         let text = read_text(path, MAX_ROUTE_BYTES)?;
-        Route::parse_geojson(&text).map_err(|reason| RouteError::Format {
+        let geojson: GeoJson = text.parse().map_err(|source| RouteError::GeoJson {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Route::from_features(geojson).map_err(|reason| RouteError::Format {
             path: path.display().to_string(),
             reason,
         })
     }
 
-    fn parse_geojson(text: &str) -> Result<Route, String> {
-        let v: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
-        let features = match v.get("type").and_then(|t| t.as_str()) {
-            Some("FeatureCollection") => v
-                .get("features")
-                .and_then(|f| f.as_array())
-                .cloned()
-                .ok_or("a FeatureCollection needs a features array")?,
-            Some("Feature") => vec![v.clone()],
-            _ => vec![serde_json::json!({ "type": "Feature", "geometry": v })],
+    fn from_features(geojson: GeoJson) -> Result<Route, String> {
+        let features = match geojson {
+            GeoJson::FeatureCollection(c) => c.features,
+            GeoJson::Feature(f) => vec![f],
+            GeoJson::Geometry(g) => vec![Feature {
+                geometry: Some(g),
+                ..Feature::default()
+            }],
         };
-        let kind_of = |f: &serde_json::Value| {
-            f.pointer("/geometry/type")
-                .and_then(|t| t.as_str())
-                .map(str::to_owned)
-        };
-        let line = features
+        let coords = features
             .iter()
-            .find(|f| kind_of(f).as_deref() == Some("LineString"))
+            .find_map(|f| match value(f) {
+                Some(GeometryValue::LineString { coordinates }) => Some(coordinates),
+                _ => None,
+            })
             .ok_or("expected a LineString geometry")?;
-        let coords = line
-            .pointer("/geometry/coordinates")
-            .and_then(|c| c.as_array())
-            .ok_or("LineString has no coordinates")?;
         let mut points = Vec::with_capacity(coords.len());
         for (i, c) in coords.iter().enumerate() {
             points.push(
@@ -166,10 +172,10 @@ impl Route {
         }
         let mut landmarks = Vec::new();
         for (i, f) in features.iter().enumerate() {
-            if kind_of(f).as_deref() != Some("Point") {
+            let Some(GeometryValue::Point { coordinates }) = value(f) else {
                 continue;
-            }
-            let Some(kind) = f.pointer("/properties/kind") else {
+            };
+            let Some(kind) = f.property("kind") else {
                 continue;
             };
             let kind: LandmarkKind = serde_json::from_value(kind.clone()).map_err(|_| {
@@ -177,7 +183,7 @@ impl Route {
                     "features[{i}]: kind {kind} is not one of weld, joint, turnout, platform_stop"
                 )
             })?;
-            let route_chainage_m = match f.pointer("/properties/route_chainage_m") {
+            let route_chainage_m = match f.property("route_chainage_m") {
                 Some(c) => c
                     .as_f64()
                     .filter(|c| (0.0..=route.length_m()).contains(c))
@@ -188,9 +194,7 @@ impl Route {
                         )
                     })?,
                 None => {
-                    let p = f
-                        .pointer("/geometry/coordinates")
-                        .and_then(position)
+                    let p = position(coordinates)
                         .ok_or_else(|| format!("features[{i}] is not a [lon, lat] point"))?;
                     route.project(p).0
                 }
@@ -247,10 +251,10 @@ impl Route {
     /// The part of the route from chainage `from_m` to `to_m` (from_m < to_m, both on the
     /// route), as a GeoJSON LineString: chainage 0 of the result is `from_m` here.
     pub fn to_geojson(&self, from_m: f64, to_m: f64) -> String {
-        self.line_geometry(from_m, to_m).to_string()
+        GeoJson::from(self.line_geometry(from_m, to_m)).to_string()
     }
 
-    fn line_geometry(&self, from_m: f64, to_m: f64) -> serde_json::Value {
+    fn line_geometry(&self, from_m: f64, to_m: f64) -> Geometry {
         let mut pts = vec![self.position(from_m)];
         for (p, &c) in self.points.iter().zip(&self.chainage_m) {
             if c > from_m && c < to_m {
@@ -258,36 +262,49 @@ impl Route {
             }
         }
         pts.push(self.position(to_m));
-        let coords: Vec<[f64; 2]> = pts.iter().map(|p| [p.lon, p.lat]).collect();
-        serde_json::json!({ "type": "LineString", "coordinates": coords })
+        Geometry::new(GeometryValue::new_line_string(
+            pts.iter().map(|p| [p.lon, p.lat]),
+        ))
     }
 
     /// The same part as a map with `landmarks` (route chainage here): a FeatureCollection of
     /// the LineString and one Point feature per landmark within the part, its
     /// `route_chainage_m` counted from `from_m`.
     pub fn to_geojson_map(&self, from_m: f64, to_m: f64, landmarks: &[Landmark]) -> String {
-        let mut features = vec![serde_json::json!({
-            "type": "Feature", "properties": {}, "geometry": self.line_geometry(from_m, to_m)
-        })];
+        let mut features = vec![Feature {
+            geometry: Some(self.line_geometry(from_m, to_m)),
+            properties: Some(JsonObject::new()),
+            ..Feature::default()
+        }];
         for l in landmarks
             .iter()
             .filter(|l| (from_m..=to_m).contains(&l.route_chainage_m))
         {
             let p = self.position(l.route_chainage_m);
-            features.push(serde_json::json!({
-                "type": "Feature",
-                "properties": { "kind": l.kind, "route_chainage_m": l.route_chainage_m - from_m },
-                "geometry": { "type": "Point", "coordinates": [p.lon, p.lat] },
-            }));
+            let mut properties = JsonObject::new();
+            properties.insert("kind".into(), serde_json::json!(l.kind));
+            properties.insert(
+                "route_chainage_m".into(),
+                serde_json::json!(l.route_chainage_m - from_m),
+            );
+            features.push(Feature {
+                geometry: Some(Geometry::new(GeometryValue::new_point([p.lon, p.lat]))),
+                properties: Some(properties),
+                ..Feature::default()
+            });
         }
-        serde_json::json!({ "type": "FeatureCollection", "features": features }).to_string()
+        GeoJson::from(FeatureCollection::new(features)).to_string()
     }
 }
 
+/// A feature's geometry.
+fn value(f: &Feature) -> Option<&GeometryValue> {
+    f.geometry.as_ref().map(|g| &g.value)
+}
+
 /// A GeoJSON `[lon, lat]` position.
-fn position(c: &serde_json::Value) -> Option<GeoPoint> {
-    let lon = c.get(0).and_then(|x| x.as_f64())?;
-    let lat = c.get(1).and_then(|x| x.as_f64())?;
+fn position(c: &Position) -> Option<GeoPoint> {
+    let (lon, lat) = (*c.as_slice().first()?, *c.as_slice().get(1)?);
     (lat.abs() <= 90.0 && lon.abs() <= 180.0).then_some(GeoPoint { lat, lon })
 }
 

@@ -1,6 +1,8 @@
-//! NumPy `.npy` files: a streaming writer (format 1.0), so runs of any length are written
-//! without holding them in memory, and a reader for the arrays the tools exchange (C order,
-//! little-endian `f32`, `f64` or `u8`).
+//! NumPy `.npy` files, written as a stream (format 1.0): records are appended as they are
+//! made and the header, which holds the count, is written last over a fixed-size slot. The
+//! crates that write `.npy` (ndarray-npy, npyz) take the whole array, or a length known
+//! before the first record; a recording's windows are neither, so this writer is ours.
+//! Reading is ndarray-npy's (`axlewatch eval`).
 
 use crate::atomic_file::AtomicFile;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
@@ -151,140 +153,11 @@ impl NpyWriter {
     }
 }
 
-/// Why an `.npy` file could not be read.
-#[derive(Debug, thiserror::Error)]
-pub enum NpyError {
-    /// The file could not be read.
-    #[error("cannot read {path}: {cause}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The cause (in the message, so not also a `source`).
-        cause: std::io::Error,
-    },
-    /// The file is not an array this reader understands.
-    #[error("{path}: {what}")]
-    Format {
-        /// The file.
-        path: String,
-        /// What is wrong, with the offending value.
-        what: String,
-    },
-}
-
-/// The values of an array read from disk.
-#[derive(Debug, Clone, PartialEq)]
-pub enum NpyData {
-    /// `<f4`.
-    F32(Vec<f32>),
-    /// `<f8`.
-    F64(Vec<f64>),
-    /// `|u1`.
-    U8(Vec<u8>),
-}
-
-/// An array read from an `.npy` file, C order.
-#[derive(Debug, Clone, PartialEq)]
-pub struct NpyArray {
-    /// Its shape.
-    pub shape: Vec<usize>,
-    /// Its values.
-    pub data: NpyData,
-}
-
-/// The value of `key` in an npy header dict, as written (`'<f4'`, `False`, `(3, 4)`).
-fn header_value<'a>(header: &'a str, key: &str) -> Option<&'a str> {
-    let rest = &header[header.find(&format!("'{key}'"))? + key.len() + 2..];
-    let rest = rest.trim_start().strip_prefix(':')?.trim_start();
-    let end = if rest.starts_with('(') {
-        rest.find(')')? + 1
-    } else {
-        rest.find(',').or_else(|| rest.find('}'))?
-    };
-    Some(rest[..end].trim())
-}
-
-/// Reads a whole `.npy` file (format 1.0 or 2.0, C order).
-pub fn read_npy(path: &Path) -> Result<NpyArray, NpyError> {
-    let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|cause| NpyError::Io {
-        path: name.clone(),
-        cause,
-    })?;
-    let bad = |what: String| NpyError::Format {
-        path: name.clone(),
-        what,
-    };
-    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
-        return Err(bad("not an .npy file (no \\x93NUMPY magic)".into()));
-    }
-    let (len, start) = match bytes[6] {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 if bytes.len() >= 12 => (
-            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-            12,
-        ),
-        v => return Err(bad(format!("unsupported .npy format version {v}"))),
-    };
-    let header = bytes
-        .get(start..start + len)
-        .and_then(|h| std::str::from_utf8(h).ok())
-        .ok_or_else(|| bad("truncated or non-text header".into()))?;
-    let descr =
-        header_value(header, "descr").ok_or_else(|| bad(format!("no descr in {header:?}")))?;
-    if header_value(header, "fortran_order") != Some("False") {
-        return Err(bad(format!(
-            "only C-order arrays are read, header {header:?}"
-        )));
-    }
-    let shape_text =
-        header_value(header, "shape").ok_or_else(|| bad(format!("no shape in {header:?}")))?;
-    let shape = shape_text
-        .trim_matches(|c| c == '(' || c == ')')
-        .split(',')
-        .map(str::trim)
-        .filter(|d| !d.is_empty())
-        .map(|d| d.parse::<usize>())
-        .collect::<Result<Vec<usize>, _>>()
-        .map_err(|_| bad(format!("bad shape {shape_text}")))?;
-    let count: usize = shape.iter().product();
-    let body = &bytes[start + len..];
-    let size = match descr {
-        "'<f4'" => 4,
-        "'<f8'" => 8,
-        "'|u1'" | "'<u1'" => 1,
-        other => {
-            return Err(bad(format!(
-                "unsupported dtype {other} (want <f4, <f8 or |u1)"
-            )))
-        }
-    };
-    if body.len() != count * size {
-        return Err(bad(format!(
-            "shape {shape:?} needs {} bytes of data, the file has {}",
-            count * size,
-            body.len()
-        )));
-    }
-    let data = match size {
-        4 => NpyData::F32(
-            body.chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect(),
-        ),
-        8 => NpyData::F64(
-            body.chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
-                .collect(),
-        ),
-        _ => NpyData::U8(body.to_vec()),
-    };
-    Ok(NpyArray { shape, data })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ndarray::{Array1, Array2, Array3};
+    use ndarray_npy::read_npy;
 
     #[test]
     fn refuses_a_record_the_header_would_not_describe() {
@@ -301,54 +174,42 @@ mod tests {
         assert!(e.contains("<f8") && e.contains("<f4"), "{e}");
         // What was refused was not written: the file holds the one good record.
         w.finish().unwrap();
-        assert_eq!(read_npy(&p).unwrap().shape, vec![1, 2, 3]);
+        assert_eq!(read_npy::<_, Array3<f32>>(&p).unwrap().shape(), &[1, 2, 3]);
         let q = dir.path().join("c.npy");
         let mut w = NpyWriter::create(&q, Dtype::F64, Layout::Columns(4)).unwrap();
         assert!(w.push_f64(&[1.0; 3]).is_err());
         w.push_f64(&[1.0; 4]).unwrap();
     }
 
+    /// An independent reader (ndarray-npy) reads back what was written, in both layouts.
     #[test]
-    fn reads_back_what_it_writes_and_names_bad_files() {
+    fn reads_back_what_it_writes_in_either_layout() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("a.npy");
         let mut w = NpyWriter::create(&p, Dtype::F32, Layout::Records(vec![2, 3])).unwrap();
         w.push_f32(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).unwrap();
         w.push_f32(&[-1.0; 6]).unwrap();
         w.finish().unwrap();
-        let a = read_npy(&p).unwrap();
-        assert_eq!(a.shape, vec![2, 2, 3]);
-        match a.data {
-            NpyData::F32(v) => assert_eq!(&v[..7], &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, -1.0]),
-            other => panic!("{other:?}"),
-        }
+        let a: Array3<f32> = read_npy(&p).unwrap();
+        assert_eq!(a.shape(), &[2, 2, 3]);
+        assert_eq!(a[[0, 1, 0]], 4.0);
+        assert_eq!(a[[1, 1, 2]], -1.0);
         let q = dir.path().join("b.npy");
         let mut w = NpyWriter::create(&q, Dtype::U8, Layout::Records(vec![])).unwrap();
         w.push_u8(&[7]).unwrap();
         w.push_u8(&[9]).unwrap();
         w.finish().unwrap();
-        assert_eq!(
-            read_npy(&q).unwrap(),
-            NpyArray {
-                shape: vec![2],
-                data: NpyData::U8(vec![7, 9])
-            }
-        );
-        let mut b = std::fs::read(&p).unwrap();
-        b.truncate(b.len() - 4);
-        std::fs::write(&p, &b).unwrap();
-        let e = read_npy(&p).unwrap_err().to_string();
-        assert!(
-            e.contains("a.npy") && e.contains("needs 48 bytes") && e.contains("44"),
-            "{e}"
-        );
-        std::fs::write(&p, b"hello world").unwrap();
-        assert!(read_npy(&p).unwrap_err().to_string().contains("magic"));
-        let f = dir.path().join("f.npy");
-        let mut w = NpyWriter::create(&f, Dtype::F32, Layout::Columns(2)).unwrap();
-        w.push_f32(&[1.0, 2.0]).unwrap();
+        assert_eq!(read_npy::<_, Array1<u8>>(&q).unwrap().to_vec(), vec![7, 9]);
+        // Columns: each push is one row of a (columns, rows) Fortran-order array, so column
+        // k of the file is push k.
+        let c = dir.path().join("c.npy");
+        let mut w = NpyWriter::create(&c, Dtype::F64, Layout::Columns(3)).unwrap();
+        w.push_f64(&[1.0, 2.0, 3.0]).unwrap();
+        w.push_f64(&[4.0, 5.0, 6.0]).unwrap();
         w.finish().unwrap();
-        assert!(read_npy(&f).unwrap_err().to_string().contains("C-order"));
+        let m: Array2<f64> = read_npy(&c).unwrap();
+        assert_eq!(m.shape(), &[3, 2]);
+        assert_eq!(m.column(1).to_vec(), vec![4.0, 5.0, 6.0]);
     }
 
     #[test]
