@@ -98,62 +98,52 @@ impl Detector {
         sinks: Sinks,
         counters: Arc<Counters>,
     ) -> Result<Summary, PipelineError> {
-        run(self, source, frames, batch, sinks, counters)
-    }
-}
-
-fn run(
-    detector: Detector,
-    source: &str,
-    frames: impl Iterator<Item = LogRecord> + Send,
-    batch: usize,
-    sinks: Sinks,
-    counters: Arc<Counters>,
-) -> Result<Summary, PipelineError> {
-    let Detector { plan, classifier } = detector;
-    let plan = &plan;
-    let t0 = Instant::now();
-    let batch = batch.max(1);
-    let (frame_tx, frame_rx) = sync_channel::<Vec<LogRecord>>((FRAME_QUEUE / batch).max(1));
-    let (win_tx, win_rx) = sync_channel::<Staged>(WINDOW_QUEUE);
-    // Feature buffers of classified windows go back to the feature thread for reuse.
-    let (spent_tx, spent_rx) = sync_channel::<Vec<f32>>(FEATURE_BUFFERS);
-    let (alarm_tx, alarm_rx) = sync_channel::<(Record, Option<Instant>)>(1024);
-    let result = std::thread::scope(|s| {
-        let c = counters.clone();
-        let features = s.spawn(move || feature_stage(plan, source, frame_rx, spent_rx, win_tx, &c));
-        let c = counters.clone();
-        let classify = s.spawn(move || {
-            classify_stage(plan, source, classifier, win_rx, spent_tx, alarm_tx, &c)
-        });
-        let c = counters.clone();
-        let (ready_tx, ready_rx) = sync_channel::<bool>(1);
-        let sink = s.spawn(move || sink_loop(sinks, alarm_rx, &c, ready_tx));
-        // Nothing is read before the sinks are open: a bus that cannot be opened stops the
-        // run at once instead of at its first alarm.
-        if ready_rx.recv().unwrap_or(false) {
-            // The source runs on the caller's thread: a blocking iterator (file or CAN queue).
-            let mut frames = frames.peekable();
-            while frames.peek().is_some() {
-                let recs: Vec<LogRecord> = frames.by_ref().take(batch).collect();
-                counters
-                    .frames
-                    .fetch_add(recs.len() as u64, Ordering::Relaxed);
-                if frame_tx.send(recs).is_err() {
-                    break;
+        let Detector { plan, classifier } = self;
+        let plan = &plan;
+        let t0 = Instant::now();
+        let batch = batch.max(1);
+        let (frame_tx, frame_rx) = sync_channel::<Vec<LogRecord>>((FRAME_QUEUE / batch).max(1));
+        let (win_tx, win_rx) = sync_channel::<Staged>(WINDOW_QUEUE);
+        // Feature buffers of classified windows go back to the feature thread for reuse.
+        let (spent_tx, spent_rx) = sync_channel::<Vec<f32>>(FEATURE_BUFFERS);
+        let (alarm_tx, alarm_rx) = sync_channel::<(Record, Option<Instant>)>(1024);
+        let result = std::thread::scope(|s| {
+            let c = counters.clone();
+            let features =
+                s.spawn(move || feature_stage(plan, source, frame_rx, spent_rx, win_tx, &c));
+            let c = counters.clone();
+            let classify = s.spawn(move || {
+                classify_stage(plan, source, classifier, win_rx, spent_tx, alarm_tx, &c)
+            });
+            let c = counters.clone();
+            let (ready_tx, ready_rx) = sync_channel::<bool>(1);
+            let sink = s.spawn(move || sink_loop(sinks, alarm_rx, &c, ready_tx));
+            // Nothing is read before the sinks are open: a bus that cannot be opened stops the
+            // run at once instead of at its first alarm.
+            if ready_rx.recv().unwrap_or(false) {
+                // The source runs on the caller's thread: a blocking iterator (file or CAN queue).
+                let mut frames = frames.peekable();
+                while frames.peek().is_some() {
+                    let recs: Vec<LogRecord> = frames.by_ref().take(batch).collect();
+                    counters
+                        .frames
+                        .fetch_add(recs.len() as u64, Ordering::Relaxed);
+                    if frame_tx.send(recs).is_err() {
+                        break;
+                    }
                 }
             }
-        }
-        drop(frame_tx);
-        let f = features.join();
-        let k = classify.join();
-        let r = sink.join().map_err(|_| PipelineError::Panic("sink"))?;
-        f.map_err(|_| PipelineError::Panic("feature"))?;
-        k.map_err(|_| PipelineError::Panic("classifier"))?;
-        r.map_err(PipelineError::from)
-    });
-    result?;
-    Ok(Summary::of(&counters, t0.elapsed().as_secs_f64()))
+            drop(frame_tx);
+            let f = features.join();
+            let k = classify.join();
+            let r = sink.join().map_err(|_| PipelineError::Panic("sink"))?;
+            f.map_err(|_| PipelineError::Panic("feature"))?;
+            k.map_err(|_| PipelineError::Panic("classifier"))?;
+            r.map_err(PipelineError::from)
+        });
+        result?;
+        Ok(Summary::of(&counters, t0.elapsed().as_secs_f64()))
+    }
 }
 
 /// The feature stage (its own thread, lowered priority): frames → windows, each located by
