@@ -4,6 +4,7 @@
 //! why; `AXLEWATCH_SKIP_VCAN=1` skips it and says so loudly.
 
 mod common;
+#[path = "vcan/recording.rs"]
 mod recording;
 use common::{bin, repo};
 use recording::replay_of_the_recording_is_the_live_run;

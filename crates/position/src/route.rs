@@ -432,6 +432,8 @@ mod tests {
             r.length_m()
         );
         for (text, expect) in [
+            ("<kml>not json</kml>", "not GeoJSON"),
+            (r#"{"type":"Lane","coordinates":[1,2]}"#, "not GeoJSON"),
             (r#"{"type":"Point","coordinates":[1,2]}"#, "LineString"),
             (
                 r#"{"type":"LineString","coordinates":[[121.4,31.2],[121.4,95]]}"#,
