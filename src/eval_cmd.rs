@@ -4,7 +4,7 @@ use anyhow::{bail, Context, Result};
 use axlewatch::model::{argmax, Classifier, Evaluation, CLASSES};
 use axlewatch::npy::{Dtype, Layout, NpyWriter};
 use axlewatch::wps::FeatureConfig;
-use ndarray::{concatenate, Array1, Array3, ArrayView3, Axis};
+use ndarray::{Array1, Array3, ArrayView3, Axis};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -62,7 +62,8 @@ fn load(dir: &Path, cfg: &FeatureConfig) -> Result<(Array3<f32>, Array1<u8>)> {
     if shards.is_empty() {
         bail!("{}: no features_NNN.npy shards", dir.display());
     }
-    let (mut x, mut y) = (Vec::new(), Vec::new());
+    let mut x = Array3::<f32>::zeros((0, cfg.scales, cfg.columns));
+    let mut y = Array1::<u8>::zeros(0);
     for s in shards {
         let name = s.file_name().and_then(|n| n.to_str()).unwrap_or_default();
         let l = s.with_file_name(name.replace("features_", "labels_"));
@@ -97,13 +98,9 @@ fn load(dir: &Path, cfg: &FeatureConfig) -> Result<(Array3<f32>, Array1<u8>)> {
         if let Some(bad) = labels.iter().find(|&&t| !(1..=CLASSES as u8).contains(&t)) {
             bail!("{}: label {bad} is not a TSS (1..=10)", l.display());
         }
-        x.push(windows);
-        y.push(labels);
+        x.append(Axis(0), windows.view())?;
+        y.append(Axis(0), labels.view())?;
     }
-    let x = concatenate(Axis(0), &x.iter().map(|a| a.view()).collect::<Vec<_>>())
-        .context("shards of different window shapes")?;
-    let y = concatenate(Axis(0), &y.iter().map(|a| a.view()).collect::<Vec<_>>())
-        .context("labels of different shapes")?;
     Ok((x, y))
 }
 

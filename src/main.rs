@@ -326,10 +326,13 @@ async fn listen(
             Some(t) => Duration::from_secs_f64(idle_s).saturating_sub(t.elapsed()),
             None => Duration::from_secs_f64(max_s).saturating_sub(start.elapsed()),
         };
+        // Biased: a frame already queued is counted before the idle time is judged over (after
+        // a stall of this process the timer and the queue are ready at once).
         let msg = tokio::select! {
+            biased;
+            _ = shutdown.requested() => None,
             m = rx.recv() => m,
             _ = tokio::time::sleep(wait) => None,
-            _ = shutdown.requested() => None,
         };
         let Some(m) = msg else { break };
         last_frame = Some(Instant::now());

@@ -11,7 +11,7 @@ use recording::replay_of_the_recording_is_the_live_run;
 
 use axlewatch::candump::{parse_line, LogReader};
 use axlewatch::protocol::{decode, Frame};
-use std::io::BufReader;
+use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
@@ -56,7 +56,7 @@ struct Listener {
 
 impl Listener {
     fn start(log: &Path, idle_s: f64) -> Listener {
-        let child = Command::new(bin("axlewatch"))
+        let mut child = Command::new(bin("axlewatch"))
             .args([
                 "listen",
                 "vcan0",
@@ -67,11 +67,26 @@ impl Listener {
                 "--log",
             ])
             .arg(log)
+            .env("RUST_LOG", "info")
             .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
             .spawn()
             .expect("start axlewatch listen");
-        // Let it open the socket before anything is sent.
-        std::thread::sleep(Duration::from_millis(1500));
+        // Nothing is sent before its socket is open: under emulation starting it can take
+        // longer than any fixed wait, and canplayer's first frames would go unheard.
+        let (open_tx, open_rx) = std::sync::mpsc::channel();
+        let stderr = child.stderr.take().expect("piped stderr");
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                if line.contains("CAN interface open") {
+                    let _ = open_tx.send(());
+                }
+                eprintln!("listen: {line}");
+            }
+        });
+        open_rx
+            .recv_timeout(Duration::from_secs(60))
+            .expect("listen opened vcan0 within 60 s");
         Listener { child }
     }
 
@@ -180,8 +195,11 @@ fn inside() {
         "nominal block rate, got {rate:.1}/s"
     );
 
+    // The emulated VM can stall for a second or two: a listener's idle time leaves room for that.
+    const IDLE_S: f64 = 5.0;
+
     // 1a. axlewatch-sim play → the CAN source, real-time pace.
-    let l = Listener::start(&dir.join("recv1.log"), 2.0);
+    let l = Listener::start(&dir.join("recv1.log"), IDLE_S);
     let st = Command::new(bin("axlewatch-sim"))
         .args(["play"])
         .arg(&run)
@@ -191,11 +209,14 @@ fn inside() {
     assert!(st.success(), "axlewatch-sim play");
     assert_all_received(&l.finish(), &blocks, "axlewatch-sim play");
 
-    // 1b. canplayer (can-utils) → the CAN source.
-    let l = Listener::start(&dir.join("recv2.log"), 2.0);
+    // 1b. canplayer (can-utils) → the CAN source. canplayer reads its log as it plays: from
+    // the VM's tmpfs, as a read through 9p can stall it for longer than a listener waits.
+    let local_run = std::env::temp_dir().join("axlewatch-canplayer.log");
+    std::fs::copy(&run, &local_run).unwrap();
+    let l = Listener::start(&dir.join("recv2.log"), IDLE_S);
     let st = Command::new("canplayer")
         .arg("-I")
-        .arg(&run)
+        .arg(&local_run)
         .arg("vcan0=can0")
         .status()
         .expect("canplayer (can-utils)");
