@@ -37,7 +37,14 @@ fn the_simulator_links_none_of_the_detectors_machinery() {
     for needed in ["axlewatch-wire", "axlewatch-position", "axlewatch-signal"] {
         assert!(crates.contains(&needed), "{needed} missing from:\n{tree}");
     }
-    for banned in ["axlewatch", "tokio", "rusqlite", "iceoryx2"] {
+    for banned in [
+        "axlewatch",
+        "tract-onnx",
+        "tract-core",
+        "tokio",
+        "rusqlite",
+        "iceoryx2",
+    ] {
         assert!(
             !crates.contains(&banned),
             "the simulator links {banned}:\n{tree}"
