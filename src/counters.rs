@@ -73,7 +73,7 @@ pub struct LatencyHistogram {
     us: Mutex<Histogram<u64>>,
 }
 
-/// The shortest and the longest latency told apart, µs; those outside are counted at the end.
+/// The shortest and the longest latency told apart, µs; longer ones count as the longest.
 const LATENCY_MIN_US: u64 = 10;
 const LATENCY_MAX_US: u64 = 100_000_000;
 
@@ -93,7 +93,7 @@ impl LatencyHistogram {
     pub fn record(&self, d: Duration) {
         let us = u64::try_from(d.as_micros()).unwrap_or(u64::MAX);
         if let Ok(mut h) = self.us.lock() {
-            h.saturating_record(us.clamp(LATENCY_MIN_US, LATENCY_MAX_US));
+            h.saturating_record(us);
         }
     }
 
