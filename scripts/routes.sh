@@ -2,17 +2,21 @@
 #
 # The seeds were fixed before any route of the set was looked at; the sets are disjoint.
 #   train   5000–5009  windows the model is fine-tuned on (route_windows.sh)
-#   dev     1000–1009  settings, thresholds and the model's temperature are chosen here
-#   report  4000–4009  the published figures, never tuned on
+#   dev     1000–1019  settings and thresholds are chosen here (1000–1009 also the model's
+#                      temperature; 1010–1019 added when 100 km proved too few false alarms
+#                      to choose between alarm settings)
+#   report  6000–6009  the published figures, never tuned on
 #   ci      3000–3001  the short set tests/routes.rs grades in CI
-# (2000–2009 were the report routes of the model before the one fine-tuned on route
-# windows; retired, since they had been looked at.)
+# Retired report sets, once looked at while settings were worked on: 2000–2009 (model v7's),
+# 4000–4009 (model v8's first settings and the masked-axle rule).
+# DEV_FIRST=1 keeps the first 100 km of the development set (1000–1009).
+
 
 route_set() {
   case "$1" in
     train) seeds=$(seq 5000 5009); km=10 ;;
-    dev) seeds=$(seq 1000 1009); km=10 ;;
-    report) seeds=$(seq 4000 4009); km=10 ;;
+    dev) if [ "${DEV_FIRST:-0}" = 1 ]; then seeds=$(seq 1000 1009); else seeds=$(seq 1000 1019); fi; km=10 ;;
+    report) seeds=$(seq 6000 6009); km=10 ;;
     ci) seeds="3000 3001"; km=5 ;;
     *) echo "unknown route set '$1': train, dev, report or ci" >&2; return 2 ;;
   esac

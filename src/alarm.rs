@@ -18,7 +18,8 @@
 //! saw nothing there: what one wheel alone sees is that wheel's (a flat, an out-of-round
 //! tread) or the model's error. A single window still raises one where the other axles'
 //! channels are dead (no window there), degraded (lost samples) or masked by a known wheel
-//! defect ([`AlarmLogic::mask_channel`]).
+//! defect ([`AlarmLogic::mask_channel`]). A masked axle cannot confirm a defect either, so
+//! the confirmations asked of a defect drop by the axles masked over its rail, to two.
 //!
 //! A wheel is judged only after [`crate::wheel::JUDGED_AFTER_M`] of travel, so a flat's
 //! impacts near the start of a run would raise track alarms before its vehicle alarm masks
@@ -409,6 +410,20 @@ impl AlarmLogic {
         })
     }
 
+    /// Axles that must confirm a defect of class `k` (0-based) on `rail`: an axle whose
+    /// wheel's known defect masks that class there can neither confirm it nor deny it, so it
+    /// is not asked — down to two (one axle alone stays the wheel's or the model's word).
+    fn confirmations_needed(&self, rail: Rail, k: usize) -> u32 {
+        let masked = (0..4)
+            .filter(|&axle| self.masks(2 * axle + usize::from(rail == Rail::Right), k))
+            .count() as u32;
+        let floor = self.settings.min_confirmations.min(2);
+        self.settings
+            .min_confirmations
+            .saturating_sub(masked)
+            .max(floor)
+    }
+
     fn alarm_of(&self, c: &Candidate) -> Option<Alarm> {
         let seen: Vec<(u8, &AxleSighting)> = c
             .axles
@@ -417,11 +432,6 @@ impl AlarmLogic {
             .filter_map(|(i, s)| s.as_ref().map(|s| (i as u8 + 1, s)))
             .collect();
         let confirmations = seen.len() as u32;
-        if confirmations < self.settings.min_confirmations
-            && (c.max_confidence() as f64) < self.settings.high_confidence
-        {
-            return None;
-        }
         let mut mean = [0f32; CLASSES];
         for (_, s) in &seen {
             for (m, p) in mean.iter_mut().zip(s.verdict.probabilities) {
@@ -429,6 +439,11 @@ impl AlarmLogic {
             }
         }
         let (k, confidence) = best_defect_class(&mean);
+        if confirmations < self.confirmations_needed(c.rail, k)
+            && (c.max_confidence() as f64) < self.settings.high_confidence
+        {
+            return None;
+        }
         if (confidence as f64) < self.settings.min_alarm_confidence[k] {
             tracing::debug!(
                 tss = k + 1,

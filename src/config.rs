@@ -108,7 +108,9 @@ impl Default for WindowSettings {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ModelSettings {
-    /// The ONNX model; a relative path is relative to the configuration file.
+    /// The ONNX model; a relative path is relative to the configuration file. The default,
+    /// with no configuration file, is `models/axlewatch-compact.onnx` of the working
+    /// directory, or where there is none the same model built into the binary.
     pub path: PathBuf,
     /// If set, the model file's SHA-256 (64 hex digits) must be this: a pin against a
     /// swapped or corrupted model.
@@ -118,7 +120,7 @@ pub struct ModelSettings {
 impl Default for ModelSettings {
     fn default() -> Self {
         ModelSettings {
-            path: PathBuf::from("models/axlewatch-compact.onnx"),
+            path: PathBuf::from(crate::model::BUILT_IN_MODEL_PATH),
             sha256: String::new(),
         }
     }
@@ -149,14 +151,14 @@ pub struct AlarmSettings {
 /// lost no defect site on the development routes (`scripts/route_bench.sh dev`, `axlewatch
 /// score --choose`; docs/results.md).
 pub const DEFAULT_MIN_ALARM_CONFIDENCE: [f64; CLASSES] =
-    [0.0, 0.0, 0.5, 0.5, 0.0, 0.7, 0.6, 0.6, 0.5, 0.6];
+    [0.0, 0.0, 0.5, 0.0, 0.0, 0.6, 0.5, 0.0, 0.5, 0.0];
 
 impl Default for AlarmSettings {
     fn default() -> Self {
-        // One sighting threshold for every class: with model v8, 0.9 for fastener defects
-        // (v7's) found 4 fewer of the development routes' 325 sites (docs/results.md).
+        // One sighting threshold for every class, chosen on the development routes with
+        // model v8 (docs/results.md).
         AlarmSettings {
-            min_confidence: [0.5; CLASSES],
+            min_confidence: [0.4; CLASSES],
             min_confirmations: 3,
             high_confidence: 0.95,
             merge_radius_m: 1.0,

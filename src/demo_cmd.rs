@@ -28,18 +28,31 @@ fn simulator() -> Result<PathBuf> {
     Ok(sim)
 }
 
+/// `--scenario`'s default; where no such file is (the binary installed, or run from another
+/// directory), the copy built into the binary is written to OUT and rendered.
+pub const DEMO_SCENARIO_PATH: &str = "simulator/scenarios/demo.toml";
+
+static DEMO_SCENARIO: &str = include_str!("../simulator/scenarios/demo.toml");
+
 pub fn run(out: &Path, scenario: &Path, shutdown: Shutdown) -> Result<()> {
-    if !scenario.exists() {
-        bail!(
-            "no scenario at {} (run the demo from the repository root or pass --scenario)",
-            scenario.display()
-        );
+    let built_in = !scenario.exists() && scenario == Path::new(DEMO_SCENARIO_PATH);
+    if !scenario.exists() && !built_in {
+        bail!("no scenario at {}", scenario.display());
     }
     let mut settings = daemon::settings(None)?;
     // Load the model before anything is rendered: a missing model fails in a second.
     daemon::classifier(&settings, None)?;
     let created = !out.exists();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let scenario = if built_in {
+        let p = out.join("demo.toml");
+        std::fs::write(&p, DEMO_SCENARIO)
+            .with_context(|| format!("cannot write the demo scenario to {}", p.display()))?;
+        p
+    } else {
+        scenario.to_path_buf()
+    };
+    let scenario = scenario.as_path();
     let log = out.join("run.log");
     println!(
         "== 1. simulate and render {} as CAN FD frames → {}",

@@ -81,6 +81,13 @@ enum Command {
         #[arg(long, hide = true)]
         max_s: Option<f64>,
     },
+    /// Check a configuration without starting: every key, the model it names (its pin and
+    /// its features) and the track map; exit 0 when `run` would start with it, 2 if not.
+    Check {
+        /// The configuration.
+        #[arg(long, default_value = "/etc/axlewatch/axlewatch.toml")]
+        config: PathBuf,
+    },
     /// A recorded run (candump log) through the same pipeline; with RUN.truth.json beside it,
     /// recall, precision and localisation error against truth.
     Replay(replay_cmd::ReplayArgs),
@@ -90,8 +97,9 @@ enum Command {
         /// Output directory.
         #[arg(long, default_value = "out/demo")]
         out: PathBuf,
-        /// The scenario to render.
-        #[arg(long, default_value = "simulator/scenarios/demo.toml")]
+        /// The scenario to render (default: the repository's demo scenario, or where it is
+        /// not found the copy built into this binary).
+        #[arg(long, default_value = demo_cmd::DEMO_SCENARIO_PATH)]
         scenario: PathBuf,
     },
     /// The journal's alarms.
@@ -208,6 +216,7 @@ fn main() -> ExitCode {
         Command::Run { config, max_s } => {
             shutdown(max_s).and_then(|s| run_cmd::run(&config, rt.handle(), s))
         }
+        Command::Check { config } => run_cmd::check(&config),
         Command::Replay(a) => shutdown(None).and_then(|s| replay_cmd::run(a, s)),
         Command::Score(a) => score_cmd::run(&a),
         Command::Demo { out, scenario } => {

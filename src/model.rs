@@ -135,6 +135,31 @@ fn metadata(model: &InferenceModel, key: &str) -> Option<String> {
         .cloned()
 }
 
+/// The default `model.path`; when no file is there (the binary installed, or run from
+/// another directory), the copy of it built into this binary is used.
+pub const BUILT_IN_MODEL_PATH: &str = "models/axlewatch-compact.onnx";
+
+static BUILT_IN_MODEL: &[u8] = include_bytes!("../models/axlewatch-compact.onnx");
+
+/// The bytes of the model at `path`: the file, or the built-in model for
+/// [`BUILT_IN_MODEL_PATH`] when no such file exists.
+fn model_bytes(path: &Path) -> Result<std::borrow::Cow<'static, [u8]>, ModelError> {
+    match std::fs::read(path) {
+        Ok(b) => Ok(b.into()),
+        Err(e)
+            if e.kind() == std::io::ErrorKind::NotFound
+                && path == Path::new(BUILT_IN_MODEL_PATH) =>
+        {
+            tracing::debug!(path = %path.display(), "no such file: the model built into this binary");
+            Ok(BUILT_IN_MODEL.into())
+        }
+        Err(cause) => Err(ModelError::Io {
+            path: path.to_path_buf(),
+            cause,
+        }),
+    }
+}
+
 impl Classifier {
     /// Loads `path`, checks it against `cfg` when given and, when `pin` is not empty, its
     /// SHA-256.
@@ -144,11 +169,8 @@ impl Classifier {
         pin: &str,
     ) -> Result<Classifier, ModelError> {
         if !pin.is_empty() {
-            let bytes = std::fs::read(path).map_err(|cause| ModelError::Io {
-                path: path.to_path_buf(),
-                cause,
-            })?;
-            let found: String = Sha256::digest(&bytes)
+            let bytes = model_bytes(path)?;
+            let found: String = Sha256::digest(&bytes[..])
                 .iter()
                 .map(|b| format!("{b:02x}"))
                 .collect();
@@ -184,16 +206,13 @@ impl Classifier {
     pub fn open(path: &Path) -> Result<Classifier, ModelError> {
         let _span = tracing::info_span!("model_load", path = %path.display()).entered();
         let p = path.to_path_buf();
-        let bytes = std::fs::read(path).map_err(|cause| ModelError::Io {
-            path: p.clone(),
-            cause,
-        })?;
+        let bytes = model_bytes(path)?;
         let load_err = |e: TractError| ModelError::Load {
             path: p.clone(),
             message: format!("{e:#}"),
         };
         let model = tract_onnx::onnx()
-            .model_for_read(&mut bytes.as_slice())
+            .model_for_read(&mut &bytes[..])
             .map_err(load_err)?;
         let meta = |key: &str| {
             metadata(&model, key).ok_or_else(|| ModelError::Metadata {
@@ -273,7 +292,7 @@ impl Classifier {
             });
         }
         let plan = typed.into_runnable().map_err(load_err)?;
-        let digest = Sha256::digest(&bytes);
+        let digest = Sha256::digest(&bytes[..]);
         let sha256: String = digest[..6].iter().map(|b| format!("{b:02x}")).collect();
         Ok(Classifier {
             plan,

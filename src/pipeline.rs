@@ -294,6 +294,19 @@ fn classify_stage(
             }
         };
         c.classified.fetch_add(1, Ordering::Relaxed);
+        // Every window's evidence, for whoever studies the alarm logic offline
+        // (`RUST_LOG=axlewatch::pipeline=trace --log-format json`).
+        tracing::trace!(
+            channel = w.channel,
+            start_m = w.start_m,
+            end_m = w.end_m,
+            bridged = w.flags.lost_samples > 0,
+            impact_power,
+            impact_m = impact.chainage_m,
+            low_m = low.chainage_m,
+            probabilities = ?p,
+            "window classified"
+        );
         logic.push(
             Verdict {
                 channel: w.channel,

@@ -51,6 +51,31 @@ fn recorder(dir: &Path, source: &str) -> Result<Option<Recorder<std::fs::File>>>
     Ok(Some(Recorder::new(file, path.display().to_string())))
 }
 
+/// `axlewatch check`: what `run` would refuse at start, without starting: the settings, the
+/// model and the track map. Interfaces are only reported: on the train a CAN adapter may
+/// appear after the check, and `run` waits for one that exists but is down.
+pub fn check(config: &Path) -> Result<()> {
+    let settings = daemon::settings(Some(config))?;
+    let classifier = daemon::classifier(&settings, Some(config))?;
+    let model = classifier.info().label();
+    Detector::build(settings.clone(), classifier, &config.display().to_string())?;
+    println!("{}: the configuration is valid", config.display());
+    println!("  model {model} ({})", settings.model.path.display());
+    println!("  journal {}", settings.journal.path.display());
+    for i in &settings.can.interfaces {
+        let here = Path::new("/sys/class/net").join(i).exists();
+        println!(
+            "  CAN interface {i}: {}",
+            if here {
+                "present"
+            } else {
+                "not on this host now"
+            }
+        );
+    }
+    Ok(())
+}
+
 /// The service until `shutdown` (SIGTERM, SIGINT, `--max-s`): the CAN sources are tasks on
 /// `rt`, the pipeline runs on this thread and drains what is in flight before it returns.
 pub fn run(config: &Path, rt: &Handle, shutdown: Shutdown) -> Result<()> {

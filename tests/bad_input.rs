@@ -263,6 +263,7 @@ fn the_daemon_refuses_bad_configurations_and_journals_naming_the_file() {
         );
         let log = truncated_log(d);
         if kind != "empty" {
+            refused(d, "axlewatch", &["check", "--config", s(cfg)], &needles);
             refused(
                 d,
                 "axlewatch",

@@ -49,3 +49,47 @@ fn example_configuration_is_accepted_by_the_daemon() {
         "{err}"
     );
 }
+
+#[test]
+fn check_validates_a_configuration_without_starting() {
+    let check = |envs: &[(&str, &str)]| {
+        let mut c = Command::new(bin("axlewatch"));
+        c.args(["check", "--config"])
+            .arg(repo().join("deploy/axlewatch.toml"))
+            .env("AXLEWATCH__CAN__INTERFACES", "axlewatch-none0");
+        for (k, v) in envs {
+            c.env(k, v);
+        }
+        c.output().unwrap()
+    };
+    // Valid, though its interface is not on this host (reported, not refused: it may appear).
+    let o = check(&[]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        out.contains("is valid") && out.contains("axlewatch-compact v"),
+        "{out}"
+    );
+    assert!(
+        out.contains("axlewatch-none0: not on this host now"),
+        "{out}"
+    );
+    // A model that is not the pinned one, and a bad value: refused with the key, exit 2.
+    let pin = "ab".repeat(32); // letters: the environment reader would take digits for a number
+    for (env, needle) in [
+        (("AXLEWATCH__MODEL__SHA256", pin.as_str()), "SHA-256"),
+        (
+            ("AXLEWATCH__ALARMS__MERGE_RADIUS_M", "-1"),
+            "merge_radius_m",
+        ),
+    ] {
+        let o = check(&[env]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{env:?}: {err}");
+        assert!(err.contains(needle), "{env:?}: {needle:?} not in {err}");
+    }
+}

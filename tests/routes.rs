@@ -233,7 +233,7 @@ fn held_out_routes_meet_the_wheel_targets() {
 /// The detection targets on held-out routes. Not met (docs/results.md has the measured
 /// figures): ignored until a model and settings chosen on the development routes reach them.
 #[test]
-#[ignore = "not met: on these two routes recall 87.1% (target 98%); no false alarm (0 per km, 95% interval to 0.39) and right class 96.3% meet theirs (docs/results.md)"]
+#[ignore = "not met: on these two routes recall 90.3% (target 98%); no false alarm (0 per km, 95% interval to 0.39) and right class 96.4% meet theirs (docs/results.md)"]
 fn held_out_routes_meet_the_detection_targets() {
     let (_, p) = ci_routes();
     let (recall, right, fa) = (
@@ -267,7 +267,7 @@ fn held_out_routes_place_alarms_with_an_honest_sigma() {
 /// The placement target on held-out routes: p95 <= 1 m past the first 500 m, the line alone.
 /// Not met on these two routes (met on the report routes; docs/results.md): ignored.
 #[test]
-#[ignore = "not met: on these two routes placement p95 1.31 m (target 1 m); 0.77 m on the ten report routes (docs/results.md)"]
+#[ignore = "not met: on these two routes placement p95 1.31 m (target 1 m); 0.93 m on the ten report routes (docs/results.md)"]
 fn held_out_routes_meet_the_placement_target() {
     let (_, p) = ci_routes();
     let q = &p["position"];

@@ -85,6 +85,27 @@ fn successive_axles_make_one_confirmed_alarm() {
 }
 
 #[test]
+fn an_axle_whose_wheel_masks_the_class_is_not_asked_to_confirm_it() {
+    // Three confirmations asked; axle 3's wheel is a flat (squats masked on its channel).
+    let flat_on_axle_3 = |classes: u16| {
+        let mut l = logic(3);
+        l.mask_channel(4, classes);
+        l
+    };
+    assert!(run(&mut logic(3), &[1, 2], 0.8).is_empty(), "two of four");
+    let a = run(&mut flat_on_axle_3(1 << 1), &[1, 2], 0.8);
+    assert_eq!((a.len(), a[0].axles.clone()), (1, vec![1, 2]), "{a:#?}");
+    // A mask of other classes (an out-of-round wheel: corrugation) changes nothing for a squat.
+    assert!(run(&mut flat_on_axle_3(1 << 2), &[1, 2], 0.8).is_empty());
+    // Never down to one axle: with three wheels masked, one sighting is still no alarm.
+    let mut l = logic(3);
+    for ch in [2, 4, 6] {
+        l.mask_channel(ch, 1 << 1);
+    }
+    assert!(run(&mut l, &[1], 0.8).is_empty());
+}
+
+#[test]
 fn one_axle_is_not_enough_unless_very_sure_and_alone_on_its_rail() {
     assert!(run(&mut logic(2), &[3], 0.8).is_empty());
     // Sure, but the other three axles passed the spot with clean windows: the wheel's.

@@ -2,6 +2,8 @@
 
 use super::*;
 
+/// Run where an installed binary would be: outside the repository, so the demo scenario and
+/// the model are the copies built into the binary.
 #[test]
 fn the_demo_runs_the_whole_chain() {
     let dir = tempfile::tempdir().unwrap();
@@ -9,7 +11,7 @@ fn the_demo_runs_the_whole_chain() {
     let svc = service("demo");
     let o = Command::new(bin("axlewatch"))
         .args(["demo", "--out", out.to_str().unwrap()])
-        .current_dir(repo())
+        .current_dir(dir.path())
         .env("AXLEWATCH__ICEORYX2__ALARM_SERVICE", &svc)
         .env(
             "AXLEWATCH__ICEORYX2__STATUS_SERVICE",
@@ -43,6 +45,11 @@ fn the_demo_runs_the_whole_chain() {
         serde_json::from_str(&std::fs::read_to_string(out.join("alarms.geojson")).unwrap())
             .unwrap();
     assert_eq!(geo["features"].as_array().unwrap().len(), n);
+    assert_eq!(
+        std::fs::read_to_string(out.join("demo.toml")).unwrap(),
+        std::fs::read_to_string(repo().join("simulator/scenarios/demo.toml")).unwrap(),
+        "the built-in scenario is the repository's"
+    );
     let png = std::fs::read(out.join("strip.png")).unwrap();
     assert_eq!(&png[1..4], b"PNG");
     let truth: serde_json::Value =
