@@ -162,14 +162,14 @@ fn model_bytes(path: &Path) -> Result<std::borrow::Cow<'static, [u8]>, ModelErro
 
 impl Classifier {
     /// Loads `path`, checks it against `cfg` when given and, when `pin` is not empty, its
-    /// SHA-256.
+    /// SHA-256 — of the very bytes it loads, read once.
     pub fn load_pinned(
         path: &Path,
         cfg: Option<&FeatureConfig>,
         pin: &str,
     ) -> Result<Classifier, ModelError> {
+        let bytes = model_bytes(path)?;
         if !pin.is_empty() {
-            let bytes = model_bytes(path)?;
             let found: String = Sha256::digest(&bytes[..])
                 .iter()
                 .map(|b| format!("{b:02x}"))
@@ -182,37 +182,46 @@ impl Classifier {
                 });
             }
         }
+        let c = Classifier::from_bytes(path, &bytes)?;
         match cfg {
-            Some(cfg) => Classifier::load(path, cfg),
-            None => Classifier::open(path),
+            Some(cfg) => c.trained_on(cfg),
+            None => Ok(c),
         }
     }
 
     /// Loads `path` and checks that it was trained on `cfg`.
     pub fn load(path: &Path, cfg: &FeatureConfig) -> Result<Classifier, ModelError> {
-        let c = Classifier::open(path)?;
-        if c.features.hash() != cfg.hash() {
+        Classifier::open(path)?.trained_on(cfg)
+    }
+
+    /// This model, if it was trained on `cfg`.
+    fn trained_on(self, cfg: &FeatureConfig) -> Result<Classifier, ModelError> {
+        if self.features.hash() != cfg.hash() {
             return Err(ModelError::FeatureHash {
-                path: path.to_path_buf(),
-                model: c.info.feature_hash,
+                path: self.info.path,
+                model: self.info.feature_hash,
                 running: cfg.hash(),
             });
         }
-        Ok(c)
+        Ok(self)
     }
 
     /// Loads `path` with the feature settings its metadata names (`features`, checked
     /// against its `feature_hash`): the model is the contract for the features it takes.
     pub fn open(path: &Path) -> Result<Classifier, ModelError> {
+        Classifier::from_bytes(path, &model_bytes(path)?)
+    }
+
+    /// [`Classifier::open`] of the model `bytes` read from `path`.
+    fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Classifier, ModelError> {
         let _span = tracing::info_span!("model_load", path = %path.display()).entered();
         let p = path.to_path_buf();
-        let bytes = model_bytes(path)?;
         let load_err = |e: TractError| ModelError::Load {
             path: p.clone(),
             message: format!("{e:#}"),
         };
         let model = tract_onnx::onnx()
-            .model_for_read(&mut &bytes[..])
+            .model_for_read(&mut &*bytes)
             .map_err(load_err)?;
         let meta = |key: &str| {
             metadata(&model, key).ok_or_else(|| ModelError::Metadata {
@@ -292,7 +301,7 @@ impl Classifier {
             });
         }
         let plan = typed.into_runnable().map_err(load_err)?;
-        let digest = Sha256::digest(&bytes[..]);
+        let digest = Sha256::digest(bytes);
         let sha256: String = digest[..6].iter().map(|b| format!("{b:02x}")).collect();
         Ok(Classifier {
             plan,
