@@ -5,6 +5,7 @@ use anyhow::{bail, Context, Result};
 use axlewatch::alarm::Record;
 use axlewatch::can_bus::{run_source, Received, SourceStats};
 use axlewatch::candump::{LogRecord, Recorder};
+use axlewatch::config::Settings;
 use axlewatch::pipeline::{Counters, Detector};
 use axlewatch::shutdown::Shutdown;
 use std::io::Write;
@@ -51,14 +52,21 @@ fn recorder(dir: &Path, source: &str) -> Result<Option<Recorder<std::fs::File>>>
     Ok(Some(Recorder::new(file, path.display().to_string())))
 }
 
+/// What `run` loads before anything starts, and `check` checks: the settings, the model (its
+/// label) and the detector built on them with the track map.
+fn start_up(config: &Path) -> Result<(Settings, String, Detector)> {
+    let settings = daemon::settings(Some(config))?;
+    let classifier = daemon::classifier(&settings, Some(config))?;
+    let model = classifier.info().label();
+    let detector = Detector::build(settings.clone(), classifier, &config.display().to_string())?;
+    Ok((settings, model, detector))
+}
+
 /// `axlewatch check`: what `run` would refuse at start, without starting: the settings, the
 /// model and the track map. Interfaces are only reported: on the train a CAN adapter may
 /// appear after the check, and `run` waits for one that exists but is down.
 pub fn check(config: &Path) -> Result<()> {
-    let settings = daemon::settings(Some(config))?;
-    let classifier = daemon::classifier(&settings, Some(config))?;
-    let model = classifier.info().label();
-    Detector::build(settings.clone(), classifier, &config.display().to_string())?;
+    let (settings, model, _) = start_up(config)?;
     println!("{}: the configuration is valid", config.display());
     println!("  model {model} ({})", settings.model.path.display());
     println!("  journal {}", settings.journal.path.display());
@@ -79,11 +87,8 @@ pub fn check(config: &Path) -> Result<()> {
 /// The service until `shutdown` (SIGTERM, SIGINT, `--max-s`): the CAN sources are tasks on
 /// `rt`, the pipeline runs on this thread and drains what is in flight before it returns.
 pub fn run(config: &Path, rt: &Handle, shutdown: Shutdown) -> Result<()> {
-    let settings = daemon::settings(Some(config))?;
+    let (settings, model, detector) = start_up(config)?;
     let from = format!("can.interfaces in {}", config.display());
-    let classifier = daemon::classifier(&settings, Some(config))?;
-    let model = classifier.info().label();
-    let detector = Detector::build(settings.clone(), classifier, &config.display().to_string())?;
     check_interfaces(&settings.can.interfaces, &from)?;
     let sinks = daemon::sinks(
         &settings,
