@@ -67,11 +67,15 @@ impl Default for CanSettings {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VehicleSettings {
-    /// Offsets of axles 1..4 behind the odometer's reference point (axle 1), m.
+    /// Offsets of axles 1..4 behind axle 1 with the car's A end (axle 1) leading, m. With
+    /// the B end leading (the odometry's REVERSE flag) axle 4 leads and the order mirrors.
     pub axle_offsets_m: [f64; 4],
     /// Nominal diameter of new wheels, m: wheel defects are searched for at a circumference
     /// within 4% of it (worn and re-profiled wheels).
     pub wheel_diameter_m: f64,
+    /// Where the GNSS antenna is along the car: this far behind axle 1 with the A end
+    /// leading, m (negative: ahead of it).
+    pub gnss_antenna_m: f64,
 }
 
 impl Default for VehicleSettings {
@@ -80,6 +84,7 @@ impl Default for VehicleSettings {
         VehicleSettings {
             axle_offsets_m: g.axle_offsets_m,
             wheel_diameter_m: g.wheel_diameter_m,
+            gnss_antenna_m: g.gnss_antenna_m,
         }
     }
 }
@@ -389,6 +394,14 @@ impl Settings {
                 "axle 1 is the reference (0.0), the others follow in order, within 100 m",
             );
         }
+        let a = self.vehicle.gnss_antenna_m;
+        if !(o[0] - 10.0..=o[3] + 10.0).contains(&a) {
+            return bad(
+                "vehicle.gnss_antenna_m",
+                a.to_string(),
+                "the antenna is on the car: within 10 m of its outer axles",
+            );
+        }
         let d = self.vehicle.wheel_diameter_m;
         if !(0.3..=1.5).contains(&d) {
             return bad(
@@ -534,6 +547,7 @@ impl Settings {
         VehicleGeometry {
             axle_offsets_m: self.vehicle.axle_offsets_m,
             wheel_diameter_m: self.vehicle.wheel_diameter_m,
+            gnss_antenna_m: self.vehicle.gnss_antenna_m,
         }
     }
 }

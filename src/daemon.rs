@@ -106,9 +106,9 @@ pub const POINT_DEFECT_M: f64 = 2.0;
 /// A defective wheel of `RUN.truth.json`.
 #[derive(Debug, Clone, Deserialize)]
 pub struct TruthWheel {
-    /// 1..=4 from the leading end.
+    /// The car's axle 1..=4.
     pub axle: u8,
-    /// left or right.
+    /// The car's side (facing its A end).
     pub rail: Rail,
     /// `wheel_flat` or `out_of_round`.
     pub defect: String,
@@ -133,7 +133,10 @@ pub struct Truth {
     /// Defective wheels.
     #[serde(default)]
     pub wheels: Vec<TruthWheel>,
-    /// (time, chainage, lat, lon) of axle 1, when the scenario recorded it.
+    /// `b` when the car ran with its B end (axle 4) leading.
+    #[serde(default)]
+    pub leading_end: Option<String>,
+    /// (time, chainage, lat, lon) of the leading axle, when the scenario recorded it.
     #[serde(default)]
     pub trajectory: Option<Vec<[f64; 4]>>,
 }
@@ -392,6 +395,7 @@ mod tests {
     fn scoring_counts_found_missed_and_false() {
         let truth = Truth {
             length_m: 2000.0,
+            leading_end: None,
             trajectory: None,
             wheels: Vec::new(),
             defects: vec![

@@ -107,8 +107,9 @@ pub fn run(
         let ch = w.window.channel as usize;
         let tss = truth
             .as_ref()
-            .map(|t| label(t, ch % 2, w.window.start_m, w.window.end_m));
-        let rail = if ch.is_multiple_of(2) {
+            .map(|t| label(t, w.travel_side(), w.window.start_m, w.window.end_m));
+        // The rail in the direction of travel, as the truth names it.
+        let rail = if w.travel_side() == 0 {
             "left"
         } else {
             "right"

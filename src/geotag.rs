@@ -65,6 +65,15 @@ impl AlarmPlacer {
         }
     }
 
+    /// The train turned round: the alarms placed so far are final (their pass is over), and
+    /// the next pass is placed from its own placement and landmark sightings.
+    pub fn new_pass(&mut self) {
+        self.placed.clear();
+        self.sightings.clear();
+        self.gnss = None;
+        self.placement = None;
+    }
+
     /// Landmark sightings matched so far.
     pub fn landmark_sightings(&self) -> usize {
         self.sightings.len()
@@ -285,6 +294,30 @@ mod tests {
         assert_eq!(r.len(), 2);
         assert!((r[1].route_chainage_m.unwrap() - 1402.0).abs() < 1e-9);
         assert!((r[1].position_sigma_m - 1.2f64.hypot(0.1)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn after_a_turn_the_placement_of_the_way_back_leaves_the_way_out_alone() {
+        let origin = crate::route::GeoPoint {
+            lat: 31.2,
+            lon: 121.4,
+        };
+        let mut placer = AlarmPlacer::new(Some(Route::straight(origin, 90.0, 5000.0)), 2.5);
+        let at = |start_m: f64, reverse: bool| Placement {
+            start: RunStart { start_m, reverse },
+            sigma_m: 1.0,
+        };
+        assert!(placer.update(at(1000.0, false)).is_empty());
+        let mut out = alarm(300.0);
+        assert!(placer.place(&mut out).is_empty());
+        assert_eq!(out.route_chainage_m, Some(1300.0));
+        placer.new_pass();
+        // Back from 2000 m of the map: the way out's alarm is not moved onto the way back.
+        assert!(placer.update(at(4000.0, true)).is_empty());
+        let mut back = alarm(2500.0);
+        assert!(placer.place(&mut back).is_empty());
+        assert_eq!(back.route_chainage_m, Some(1500.0));
+        assert_eq!(back.route_rail, Some(back.rail.other()));
     }
 
     #[test]

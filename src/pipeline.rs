@@ -171,10 +171,18 @@ fn feature_stage(
     ));
     let mut n = 0u64;
     let mut placed = None;
+    let mut turns = 0;
     let mut send = |ex: &mut FeatureExtractor, ws: Vec<LocatedWindow>, streaming: bool| {
         // A wheel found defective goes first: it masks what its channel sees next.
         for v in ex.take_vehicle_alarms() {
             if out.send(Staged::Wheel(v)).is_err() {
+                return false;
+            }
+        }
+        if ex.turns() != turns {
+            turns = ex.turns();
+            placed = None;
+            if out.send(Staged::NewPass).is_err() {
                 return false;
             }
         }
@@ -238,6 +246,16 @@ fn classify_stage(
         plan.settings.gnss.sigma_m,
     );
     let mut out = Vec::new();
+    // The alarm logic works by the car's sides (the channels); alarms name the rail in the
+    // direction of travel, the other one with the B end leading.
+    let mut b_end_leading = false;
+    let travel_rail = |out: &mut Vec<Alarm>, b_end_leading: bool| {
+        if b_end_leading {
+            for a in out.iter_mut() {
+                a.rail = a.rail.other();
+            }
+        }
+    };
     // Alarms carry the close of the window that completed them, for the latency.
     let deliver = |out: &mut Vec<Alarm>, closed_at: Option<Instant>| {
         for a in out.drain(..) {
@@ -256,6 +274,10 @@ fn classify_stage(
             closed_at,
         } = match staged {
             Staged::Window(w) => *w,
+            Staged::NewPass => {
+                placer.new_pass();
+                continue;
+            }
             Staged::Placement(p) => {
                 let mut revised = placer.update(p);
                 if !deliver(&mut revised, None) {
@@ -294,6 +316,7 @@ fn classify_stage(
             }
         };
         c.classified.fetch_add(1, Ordering::Relaxed);
+        b_end_leading = lw.b_end_leading;
         // Every window's evidence, for whoever studies the alarm logic offline
         // (`RUST_LOG=axlewatch::pipeline=trace --log-format json`).
         tracing::trace!(
@@ -323,6 +346,7 @@ fn classify_stage(
             },
             &mut out,
         );
+        travel_rail(&mut out, b_end_leading);
         // A weld or joint at a listed one may place earlier alarms better: their
         // revisions follow the new alarms.
         let mut revised = Vec::new();
@@ -334,6 +358,7 @@ fn classify_stage(
         }
     }
     logic.finish(&mut out);
+    travel_rail(&mut out, b_end_leading);
     let mut revised = Vec::new();
     for a in &mut out {
         revised.extend(placer.place(a));
@@ -359,6 +384,8 @@ enum Staged {
     Wheel(VehicleAlarm),
     /// The run placed better on the map.
     Placement(crate::placement::Placement),
+    /// The train turned round: a new pass along the map.
+    NewPass,
 }
 
 /// A placement worth passing on: the first, or one whose start moved or whose σ fell by more

@@ -267,10 +267,16 @@ pub fn pool(runs: &[Run]) -> Pooled {
                 let i = t.partition_point(|p| p[0] < v.time_s);
                 t.get(i.min(t.len().saturating_sub(1))).map(|p| p[1])
             });
+            // Track alarms name the rail in the direction of travel, the wheel the car's side.
+            let wheel_rail = if truth.leading_end.as_deref() == Some("b") {
+                w.rail.other()
+            } else {
+                w.rail
+            };
             let track_false_alarms = s
                 .false_alarm_index
                 .iter()
-                .filter(|&&i| track[i].rail == w.rail && track[i].axles.contains(&w.axle))
+                .filter(|&&i| track[i].rail == wheel_rail && track[i].axles.contains(&w.axle))
                 .count() as u64;
             wheels.push(WheelScore {
                 run,

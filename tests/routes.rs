@@ -267,7 +267,7 @@ fn held_out_routes_place_alarms_with_an_honest_sigma() {
 /// The placement target on held-out routes: p95 <= 1 m past the first 500 m, the line alone.
 /// Not met on these two routes (met on the report routes; docs/results.md): ignored.
 #[test]
-#[ignore = "not met: on these two routes placement p95 1.31 m (target 1 m); 0.93 m on the ten report routes (docs/results.md)"]
+#[ignore = "not met: on these two routes placement p95 1.33 m (target 1 m); 0.93 m on the ten report routes (docs/results.md)"]
 fn held_out_routes_meet_the_placement_target() {
     let (_, p) = ci_routes();
     let q = &p["position"];
@@ -369,6 +369,35 @@ fn latest_track_alarms(p: &Path) -> Vec<Value> {
 /// named by the map (`route_rail`) and, at p95, the same route chainage within 0.5 m.
 #[test]
 fn an_out_and_back_pair_agrees_on_route_chainage_and_rail() {
+    out_and_back("a");
+}
+
+/// The same, the way back run as a shuttle does: the car not turned, its B end (axle 4)
+/// leading and the odometry's REVERSE flag set. Alarms still name the rail in the direction
+/// of travel, and the defective wheel by the car's own axle and side.
+#[test]
+fn a_shuttle_back_with_its_other_end_leading_agrees_too() {
+    let (dir, bwd) = out_and_back("b");
+    turned_round_in_one_run(dir.path());
+    let vehicle: Vec<&Value> = bwd.iter().filter(|a| a["target"] == "vehicle").collect();
+    assert!(
+        vehicle
+            .iter()
+            .any(|v| v["axle"] == 3 && v["rail"] == "left" && v["defect"] == "wheel_flat"),
+        "the flat on the car's axle 3 left: {vehicle:?}"
+    );
+    assert!(
+        vehicle
+            .iter()
+            .all(|v| v["axle"] == 3 && v["rail"] == "left"),
+        "{vehicle:?}"
+    );
+}
+
+/// Renders and replays route 3000's way back with `leading_end` leading, checks it against
+/// the forward run, and returns the directory of the way back (`back.log`) and every alarm
+/// record of it.
+fn out_and_back(leading_end: &str) -> (tempfile::TempDir, Vec<Value>) {
     let (first, _) = ci_routes();
     let dir = tempfile::tempdir().unwrap();
     let p = |name: &str| dir.path().join(name);
@@ -390,6 +419,8 @@ fn an_out_and_back_pair_agrees_on_route_chainage_and_rail() {
         "--wheel",
         "flat",
         "--back",
+        "--leading-end",
+        leading_end,
         "--out",
         back.to_str().unwrap(),
     ]);
@@ -466,8 +497,127 @@ fn an_out_and_back_pair_agrees_on_route_chainage_and_rail() {
     assert!(diffs.len() >= 8, "{} defects found both ways", diffs.len());
     diffs.sort_by(f64::total_cmp);
     let p95 = diffs[((diffs.len() as f64 * 0.95).ceil() as usize).clamp(1, diffs.len()) - 1];
+    println!(
+        "way back, {leading_end} end leading: {} defects, route chainage disagreement p95 {p95:.2} m, max {:.2} m",
+        diffs.len(),
+        diffs[diffs.len() - 1]
+    );
     assert!(
         p95 <= 0.5,
         "route chainage disagreement p95 {p95} m: {diffs:?}"
     );
+    let records = std::fs::read_to_string(p("back.alarms.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    (dir, records)
+}
+
+/// One recording of the whole shuttle trip: route 3000 out, 20 s at the terminus, and the
+/// way back with the B end leading, as one daemon run sees it (the odometer counts down from
+/// where it stood; the sensors' own clocks and counters restart, as after a power cycle).
+/// The train turns round mid-run: the way back is a new pass along the map, and every point
+/// defect found both ways gets the same `route_rail` and, at p95, route chainage within
+/// 0.5 m — while the way out's alarms are not moved by the way back.
+fn turned_round_in_one_run(back_dir: &Path) {
+    use axlewatch::candump::{format_line, parse_line};
+    use axlewatch::protocol::{decode, encode, Frame};
+    use std::fmt::Write as _;
+    let (first, _) = ci_routes();
+    let out_log = std::fs::read_to_string(first.join("runs/route-3000.log")).unwrap();
+    let mut text = String::with_capacity(2 * out_log.len());
+    let (mut end_s, mut odo) = (0.0, (0u32, 0u32, 0.0));
+    for line in out_log.lines() {
+        let r = parse_line(line).unwrap();
+        end_s = r.time_s();
+        if let Ok(Frame::Odometry(o)) = decode(&r.frame) {
+            odo = (o.distance_mm, o.timestamp_us, r.time_s());
+        }
+        text.push_str(line);
+        text.push('\n');
+    }
+    let back_log = std::fs::read_to_string(back_dir.join("back.log")).unwrap();
+    let mut shift_s = None;
+    for line in back_log.lines() {
+        let mut r = parse_line(line).unwrap();
+        let shift = *shift_s.get_or_insert(end_s + 20.0 - r.time_s());
+        let t = r.time_s() + shift;
+        let us = (t * 1e6).round() as u64;
+        (r.sec, r.usec) = (us / 1_000_000, (us % 1_000_000) as u32);
+        if let Ok(Frame::Odometry(mut o)) = decode(&r.frame) {
+            o.distance_mm = odo.0.wrapping_add(o.distance_mm);
+            o.timestamp_us = odo.1.wrapping_add(((t - odo.2) * 1e6).round() as u32);
+            r.frame = encode(&Frame::Odometry(o));
+        }
+        let _ = writeln!(text, "{}", format_line(&r));
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name);
+    std::fs::write(p("trip.log"), text).unwrap();
+    let o = Command::new(bin("axlewatch"))
+        .arg("replay")
+        .arg(p("trip.log"))
+        .arg("--route")
+        .arg(first.join("runs/route-3000.route.geojson"))
+        .args(["--route-start", "gnss", "--quiet", "--alarms"])
+        .arg(p("trip.alarms.jsonl"))
+        .arg("--journal")
+        .arg(p("trip.db"))
+        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let truth: Value = serde_json::from_str(
+        &std::fs::read_to_string(first.join("runs/route-3000.truth.json")).unwrap(),
+    )
+    .unwrap();
+    let length_m = truth["length_m"].as_f64().unwrap();
+    let alarms = latest_track_alarms(&p("trip.alarms.jsonl"));
+    let alone = latest_track_alarms(&first.join("runs/route-3000.alarms.jsonl"));
+    let (way_out, way_back): (Vec<Value>, Vec<Value>) = alarms
+        .into_iter()
+        .partition(|a| a["chainage_m"].as_f64().unwrap() < length_m + 10.0);
+    let r = |a: &Value| a["route_chainage_m"].as_f64().unwrap();
+    let mut diffs = Vec::new();
+    for b in &way_back {
+        // The same defect on the way out: the same class and map rail, metres away.
+        let Some(f) = way_out
+            .iter()
+            .filter(|f| f["tss"] == b["tss"] && f["route_rail"] == b["route_rail"])
+            .min_by(|x, y| (r(x) - r(b)).abs().total_cmp(&(r(y) - r(b)).abs()))
+            .filter(|f| (r(f) - r(b)).abs() <= 5.0)
+        else {
+            continue;
+        };
+        diffs.push((r(f) - r(b)).abs());
+    }
+    assert!(diffs.len() >= 8, "{} defects found both ways", diffs.len());
+    diffs.sort_by(f64::total_cmp);
+    let p95 = diffs[((diffs.len() as f64 * 0.95).ceil() as usize).clamp(1, diffs.len()) - 1];
+    println!(
+        "turned round in one run: {} defects, route chainage disagreement p95 {p95:.2} m, max {:.2} m",
+        diffs.len(),
+        diffs[diffs.len() - 1]
+    );
+    assert!(
+        p95 <= 0.5,
+        "way out and back disagree, p95 {p95} m: {diffs:?}"
+    );
+    // The way out as placed when it was the whole run: the turn did not move it.
+    let mut moved = Vec::new();
+    let c = |a: &Value| a["chainage_m"].as_f64().unwrap();
+    for f in &way_out {
+        let same = |a: &&Value| a["tss"] == f["tss"] && a["rail"] == f["rail"];
+        if let Some(a) = alone
+            .iter()
+            .filter(same)
+            .find(|a| (c(a) - c(f)).abs() < 0.01)
+        {
+            moved.push((r(a) - r(f)).abs());
+        }
+    }
+    assert!(moved.len() >= 8, "{moved:?}");
+    assert!(moved.iter().all(|m| *m < 0.05), "{moved:?}");
 }

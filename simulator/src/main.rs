@@ -144,6 +144,10 @@ enum Command {
         /// it with the forward run's map: it runs towards decreasing route chainage).
         #[arg(long)]
         back: bool,
+        /// Which end of the car leads: b runs axle 4 first, with the odometry's REVERSE
+        /// flag (as a shuttle runs back without turning).
+        #[arg(long, value_enum, default_value = "a")]
+        leading_end: axlewatch_sim::scenario::LeadingEnd,
         /// The scenario file to write.
         #[arg(long)]
         out: PathBuf,
@@ -224,8 +228,18 @@ fn main() -> ExitCode {
             payload,
             wheel,
             back,
+            leading_end,
             out,
-        } => route(seed, km, &irregularity, &payload, wheel, back, &out).map(|_| true),
+        } => route(
+            seed,
+            km,
+            &irregularity,
+            &payload,
+            wheel,
+            (back, leading_end),
+            &out,
+        )
+        .map(|_| true),
         Command::Validate { json } => validate(json),
         Command::Bench { length_m, memory } => bench(length_m, memory).map(|_| true),
         Command::MemoryProbe { length_m } => memory_probe(length_m).map(|_| true),
@@ -434,7 +448,7 @@ fn route(
     irregularity: &str,
     payload: &str,
     wheels: Vec<axlewatch_sim::random_line::WheelDefectKind>,
-    back: bool,
+    (back, leading_end): (bool, axlewatch_sim::scenario::LeadingEnd),
     out: &Path,
 ) -> Result<()> {
     use axlewatch_sim::random_line::{scenario_toml, LineSpec, RUN_IN_M, RUN_OUT_M, SITE_GAP_M};
@@ -451,6 +465,7 @@ fn route(
         payloads: dataset_cmd::parse_list("payload", payload)?,
         wheels,
         back,
+        leading_end,
     };
     let text = scenario_toml(&spec);
     // Checked as every scenario is: a generator bug must not write a file render refuses.

@@ -50,6 +50,8 @@ pub struct LineSpec {
     /// the forward route's map. The speed profile, payload and wheels stay the draws of the
     /// seed: it is another pass, not the same one reversed.
     pub back: bool,
+    /// The end of the car that leads (a shuttle runs back with its other end first).
+    pub leading_end: crate::scenario::LeadingEnd,
 }
 
 fn u(rng: &mut ChaCha8Rng, a: f64, b: f64) -> f64 {
@@ -94,6 +96,9 @@ pub fn scenario_toml(spec: &LineSpec) -> String {
         "[vehicle]\npreset = \"metro-b\"\npayload = \"{}\"",
         name(payload)
     );
+    if spec.leading_end != crate::scenario::LeadingEnd::A {
+        let _ = writeln!(t, "leading_end = \"{}\"", name(spec.leading_end));
+    }
     let _ = writeln!(
         t,
         "[track]\nlength_m = {:.1}\nirregularity = \"{}\"",
@@ -203,6 +208,7 @@ mod tests {
             payloads: vec![Payload::Aw0, Payload::Aw1, Payload::Aw2, Payload::Aw3],
             wheels,
             back: false,
+            leading_end: Default::default(),
         }
     }
 

@@ -3,7 +3,7 @@
 //! noisy GNSS receiver with outages, and 1 Hz heartbeats — in candump log order.
 
 use crate::geo::Route;
-use crate::scenario::Scenario;
+use crate::scenario::{LeadingEnd, Scenario};
 use crate::sim::{SimOptions, Simulation, CHANNELS};
 use axlewatch_wire::candump::LogRecord;
 use axlewatch_wire::protocol::{
@@ -109,6 +109,10 @@ pub struct Renderer {
     done: bool,
     trajectory: Vec<[f64; 4]>,
     next_traj_s: f64,
+    /// Which end of the car leads.
+    lead: LeadingEnd,
+    /// How far the GNSS antenna (above the car's axle 1) is behind the leading axle, m.
+    antenna_behind_m: f64,
 }
 
 /// Transmission latency after the last sample of a block.
@@ -140,8 +144,19 @@ impl Renderer {
             samples: [0; SAMPLES_PER_FRAME],
         };
         let sample_dt = 1.0 / scenario.sample_rate_hz;
+        let sim = Simulation::new(scenario, &SimOptions::default());
+        let lead = scenario.vehicle.leading_end;
+        let antenna_behind_m = match lead {
+            LeadingEnd::A => 0.0,
+            LeadingEnd::B => {
+                let o = sim.vehicle().axle_offsets_m(); // from the car centre, leading first
+                o[0] - o[3]
+            }
+        };
         Renderer {
-            sim: Simulation::new(scenario, &SimOptions::default()),
+            sim,
+            lead,
+            antenna_behind_m,
             route,
             errs,
             ifaces: interfaces(iface),
@@ -215,8 +230,13 @@ impl Renderer {
     }
 
     fn on_sample(&mut self, time_s: f64, chainage_m: f64, speed_mps: f64, accel: &[f32; CHANNELS]) {
+        // The sensors are the car's: its channel of each axle from the front.
+        let mut car = [0f32; CHANNELS];
+        for (c, &a) in accel.iter().enumerate() {
+            car[self.lead.car_channel(c)] = a;
+        }
         for c in 0..CHANNELS {
-            let (raw, clipped) = AccelBlock::quantise(accel[c] as f64);
+            let (raw, clipped) = AccelBlock::quantise(car[c] as f64);
             let (block, n, t_first) = &mut self.blocks[c];
             if *n == 0 {
                 *t_first = time_s;
@@ -268,8 +288,14 @@ impl Renderer {
         self.odo_distance_m += ds * factor;
         if time_s >= self.next_odo_s {
             self.next_odo_s += 0.01;
+            let travelled_mm = (self.odo_distance_m * 1000.0).round() as u32;
+            let (distance_mm, flags) = match self.lead {
+                LeadingEnd::A => (travelled_mm, flags),
+                // The counter runs down from power-up, through its wrap.
+                LeadingEnd::B => (0u32.wrapping_sub(travelled_mm), flags | odo_flags::REVERSE),
+            };
             let o = Odometry {
-                distance_mm: (self.odo_distance_m * 1000.0).round() as u32,
+                distance_mm,
                 speed_mm_per_s: (speed_mps * factor * 1000.0).round().clamp(0.0, 65535.0) as u16,
                 flags,
                 sequence: self.odo_seq,
@@ -294,7 +320,7 @@ impl Renderer {
                     self.outage_until_m + exp_sample(&mut self.rng, self.errs.gnss_outage_every_m);
             }
             let outage = chainage_m < self.outage_until_m;
-            let p = self.route.position(chainage_m);
+            let p = self.route.position(chainage_m - self.antenna_behind_m);
             let (mlat, mlon) = crate::geo::metres_per_degree(p.lat);
             let g = Gnss {
                 lat_e7: if outage {
@@ -404,6 +430,70 @@ mod tests {
     use super::*;
     use crate::validation::check_scenario;
     use axlewatch_wire::protocol::{decode, Frame};
+
+    /// Every frame of a run, decoded, in order.
+    fn frames(sc: &crate::scenario::Scenario) -> Vec<Frame> {
+        let route = crate::geo::route_of_track(&sc.track).unwrap();
+        let mut r = Renderer::new(sc, route, SensorErrors::default(), "can0");
+        std::iter::from_fn(|| r.next_record())
+            .map(|rec| decode(&rec.frame).unwrap())
+            .collect()
+    }
+
+    #[test]
+    fn with_the_b_end_leading_channels_mirror_the_odometer_counts_down_and_the_antenna_trails() {
+        let a = check_scenario(40.0, 20.0, "good", "");
+        let mut b = a.clone();
+        b.vehicle.leading_end = LeadingEnd::B;
+        let (fa, fb) = (frames(&a), frames(&b));
+        let accel = |f: &[Frame], ch: u8| -> Vec<i16> {
+            f.iter()
+                .filter_map(|f| match f {
+                    Frame::Accel(x) if x.channel == ch => Some(x.samples.to_vec()),
+                    _ => None,
+                })
+                .flatten()
+                .collect()
+        };
+        for c in 0..8u8 {
+            let (x, y) = (accel(&fa, c), accel(&fb, 7 - c));
+            assert!(!x.is_empty() && x == y, "channel {c}");
+        }
+        let odo = |f: &[Frame]| -> Vec<(u32, u8)> {
+            f.iter()
+                .filter_map(|f| match f {
+                    Frame::Odometry(o) => Some((o.distance_mm, o.flags)),
+                    _ => None,
+                })
+                .collect()
+        };
+        let (oa, ob) = (odo(&fa), odo(&fb));
+        assert_eq!(oa.len(), ob.len());
+        assert!(oa.last().unwrap().0 > 39_000, "{:?}", oa.last());
+        for (x, y) in oa.iter().zip(&ob) {
+            assert_eq!(y.0, 0u32.wrapping_sub(x.0));
+            assert_eq!(y.1, x.1 | odo_flags::REVERSE);
+        }
+        // The antenna above axle 1 is 14.8 m behind the leading axle 4: every fix that far
+        // behind the A-end run's (the same receiver error).
+        let fixes = |f: &[Frame]| -> Vec<(f64, f64)> {
+            f.iter()
+                .filter_map(|f| match f {
+                    Frame::Gnss(g) if g.fix > 0 => {
+                        Some((g.lat_e7 as f64 * 1e-7, g.lon_e7 as f64 * 1e-7))
+                    }
+                    _ => None,
+                })
+                .collect()
+        };
+        let (ga, gb) = (fixes(&fa), fixes(&fb));
+        assert!(ga.len() >= 19 && ga.len() == gb.len());
+        for (x, y) in ga.iter().zip(&gb) {
+            let (mlat, mlon) = crate::geo::metres_per_degree(x.0);
+            let d = ((x.0 - y.0) * mlat).hypot((x.1 - y.1) * mlon);
+            assert!((d - 14.8).abs() < 0.05, "{d} m");
+        }
+    }
 
     #[test]
     fn interfaces_pair_up() {

@@ -84,6 +84,35 @@ pub struct VehicleSpec {
     /// Passenger load case.
     #[serde(default)]
     pub payload: Payload,
+    /// Which end of the car leads: `a` (axle 1 first, the default) or `b` (axle 4 first,
+    /// the odometry's REVERSE flag set and its counter counting down). Channels and
+    /// `[[wheel]]` entries name the car's own axles and sides (left facing the A end).
+    #[serde(default)]
+    pub leading_end: LeadingEnd,
+}
+
+/// The end of the car that runs first.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum LeadingEnd {
+    /// Axle 1 leads; the car's left is the left rail.
+    #[default]
+    A,
+    /// Axle 4 leads; the car's left is the right rail.
+    B,
+}
+
+impl LeadingEnd {
+    /// The car's channel (`2 × (axle − 1) + side`, side 0 = the car's left) that the
+    /// simulation's channel (axles from the front, sides in the direction of travel) is.
+    pub fn car_channel(self, sim_channel: usize) -> usize {
+        match self {
+            LeadingEnd::A => sim_channel,
+            LeadingEnd::B => 7 - sim_channel,
+        }
+    }
 }
 
 /// Vehicle parameter presets.

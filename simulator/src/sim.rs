@@ -262,9 +262,12 @@ impl Simulation {
                 seg.relax_static(&loads, 8000);
             }
         }
+        // `[[wheel]]` names the car's wheel; the simulation counts from the front.
+        let lead = scenario.vehicle.leading_end;
         let wheels: [[WheelShape; 2]; AXLES] = std::array::from_fn(|j| {
             std::array::from_fn(|s| {
-                WheelShape::from_specs(&scenario.wheel, j, s, veh.wheel_radius_m)
+                let car = lead.car_channel(2 * j + s);
+                WheelShape::from_specs(&scenario.wheel, car / 2, car % 2, veh.wheel_radius_m)
             })
         });
         let mut profiles = profiles;

@@ -26,9 +26,9 @@ pub struct TruthDefect {
 /// A defective wheel as written to `truth.json`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TruthWheel {
-    /// Axle 1..=4 from the leading end.
+    /// The car's axle 1..=4 (axle 1 at its A end).
     pub axle: u32,
-    /// `left` or `right`.
+    /// `left` or `right`: the car's side, facing its A end.
     pub rail: RailSide,
     /// `wheel_flat` or `out_of_round` (a wheel with both is listed twice).
     pub defect: &'static str,
@@ -56,7 +56,9 @@ pub struct Truth {
     pub defects: Vec<TruthDefect>,
     /// Defective wheels: they travel with the car, at every chainage.
     pub wheels: Vec<TruthWheel>,
-    /// Rendered runs only: the true motion of axle 1 every 0.1 s as
+    /// The end of the car that led (`b`: the car's left ran on the right rail).
+    pub leading_end: crate::scenario::LeadingEnd,
+    /// Rendered runs only: the true motion of the leading axle every 0.1 s as
     /// `[unix time s, chainage m, lat, lon]`, in the log's clock.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub trajectory: Option<Vec<[f64; 4]>>,
@@ -169,6 +171,7 @@ impl Truth {
             fastener_spacing_m: sp,
             defects,
             wheels,
+            leading_end: s.vehicle.leading_end,
             trajectory: None,
         }
     }

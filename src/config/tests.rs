@@ -95,6 +95,10 @@ fn unknown_keys_and_bad_values_name_key_value_and_file() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("features.f_max_hz = 9000"), "{e}");
+    let e = with("[vehicle]\ngnss_antenna_m = 40.0\n", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("vehicle.gnss_antenna_m = 40"), "{e}");
     let e = with("", &[("AXLEWATCH__ALARMS__MERGE_RADIUS_M", "-1")])
         .unwrap_err()
         .to_string();

@@ -135,6 +135,16 @@ impl AxleLagScale {
         }
     }
 
+    /// The same car running with its other end (axle 4) leading: each pair's trailing axle
+    /// now leads. Measurements start again.
+    pub fn b_end_leading(axle_offsets_m: [f64; 4]) -> AxleLagScale {
+        let mut s = AxleLagScale::new(axle_offsets_m);
+        for p in &mut s.pairs {
+            std::mem::swap(&mut p.lead, &mut p.trail);
+        }
+        s
+    }
+
     /// One accelerometer sample of `channel` at an odometer distance (uncorrected for scale).
     /// Returns true when a new measurement changed the estimate.
     pub fn push(&mut self, channel: usize, odometer_m: f64, value: f64) -> bool {
@@ -296,6 +306,34 @@ mod tests {
             assert!((s - scale).abs() < 2e-4, "scale {scale}: got {s} ± {sigma}");
             assert!(est.accepted >= 20, "{} of {}", est.accepted, est.measured);
         }
+    }
+
+    #[test]
+    fn finds_the_scale_with_the_other_end_leading() {
+        let offsets = [0.0, 2.2, 12.6, 14.8];
+        let scale = 1.0041;
+        let mut est = AxleLagScale::b_end_leading(offsets);
+        let mut wrong_way = AxleLagScale::new(offsets);
+        // Axle 4 leads: axle k is 14.8 − offset_k behind it.
+        let mut x = 0.0;
+        while x < 120.0 {
+            for (ax, off) in offsets.iter().enumerate() {
+                for rail_side in 0..2 {
+                    let v = rail(x - (14.8 - off) + 1000.0 * rail_side as f64);
+                    est.push(2 * ax + rail_side, x * scale, v);
+                    wrong_way.push(2 * ax + rail_side, x * scale, v);
+                }
+            }
+            x += 0.0005;
+        }
+        let (s, sigma) = est.estimate().expect("an estimate after 120 m");
+        assert!((s - scale).abs() < 2e-4, "got {s} ± {sigma}");
+        // The A-end pairing finds no scale, or a wrong one.
+        let wrong = wrong_way.estimate();
+        assert!(
+            wrong.is_none_or(|(w, _)| (w - scale).abs() > 0.005),
+            "A-end pairs on a B-end run: {wrong:?}"
+        );
     }
 
     #[test]

@@ -86,6 +86,11 @@ impl PlacementFilter {
         }
     }
 
+    /// The error model it assumes.
+    pub fn model(&self) -> GnssErrorModel {
+        self.model
+    }
+
     /// A fix at host time `t_s`, run chainage `run_m`, projected to route chainage `route_m`.
     pub fn add(&mut self, t_s: f64, run_m: f64, route_m: f64) {
         let Some(reverse) = self.reverse else {

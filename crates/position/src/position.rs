@@ -15,7 +15,7 @@
 //!   through an outage.
 
 use crate::placement::{GnssErrorModel, Placement, PlacementFilter};
-use crate::route::{GeoPoint, RunOnRoute, MAX_OFF_ROUTE_M};
+use crate::route::{GeoPoint, RunOnRoute, RunStart, MAX_OFF_ROUTE_M};
 use std::collections::VecDeque;
 
 /// Offset and drift of one sensor clock relative to the host clock.
@@ -174,6 +174,10 @@ pub struct PositionFusion {
     route: Option<RunOnRoute>,
     /// The run's start on the map from the fixes, when the map does not give it.
     placement: PlacementFilter,
+    /// How far the GNSS antenna is behind the leading axle (the chainage reference), m.
+    antenna_behind_m: f64,
+    /// Passes since the start: the train turned round this many times.
+    turns: u32,
 }
 
 /// No train runs faster; readings implying more are corrupt.
@@ -199,6 +203,8 @@ impl Default for PositionFusion {
             rejected_gnss: 0,
             route: None,
             placement: PlacementFilter::new(GnssErrorModel::default()),
+            antenna_behind_m: 0.0,
+            turns: 0,
         }
     }
 }
@@ -219,6 +225,41 @@ impl PositionFusion {
     /// The GNSS receiver's error, as the placement on the map assumes it (before the first fix).
     pub fn set_gnss_model(&mut self, model: GnssErrorModel) {
         self.placement = PlacementFilter::new(model);
+    }
+
+    /// Where the GNSS antenna is: this far behind the leading axle, m. It changes when the
+    /// car's other end leads; fixes after the call are placed with it.
+    pub fn set_antenna_behind_m(&mut self, behind_m: f64) {
+        self.antenna_behind_m = behind_m;
+    }
+
+    /// The train turned round at standstill (its other end leads now, `behind_m` being its
+    /// outer axles' distance): a new pass along the map starts here, back the way it came.
+    /// A start the map settings gave carries over, mirrored about the turn; one found from
+    /// the fixes is found again from the fixes that follow. The fixes' track without a map
+    /// starts again too: the chainage reference, the leading axle, moved to the other end.
+    pub fn turn_round(&mut self, t_s: f64, behind_m: f64) {
+        self.turns += 1;
+        let c_t = self.along(t_s).chainage_m;
+        if let Some(r) = self.route.as_mut() {
+            r.start = r.start.map(|old| {
+                // The new leading axle stood where the old one's chainage minus the car was.
+                let at = old.route_m(c_t - behind_m);
+                let reverse = !old.reverse;
+                RunStart {
+                    start_m: if reverse { at + c_t } else { at - c_t },
+                    reverse,
+                }
+            });
+        }
+        self.placement = PlacementFilter::new(self.placement.model());
+        self.track.clear();
+        self.poly.clear();
+    }
+
+    /// Times the train turned round ([`PositionFusion::turn_round`]).
+    pub fn turns(&self) -> u32 {
+        self.turns
     }
 
     /// Where the run lies on the map: the start the map settings give (σ 0), or the one
@@ -298,10 +339,15 @@ impl PositionFusion {
             }
         }
         self.gnss_suspect = None;
-        let d = self.distance_after(t_s, self.readings_until(t_s)).0;
+        // The fix is where the antenna was: behind the leading axle.
+        let d = self.distance_after(t_s, self.readings_until(t_s)).0
+            - self.antenna_behind_m * self.scale;
         if let Some(r) = self.route.as_ref().filter(|r| r.start.is_none()) {
             let (route_m, off_m) = r.route.project(GeoPoint { lat, lon });
-            if off_m <= MAX_OFF_ROUTE_M {
+            // A fix past either end of the map projects onto the end: no along-track
+            // information, only a bound, and a bias if taken for a position.
+            let inside = route_m > 0.0 && route_m < r.route.length_m();
+            if off_m <= MAX_OFF_ROUTE_M && inside {
                 self.placement.add(t_s, d / self.scale, route_m);
             }
         }

@@ -17,21 +17,47 @@ use std::collections::VecDeque;
 mod placer;
 use placer::{Placer, RunPlace};
 
-/// Where each axle is, behind the odometer's reference point (axle 1), in metres.
+/// Where each axle is, behind axle 1 (the car's A end leading), in metres.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VehicleGeometry {
     /// Offsets of axles 1..=4.
     pub axle_offsets_m: [f64; 4],
     /// Nominal wheel diameter (new wheels), m.
     pub wheel_diameter_m: f64,
+    /// Where the GNSS antenna is along the car: this far behind axle 1 when the A end leads, m.
+    pub gnss_antenna_m: f64,
 }
 
 impl Default for VehicleGeometry {
-    /// A metro B car: 2.2 m wheelbase, 12.6 m between bogie centres.
+    /// A metro B car: 2.2 m wheelbase, 12.6 m between bogie centres; antenna above axle 1.
     fn default() -> Self {
         VehicleGeometry {
             axle_offsets_m: [0.0, 2.2, 12.6, 14.8],
             wheel_diameter_m: 0.84,
+            gnss_antenna_m: 0.0,
+        }
+    }
+}
+
+impl VehicleGeometry {
+    /// How far axle `axle` (0-based, the car's numbering) is behind the leading axle: with
+    /// the B end leading axle 4 leads and the order is mirrored.
+    pub fn behind_leading_m(&self, axle: usize, b_end_leading: bool) -> f64 {
+        let o = &self.axle_offsets_m;
+        if b_end_leading {
+            o[3] - o[axle]
+        } else {
+            o[axle] - o[0]
+        }
+    }
+
+    /// How far the GNSS antenna is behind the leading axle.
+    pub fn antenna_behind_leading_m(&self, b_end_leading: bool) -> f64 {
+        let o = &self.axle_offsets_m;
+        if b_end_leading {
+            o[3] - self.gnss_antenna_m
+        } else {
+            self.gnss_antenna_m - o[0]
         }
     }
 }
@@ -70,6 +96,9 @@ pub struct ExtractStats {
     pub windows: u64,
     /// Of which flagged (not to be classified).
     pub flagged_windows: u64,
+    /// Times the car's leading end changed (the odometry's REVERSE flag; a run whose first
+    /// frame has it counts one).
+    pub leading_end_changes: u64,
 }
 
 /// A window with where it is.
@@ -83,6 +112,16 @@ pub struct LocatedWindow {
     pub lon: f64,
     /// Chainage uncertainty at its centre.
     pub sigma_m: f64,
+    /// The car ran with its B end leading: the window's channel side (the car's) is the
+    /// other rail of the direction of travel.
+    pub b_end_leading: bool,
+}
+
+impl LocatedWindow {
+    /// The rail under the window's wheel in the direction of travel: 0 left, 1 right.
+    pub fn travel_side(&self) -> usize {
+        (self.window.channel as usize % 2) ^ usize::from(self.b_end_leading)
+    }
 }
 
 struct Channel {
@@ -185,6 +224,15 @@ pub struct FeatureExtractor {
     out: Vec<Window>,
     axle_lag: AxleLagScale,
     wheels: Option<WheelMonitor>,
+    /// The car runs with its B end (axle 4) leading: the odometry's REVERSE flag.
+    b_end_leading: bool,
+    /// The odometer as travelled distance: the counter counts down with the B end leading,
+    /// so it is mirrored then (`base − raw`), continuous where the flag changes.
+    travelled_base_mm: u32,
+    /// Odometry frames in a row whose REVERSE flag disagrees with `b_end_leading`.
+    leading_end_votes: u32,
+    /// The counter of the last odometry frame whose distance was used.
+    last_fed_raw_mm: Option<u32>,
 }
 
 impl FeatureExtractor {
@@ -194,11 +242,13 @@ impl FeatureExtractor {
         rules: WindowRules,
         geometry: VehicleGeometry,
     ) -> FeatureExtractor {
+        let mut fusion = PositionFusion::default();
+        fusion.set_antenna_behind_m(geometry.antenna_behind_leading_m(false));
         FeatureExtractor {
             cfg: cfg.clone(),
             axle_lag: AxleLagScale::new(geometry.axle_offsets_m),
             geometry,
-            fusion: PositionFusion::default(),
+            fusion,
             odo_clock: ClockSync::new(1 << 32),
             last_odo: None,
             odo_rejects: 0,
@@ -209,7 +259,79 @@ impl FeatureExtractor {
             pool: FeaturePool::default(),
             out: Vec::new(),
             wheels: None,
+            b_end_leading: false,
+            travelled_base_mm: 0,
+            leading_end_votes: 0,
+            last_fed_raw_mm: None,
         }
+    }
+
+    /// Whether the car runs with its B end (axle 4) leading, as the odometry last said:
+    /// its left side is then on the right rail of the direction of travel.
+    pub fn b_end_leading(&self) -> bool {
+        self.b_end_leading
+    }
+
+    /// The odometer counter as distance travelled, whichever end leads.
+    fn travelled_mm(&self, raw_mm: u32) -> u32 {
+        if self.b_end_leading {
+            self.travelled_base_mm.wrapping_sub(raw_mm)
+        } else {
+            self.travelled_base_mm.wrapping_add(raw_mm)
+        }
+    }
+
+    /// The car's leading end as an odometry frame says: when it changed, the axles' order
+    /// behind the leading one, the axle-lag pairs and the antenna's place change with it.
+    /// Returns whether the frame's distance is to be used: not while a change is unconfirmed.
+    fn set_leading_end(&mut self, b_end_leading: bool, raw_mm: u32, t_s: f64) -> bool {
+        if b_end_leading == self.b_end_leading {
+            self.leading_end_votes = 0;
+            self.last_fed_raw_mm = Some(raw_mm);
+            return true;
+        }
+        // Three frames in a row, but for the run's first: one corrupted flag byte does not
+        // turn the car round (the frames before the third are not used).
+        self.leading_end_votes += 1;
+        let (last, turned) = match self.last_fed_raw_mm {
+            Some(_) if self.leading_end_votes < 3 => return false,
+            Some(last) => (last, true),
+            None => (raw_mm, false),
+        };
+        self.leading_end_votes = 0;
+        // The travelled distance carries on from the last frame used.
+        let now = self.travelled_mm(last);
+        self.b_end_leading = b_end_leading;
+        self.travelled_base_mm = if b_end_leading {
+            now.wrapping_add(last)
+        } else {
+            now.wrapping_sub(last)
+        };
+        self.last_fed_raw_mm = Some(raw_mm);
+        self.stats.leading_end_changes += 1;
+        self.axle_lag = if b_end_leading {
+            AxleLagScale::b_end_leading(self.geometry.axle_offsets_m)
+        } else {
+            AxleLagScale::new(self.geometry.axle_offsets_m)
+        };
+        self.fusion
+            .set_antenna_behind_m(self.geometry.antenna_behind_leading_m(b_end_leading));
+        if turned {
+            // Mid-run: the train turned round, and runs back along the map.
+            let o = &self.geometry.axle_offsets_m;
+            self.fusion.turn_round(t_s, o[3] - o[0]);
+            tracing::info!(
+                b_end_leading,
+                "the train turned round: its other end leads now, a new pass along the map"
+            );
+        }
+        true
+    }
+
+    /// Times the train turned round during the run (the leading end changed after the
+    /// first odometry frame): each starts a new pass along the map.
+    pub fn turns(&self) -> u32 {
+        self.fusion.turns()
     }
 
     /// Watches every channel for wheel defects from now on; `source` makes the vehicle
@@ -306,10 +428,14 @@ impl FeatureExtractor {
                 self.last_odo = Some((o.timestamp_us, host));
                 let s = self.odo_clock.unwrap_s(o.timestamp_us);
                 self.odo_clock.observe(s, host);
+                let t_s = self.odo_clock.host_s(s);
+                if !self.set_leading_end(o.flags & odo_flags::REVERSE != 0, o.distance_mm, t_s) {
+                    return self.locate();
+                }
                 let slipping = o.flags & (odo_flags::SLIP | odo_flags::SLIDE) != 0;
                 self.fusion.odometry(
-                    self.odo_clock.host_s(s),
-                    o.distance_mm,
+                    t_s,
+                    self.travelled_mm(o.distance_mm),
                     o.speed_mm_per_s as f64 * 1e-3,
                     slipping,
                 );
@@ -463,6 +589,7 @@ impl FeatureExtractor {
                     lon,
                     sigma_m: p.sigma_m,
                     window: w,
+                    b_end_leading: self.b_end_leading,
                 }
             })
             .collect()
@@ -495,6 +622,7 @@ impl FeatureExtractor {
             pool,
             out,
             geometry,
+            b_end_leading,
             ..
         } = self;
         let Some(c) = channels[ch].as_mut() else {
@@ -502,7 +630,7 @@ impl FeatureExtractor {
         };
         let buf = std::mem::take(&mut c.buf);
         {
-            let offset_m = geometry.axle_offsets_m[ch / 2];
+            let offset_m = geometry.behind_leading_m(ch / 2, *b_end_leading);
             let (wps, mut place) =
                 c.placer(ch, fusion, axle_lag, wheels.as_mut(), offset_m, pool, out);
             if flush {

@@ -105,9 +105,9 @@ pub struct VehicleAlarm {
     pub first_seen_s: f64,
     /// The axle's chainage when raised, m.
     pub chainage_m: f64,
-    /// Axle 1..=4 from the leading end.
+    /// The car's axle 1..=4 (numbered from its A end, whichever end leads).
     pub axle: u8,
-    /// The wheel's side.
+    /// The wheel's side of the car, facing its A end.
     pub rail: Rail,
     /// What is wrong.
     pub defect: WheelDefect,

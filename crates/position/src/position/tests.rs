@@ -200,3 +200,72 @@ fn without_a_start_the_map_position_comes_from_the_fixes_projected_onto_it() {
     let sigma = f.placement().unwrap().sigma_m;
     assert!((0.04..0.07).contains(&sigma), "{sigma}");
 }
+
+/// A train that runs 1 km along the map, stops, and comes back with its other end leading
+/// (its chainage reference, the leading axle, now 14.8 m further back): positions after the
+/// turn are on the map again, from the start the map settings gave or from the fixes.
+#[test]
+fn after_turning_round_positions_are_on_the_map_the_way_back() {
+    use crate::route::{metres_per_degree, Route, RunStart};
+    let route = Route::straight(
+        GeoPoint {
+            lat: 31.2,
+            lon: 121.4,
+        },
+        30.0,
+        3000.0,
+    );
+    let (mlat, mlon) = metres_per_degree(31.2);
+    let out = RunStart {
+        start_m: 200.0,
+        reverse: false,
+    };
+    // Where the leading axle truly is at a travelled distance: out, then back from the
+    // other end (it stood 14.8 m behind the old one at the turn).
+    let truth = |d: f64| {
+        if d <= 1000.0 {
+            out.route_m(d)
+        } else {
+            out.route_m(1000.0 - 14.8) - (d - 1000.0)
+        }
+    };
+    for given in [true, false] {
+        let mut f = PositionFusion::default();
+        f.set_route(RunOnRoute {
+            route: route.clone(),
+            start: given.then_some(out),
+        });
+        let v = 20.0;
+        let mut d: f64 = 0.0;
+        let mut t: f64 = 0.0;
+        let mut turned = false;
+        let mut errs = Vec::new();
+        while d < 2000.0 {
+            f.odometry(t, (d * 1000.0).round() as u32, v, false);
+            if !turned && d >= 1000.0 {
+                // Standstill at 1000 m, the other cab taken.
+                f.turn_round(t, 14.8);
+                turned = true;
+            }
+            if (t * 100.0).round() as i64 % 10 == 0 {
+                let p = route.position(truth(d));
+                f.gnss(t, p.lat, p.lon, true);
+            }
+            if d > 1300.0 {
+                let p = f.at(t);
+                let q = route.position(truth(d));
+                errs.push(((p.lat - q.lat) * mlat).hypot((p.lon - q.lon) * mlon));
+            }
+            t += 0.01;
+            d = if d < 1000.0 { v * t } else { d + v * 0.01 };
+        }
+        let worst = errs.iter().cloned().fold(0.0, f64::max);
+        assert!(
+            worst < 0.5,
+            "start given {given}: {worst} m off after the turn"
+        );
+        assert_eq!(f.turns(), 1);
+        let p = f.placement().expect("placed again");
+        assert!(p.start.reverse, "{p:?}");
+    }
+}

@@ -100,3 +100,72 @@ fn a_corrupted_sequence_number_is_dropped_not_taken_for_a_gap() {
     assert_eq!((s.resyncs, s.corrupt_blocks), (1, 1), "{s:?}");
     assert_eq!(s.blocks, 28);
 }
+
+fn odometry(k: u32, distance_mm: u32, flags: u8) -> LogRecord {
+    let o = axlewatch_wire::protocol::Odometry {
+        distance_mm,
+        speed_mm_per_s: 20_000,
+        flags,
+        sequence: k as u8,
+        timestamp_us: k * 10_000,
+    };
+    let t = 1000.0 + k as f64 * 0.01;
+    LogRecord {
+        sec: t.floor() as u64,
+        usec: ((t - t.floor()) * 1e6).round() as u32,
+        iface: "can0".into(),
+        frame: axlewatch_wire::protocol::encode(&Frame::Odometry(o)),
+    }
+}
+
+#[test]
+fn with_the_b_end_leading_the_odometer_counting_down_is_distance_travelled() {
+    use axlewatch_wire::protocol::odo_flags::REVERSE;
+    let mut ex = FeatureExtractor::new(
+        &FeatureConfig::default(),
+        WindowRules::default(),
+        VehicleGeometry::default(),
+    );
+    // 20 m/s from power-up, the counter running down through its wrap.
+    for k in 0..100u32 {
+        let mut flags = REVERSE;
+        if k == 50 {
+            flags = 0; // one corrupted flag byte
+        }
+        ex.push(&odometry(k, 0u32.wrapping_sub(k * 200), flags));
+    }
+    assert!(ex.b_end_leading());
+    assert_eq!(ex.stats().leading_end_changes, 1, "{:?}", ex.stats());
+    let p = ex.position_at(1000.0 + 0.99);
+    assert!((p.chainage_m - 19.8).abs() < 0.01, "{}", p.chainage_m);
+    // Turned round at standstill: from here the counter counts up; travel carries on.
+    for k in 100..200u32 {
+        ex.push(&odometry(
+            k,
+            0u32.wrapping_sub(99 * 200) + (k - 99) * 200,
+            0,
+        ));
+    }
+    assert!(!ex.b_end_leading());
+    assert_eq!(ex.stats().leading_end_changes, 2);
+    let p = ex.position_at(1000.0 + 1.99);
+    assert!((p.chainage_m - 39.8).abs() < 0.02, "{}", p.chainage_m);
+    assert_eq!(ex.stats().rejected_position, 0, "{:?}", ex.stats());
+}
+
+#[test]
+fn axles_behind_the_leading_one_mirror_with_the_b_end_leading() {
+    let g = VehicleGeometry {
+        gnss_antenna_m: 3.0,
+        ..VehicleGeometry::default()
+    };
+    let a: Vec<f64> = (0..4).map(|k| g.behind_leading_m(k, false)).collect();
+    let b: Vec<f64> = (0..4).map(|k| g.behind_leading_m(k, true)).collect();
+    assert_eq!(a, [0.0, 2.2, 12.6, 14.8]);
+    assert!(b
+        .iter()
+        .zip([14.8, 12.6, 2.2, 0.0])
+        .all(|(x, y)| (x - y).abs() < 1e-9));
+    assert_eq!(g.antenna_behind_leading_m(false), 3.0);
+    assert!((g.antenna_behind_leading_m(true) - 11.8).abs() < 1e-9);
+}
