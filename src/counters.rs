@@ -39,6 +39,8 @@ pub struct Counters {
     /// Defects one axle alone saw where the other axles over that rail passed clean: no
     /// alarm.
     pub lone_sightings: AtomicU64,
+    /// Inputs that fell silent: an accelerometer channel, the odometry, the GNSS fix.
+    pub silences: AtomicU64,
     /// Defects near the start seen only by the channels of wheels found defective by then
     /// (held until the wheels were judged): no alarm.
     pub wheel_sightings: AtomicU64,
@@ -138,6 +140,8 @@ pub struct Summary {
     pub vehicle_alarms: u64,
     /// Single-axle defects dropped because the other axles passed the spot clean.
     pub lone_sightings: u64,
+    /// Inputs that fell silent (each logged when it did and when it was heard again).
+    pub silences: u64,
     /// Defects near the start seen only by the channels of wheels found defective.
     pub wheel_sightings: u64,
     /// Alarms already journalled.
@@ -178,6 +182,7 @@ impl Summary {
             alarm_revisions: g(&c.alarm_revisions),
             vehicle_alarms: g(&c.vehicle_alarms),
             lone_sightings: g(&c.lone_sightings),
+            silences: g(&c.silences),
             wheel_sightings: g(&c.wheel_sightings),
             duplicate_alarms: g(&c.duplicate_alarms),
             model_errors: g(&c.model_errors),

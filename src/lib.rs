@@ -22,6 +22,7 @@ pub mod config;
 pub mod counters;
 pub mod geotag;
 pub mod image;
+pub mod input_watch;
 pub mod journal;
 pub mod locate;
 pub mod model;

@@ -14,6 +14,7 @@ use crate::config::{Settings, SettingsError};
 pub use crate::counters::{Counters, LatencyHistogram, Summary};
 use crate::features::{FeatureExtractor, LocatedWindow};
 use crate::geotag::AlarmPlacer;
+use crate::input_watch::{Change, Input, InputWatch};
 use crate::locate::{locate, Located};
 use crate::model::Classifier;
 use crate::route::RunOnRoute;
@@ -172,6 +173,7 @@ fn feature_stage(
     let mut n = 0u64;
     let mut placed = None;
     let mut turns = 0;
+    let mut watch = InputWatch::default();
     let mut send = |ex: &mut FeatureExtractor, ws: Vec<LocatedWindow>, streaming: bool| {
         // A wheel found defective goes first: it masks what its channel sees next.
         for v in ex.take_vehicle_alarms() {
@@ -212,6 +214,10 @@ fn feature_stage(
         }
         if n.is_multiple_of(256) {
             publish_counts(c, &ex, rec.time_s());
+            for change in watch.check(rec.time_s(), ex.last_heard()) {
+                log_silence(&change);
+            }
+            c.silences.store(watch.silences, Ordering::Relaxed);
         }
     }
     let last = ex.finish();
@@ -401,6 +407,36 @@ fn placement_news(
                 || (l.start.start_m - now.start.start_m).abs() > 0.02
                 || now.sigma_m < 0.97 * l.sigma_m
         }
+    }
+}
+
+/// A sensor that fell silent is a warning naming it; heard again, a note of how long.
+fn log_silence(c: &Change) {
+    let (what, lost, means) = match c.input {
+        Input::Channel(ch) => (
+            format!(
+                "accelerometer channel {ch} (axle {}, {})",
+                ch / 2 + 1,
+                if ch % 2 == 0 { "left" } else { "right" }
+            ),
+            "silent",
+            "its windows are lost",
+        ),
+        Input::Odometry => ("odometry".into(), "silent", "windows get no chainage"),
+        Input::GnssFix => (
+            "GNSS fix".into(),
+            "lost",
+            "positions are dead-reckoned from the odometer",
+        ),
+    };
+    let silent_s = (c.silent_s * 10.0).round() / 10.0;
+    if c.silent {
+        tracing::warn!(
+            last_heard_s = c.last_heard_s,
+            "{what} {lost} for {silent_s} s: {means}"
+        );
+    } else {
+        tracing::info!("{what} back after {silent_s} s");
     }
 }
 

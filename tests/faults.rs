@@ -11,6 +11,8 @@ use std::process::Command;
 struct Faulted {
     counts: serde_json::Value,
     replay: serde_json::Value,
+    /// The replay's log.
+    log: String,
 }
 
 fn render_short(dir: &Path) -> PathBuf {
@@ -20,6 +22,11 @@ fn render_short(dir: &Path) -> PathBuf {
 }
 
 fn replay(log: &Path, dir: &Path, name: &str) -> serde_json::Value {
+    replay_logged(log, dir, name).0
+}
+
+/// The replay's JSON and its log (at `info`).
+fn replay_logged(log: &Path, dir: &Path, name: &str) -> (serde_json::Value, String) {
     let json = dir.join(format!("{name}.json"));
     let o = Command::new(bin("axlewatch"))
         .args(["replay", "--quiet", "--json"])
@@ -28,14 +35,13 @@ fn replay(log: &Path, dir: &Path, name: &str) -> serde_json::Value {
         .arg(dir.join(format!("{name}.db")))
         .arg(log)
         .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .env("RUST_LOG", "info")
         .output()
         .unwrap();
-    assert!(
-        o.status.success(),
-        "replay {name}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "replay {name}: {stderr}");
+    let json = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    (json, stderr)
 }
 
 fn faulted(log: &Path, dir: &Path, name: &str, args: &[&str]) -> Faulted {
@@ -50,9 +56,11 @@ fn faulted(log: &Path, dir: &Path, name: &str, args: &[&str]) -> Faulted {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let counts = serde_json::from_slice(&o.stdout).unwrap();
+    let (replay, log) = replay_logged(&out, dir, name);
     Faulted {
         counts,
-        replay: replay(&out, dir, name),
+        replay,
+        log,
     }
 }
 
@@ -130,6 +138,16 @@ fn every_fault_is_survived_detected_and_counted() {
     for a in f.replay["alarms"].as_array().unwrap() {
         assert!(a["lat"].as_f64().unwrap().is_finite());
     }
+    // … and the log names the sensor when it falls silent and when it is heard again.
+    assert!(
+        f.log
+            .contains("accelerometer channel 2 (axle 2, left) silent for")
+            && f.log
+                .contains("accelerometer channel 2 (axle 2, left) back after 3"),
+        "{}",
+        f.log
+    );
+    assert!(u(&s["silences"]) >= 1, "{s}");
 
     // GNSS outage (a tunnel) and odometry dropout: the run goes on, alarms stay geo-tagged.
     let f = faulted(
@@ -139,6 +157,12 @@ fn every_fault_is_survived_detected_and_counted() {
         &["--gnss-outage", "3:6", "--odometry-dropout", "8:0.5"],
     );
     assert!(u(&f.counts["gnss_dropped"]) > 0 && u(&f.counts["odometry_dropped"]) > 0);
+    assert!(f.log.contains("GNSS fix lost for 5"), "{}", f.log);
+    assert!(
+        !f.log.contains("odometry silent"),
+        "half a second is a gap: {}",
+        f.log
+    );
     // The half second without odometry: those windows have no trustworthy chainage.
     assert!(
         u(&f.replay["summary"]["flagged_windows"]) > 0,

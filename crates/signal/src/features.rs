@@ -101,6 +101,18 @@ pub struct ExtractStats {
     pub leading_end_changes: u64,
 }
 
+/// When each input was last heard, host s (None: not yet): what a watch on sensors that fall
+/// silent needs.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LastHeard {
+    /// Each accelerometer channel's last block used.
+    pub channels: [Option<f64>; MAX_CHANNELS as usize],
+    /// The last odometry frame accepted.
+    pub odometry: Option<f64>,
+    /// The last GNSS frame with a fix.
+    pub gnss_fix: Option<f64>,
+}
+
 /// A window with where it is.
 #[derive(Debug, Clone)]
 pub struct LocatedWindow {
@@ -233,6 +245,7 @@ pub struct FeatureExtractor {
     leading_end_votes: u32,
     /// The counter of the last odometry frame whose distance was used.
     last_fed_raw_mm: Option<u32>,
+    heard: LastHeard,
 }
 
 impl FeatureExtractor {
@@ -263,6 +276,7 @@ impl FeatureExtractor {
             travelled_base_mm: 0,
             leading_end_votes: 0,
             last_fed_raw_mm: None,
+            heard: LastHeard::default(),
         }
     }
 
@@ -326,6 +340,11 @@ impl FeatureExtractor {
             );
         }
         true
+    }
+
+    /// When each input was last heard.
+    pub fn last_heard(&self) -> &LastHeard {
+        &self.heard
     }
 
     /// Times the train turned round during the run (the leading end changed after the
@@ -432,6 +451,7 @@ impl FeatureExtractor {
                 if !self.set_leading_end(o.flags & odo_flags::REVERSE != 0, o.distance_mm, t_s) {
                     return self.locate();
                 }
+                self.heard.odometry = Some(host);
                 let slipping = o.flags & (odo_flags::SLIP | odo_flags::SLIDE) != 0;
                 self.fusion.odometry(
                     t_s,
@@ -441,6 +461,9 @@ impl FeatureExtractor {
                 );
             }
             Ok(Frame::Gnss(g)) => {
+                if g.fix > 0 {
+                    self.heard.gnss_fix = Some(host);
+                }
                 self.fusion.gnss(
                     host - GNSS_LATENCY_S,
                     g.lat_e7 as f64 * 1e-7,
@@ -518,6 +541,9 @@ impl FeatureExtractor {
         c.clock.observe(t_first + (n - 1) as f64 / fs, host);
         self.stats.blocks += 1;
         self.stats.lost_blocks += lost;
+        if let Some(t) = self.heard.channels.get_mut(ch) {
+            *t = Some(host);
+        }
         c.buf.clear();
         let mut block: Vec<f64> = a
             .samples
