@@ -352,6 +352,33 @@ fn held_out_routes_place_alarms_on_landmarks() {
 }
 
 /// The alarms of a JSON-lines log, one per id at its latest revision.
+/// Replays `log` as on a train with CI route 3000's map and the start from GNSS, writing
+/// `STEM.alarms.jsonl` and `STEM.db`.
+fn replay_on_route_3000(log: &Path, stem: &Path) {
+    let (first, _) = ci_routes();
+    let with = |ext: &str| stem.with_extension(ext);
+    let o = Command::new(bin("axlewatch"))
+        .arg("replay")
+        .arg(log)
+        .arg("--route")
+        .arg(first.join("runs/route-3000.route.geojson"))
+        .args(["--route-start", "gnss", "--quiet", "--alarms"])
+        .arg(with("alarms.jsonl"))
+        .arg("--journal")
+        .arg(with("db"))
+        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// The 95th percentile (nearest rank) of a non-empty sample; sorts it.
+fn p95(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() as f64 * 0.95).ceil() as usize).clamp(1, v.len()) - 1]
+}
+
 fn latest_track_alarms(p: &Path) -> Vec<Value> {
     let mut latest = std::collections::BTreeMap::<String, Value>::new();
     for line in std::fs::read_to_string(p).unwrap().lines() {
@@ -431,20 +458,7 @@ fn out_and_back(leading_end: &str) -> (tempfile::TempDir, Vec<Value>) {
         "--out",
         back_log.to_str().unwrap(),
     ]);
-    let o = Command::new(bin("axlewatch"))
-        .arg("replay")
-        .arg(&back_log)
-        .arg("--route")
-        .arg(first.join("runs/route-3000.route.geojson"))
-        .args(["--route-start", "gnss", "--quiet", "--alarms"])
-        .arg(p("back.alarms.jsonl"))
-        .arg("--journal")
-        .arg(p("back.db"))
-        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
-        .current_dir(repo())
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    replay_on_route_3000(&back_log, &p("back"));
     let fwd = latest_track_alarms(&first.join("runs/route-3000.alarms.jsonl"));
     let bwd = latest_track_alarms(&p("back.alarms.jsonl"));
     let truth: Value = serde_json::from_str(
@@ -495,8 +509,7 @@ fn out_and_back(leading_end: &str) -> (tempfile::TempDir, Vec<Value>) {
         }
     }
     assert!(diffs.len() >= 8, "{} defects found both ways", diffs.len());
-    diffs.sort_by(f64::total_cmp);
-    let p95 = diffs[((diffs.len() as f64 * 0.95).ceil() as usize).clamp(1, diffs.len()) - 1];
+    let p95 = p95(&mut diffs);
     println!(
         "way back, {leading_end} end leading: {} defects, route chainage disagreement p95 {p95:.2} m, max {:.2} m",
         diffs.len(),
@@ -555,20 +568,7 @@ fn turned_round_in_one_run(back_dir: &Path) {
     let dir = tempfile::tempdir().unwrap();
     let p = |name: &str| dir.path().join(name);
     std::fs::write(p("trip.log"), text).unwrap();
-    let o = Command::new(bin("axlewatch"))
-        .arg("replay")
-        .arg(p("trip.log"))
-        .arg("--route")
-        .arg(first.join("runs/route-3000.route.geojson"))
-        .args(["--route-start", "gnss", "--quiet", "--alarms"])
-        .arg(p("trip.alarms.jsonl"))
-        .arg("--journal")
-        .arg(p("trip.db"))
-        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
-        .current_dir(repo())
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    replay_on_route_3000(&p("trip.log"), &p("trip"));
     let truth: Value = serde_json::from_str(
         &std::fs::read_to_string(first.join("runs/route-3000.truth.json")).unwrap(),
     )
@@ -594,8 +594,7 @@ fn turned_round_in_one_run(back_dir: &Path) {
         diffs.push((r(f) - r(b)).abs());
     }
     assert!(diffs.len() >= 8, "{} defects found both ways", diffs.len());
-    diffs.sort_by(f64::total_cmp);
-    let p95 = diffs[((diffs.len() as f64 * 0.95).ceil() as usize).clamp(1, diffs.len()) - 1];
+    let p95 = p95(&mut diffs);
     println!(
         "turned round in one run: {} defects, route chainage disagreement p95 {p95:.2} m, max {:.2} m",
         diffs.len(),
