@@ -96,9 +96,6 @@ pub struct ExtractStats {
     pub windows: u64,
     /// Of which flagged (not to be classified).
     pub flagged_windows: u64,
-    /// Times the car's leading end changed (the odometry's REVERSE flag; a run whose first
-    /// frame has it counts one).
-    pub leading_end_changes: u64,
 }
 
 /// When each input was last heard, host s (None: not yet): what a watch on sensors that fall
@@ -322,7 +319,6 @@ impl FeatureExtractor {
             now.wrapping_sub(last)
         };
         self.last_fed_raw_mm = Some(raw_mm);
-        self.stats.leading_end_changes += 1;
         self.axle_lag = if b_end_leading {
             AxleLagScale::b_end_leading(self.geometry.axle_offsets_m)
         } else {

@@ -135,7 +135,7 @@ fn with_the_b_end_leading_the_odometer_counting_down_is_distance_travelled() {
         ex.push(&odometry(k, 0u32.wrapping_sub(k * 200), flags));
     }
     assert!(ex.b_end_leading());
-    assert_eq!(ex.stats().leading_end_changes, 1, "{:?}", ex.stats());
+    assert_eq!(ex.turns(), 0, "the run's first frame is no turn");
     let p = ex.position_at(1000.0 + 0.99);
     assert!((p.chainage_m - 19.8).abs() < 0.01, "{}", p.chainage_m);
     // Turned round at standstill: from here the counter counts up; travel carries on.
@@ -147,7 +147,7 @@ fn with_the_b_end_leading_the_odometer_counting_down_is_distance_travelled() {
         ));
     }
     assert!(!ex.b_end_leading());
-    assert_eq!(ex.stats().leading_end_changes, 2);
+    assert_eq!(ex.turns(), 1);
     let p = ex.position_at(1000.0 + 1.99);
     assert!((p.chainage_m - 39.8).abs() < 0.02, "{}", p.chainage_m);
     assert_eq!(ex.stats().rejected_position, 0, "{:?}", ex.stats());
