@@ -373,10 +373,25 @@ fn replay_on_route_3000(log: &Path, stem: &Path) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
-/// The 95th percentile (nearest rank) of a non-empty sample; sorts it.
-fn p95(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((v.len() as f64 * 0.95).ceil() as usize).clamp(1, v.len()) - 1]
+/// At least 8 defects found both ways, whose route chainages (their differences `diffs`)
+/// agree within 0.5 m at p95 (nearest rank); the figures printed under `what`.
+fn assert_agree_both_ways(what: &str, diffs: &mut [f64]) {
+    assert!(
+        diffs.len() >= 8,
+        "{what}: {} defects found both ways",
+        diffs.len()
+    );
+    diffs.sort_by(f64::total_cmp);
+    let p95 = diffs[((diffs.len() as f64 * 0.95).ceil() as usize).clamp(1, diffs.len()) - 1];
+    println!(
+        "{what}: {} defects, route chainage disagreement p95 {p95:.2} m, max {:.2} m",
+        diffs.len(),
+        diffs[diffs.len() - 1]
+    );
+    assert!(
+        p95 <= 0.5,
+        "{what}: route chainage disagreement p95 {p95} m: {diffs:?}"
+    );
 }
 
 fn latest_track_alarms(p: &Path) -> Vec<Value> {
@@ -508,17 +523,7 @@ fn out_and_back(leading_end: &str) -> (tempfile::TempDir, Vec<Value>) {
             diffs.push((r(&f) - r(&b)).abs());
         }
     }
-    assert!(diffs.len() >= 8, "{} defects found both ways", diffs.len());
-    let p95 = p95(&mut diffs);
-    println!(
-        "way back, {leading_end} end leading: {} defects, route chainage disagreement p95 {p95:.2} m, max {:.2} m",
-        diffs.len(),
-        diffs[diffs.len() - 1]
-    );
-    assert!(
-        p95 <= 0.5,
-        "route chainage disagreement p95 {p95} m: {diffs:?}"
-    );
+    assert_agree_both_ways(&format!("way back, {leading_end} end leading"), &mut diffs);
     let records = std::fs::read_to_string(p("back.alarms.jsonl"))
         .unwrap()
         .lines()
@@ -593,17 +598,7 @@ fn turned_round_in_one_run(back_dir: &Path) {
         };
         diffs.push((r(f) - r(b)).abs());
     }
-    assert!(diffs.len() >= 8, "{} defects found both ways", diffs.len());
-    let p95 = p95(&mut diffs);
-    println!(
-        "turned round in one run: {} defects, route chainage disagreement p95 {p95:.2} m, max {:.2} m",
-        diffs.len(),
-        diffs[diffs.len() - 1]
-    );
-    assert!(
-        p95 <= 0.5,
-        "way out and back disagree, p95 {p95} m: {diffs:?}"
-    );
+    assert_agree_both_ways("turned round in one run", &mut diffs);
     // The way out as placed when it was the whole run: the turn did not move it.
     let mut moved = Vec::new();
     let c = |a: &Value| a["chainage_m"].as_f64().unwrap();
