@@ -340,8 +340,8 @@ pub fn analyse(block: &[f32], nominal_circumference_m: f64) -> BlockStats {
 struct Suspicion {
     /// Suspect blocks in a row: (host time, chainage, stats, others' median, speed).
     run: Vec<(f64, f64, BlockStats, f64, f64)>,
-    /// Defects already alarmed for this wheel.
-    raised: Vec<WheelDefect>,
+    /// The defect alarmed for this wheel: one alarm a wheel, whatever later blocks read.
+    raised: Option<WheelDefect>,
 }
 
 /// The wheel-defect monitor of one car: every channel, analysed block by block.
@@ -447,14 +447,24 @@ impl WheelMonitor {
         }
         let recent = &sus.run[sus.run.len() - CONFIRM_BLOCKS..];
         let defect = s.defect();
-        if sus.raised.contains(&defect) {
+        if let Some(raised) = sus.raised {
+            if raised != defect {
+                // An out-of-round tread's peaks can fold like a flat's impacts (and back):
+                // the crew has the wheel already, a second alarm would be a second wheel.
+                tracing::debug!(
+                    channel,
+                    raised = raised.name(),
+                    reads = defect.name(),
+                    "wheel reads another kind"
+                );
+            }
             return;
         }
         let agreeing = recent.iter().filter(|r| r.2.defect() == defect).count();
         if agreeing < CONFIRM_BLOCKS {
             return;
         }
-        sus.raised.push(defect);
+        sus.raised = Some(defect);
         let n = recent.len() as f64;
         let coherence = recent.iter().map(|r| r.2.strength()).sum::<f64>() / n;
         let others_coherence = recent.iter().map(|r| r.3).sum::<f64>() / n;
