@@ -195,7 +195,9 @@ pub fn run(out: &Path, scenario: &Path, shutdown: Shutdown) -> Result<()> {
     let geo = out.join("alarms.geojson");
     std::fs::write(
         &geo,
-        serde_json::to_string_pretty(&crate::alarms_cmd::geojson(&r.alarms))? + "\n",
+        serde_json::to_string_pretty(&axlewatch::export::to_geojson(
+            &axlewatch::export::with_verdicts(&r.alarms, &Default::default()),
+        ))? + "\n",
     )
     .with_context(|| format!("cannot write {}", geo.display()))?;
     let strip = out.join("strip.png");

@@ -180,6 +180,24 @@ impl AlarmPlacer {
         })
     }
 
+    /// Places a stretch of the coverage on the map with the placement as it is when the
+    /// stretch closes (not revised later: its ends are metres apart, the placement's σ
+    /// decimetres).
+    pub fn place_stretch(&self, s: &mut crate::coverage::Stretch) {
+        if let (Some(route), Some(p)) = (&self.route, &self.placement) {
+            let (from, to) = (p.start.route_m(s.from_m), p.start.route_m(s.to_m));
+            s.route_from_m = Some(from);
+            s.route_to_m = Some(to);
+            s.route_rail = Some(if p.start.reverse {
+                s.rail.other()
+            } else {
+                s.rail
+            });
+            s.km_from = route.location().km(from);
+            s.km_to = route.location().km(to);
+        }
+    }
+
     fn apply(&self, a: &mut Alarm, run_sigma_m: f64) {
         match (&self.route, &self.placement) {
             (Some(route), Some(p)) => {
@@ -193,6 +211,10 @@ impl AlarmPlacer {
                 } else {
                     a.rail
                 });
+                let l = route.location();
+                a.line.clone_from(&l.line);
+                a.track.clone_from(&l.track);
+                a.km = l.km(route_m);
                 a.position_sigma_m = p.sigma_m.hypot(run_sigma_m);
             }
             // Not placed on the map (yet): the fixes' position, their error.
@@ -240,6 +262,9 @@ mod tests {
             position_sigma_m: 0.1,
             route_chainage_m: None,
             route_rail: None,
+            line: None,
+            track: None,
+            km: None,
             revision: 0,
             speed_mps: 10.0,
             rail: crate::alarm::Rail::Left,
@@ -302,7 +327,13 @@ mod tests {
             lat: 31.2,
             lon: 121.4,
         };
-        let mut placer = AlarmPlacer::new(Some(Route::straight(origin, 90.0, 5000.0)), 2.5);
+        let line = crate::route::LineLocation {
+            line: Some("M2".into()),
+            track: Some("1".into()),
+            km_at_start: Some(12.5),
+        };
+        let route = Route::straight(origin, 90.0, 5000.0).with_location(line);
+        let mut placer = AlarmPlacer::new(Some(route), 2.5);
         let at = |start_m: f64, reverse: bool| Placement {
             start: RunStart { start_m, reverse },
             sigma_m: 1.0,
@@ -311,6 +342,18 @@ mod tests {
         let mut out = alarm(300.0);
         assert!(placer.place(&mut out).is_empty());
         assert_eq!(out.route_chainage_m, Some(1300.0));
+        // In the railway's terms: the map's line and track, kilometres along the map.
+        let railway = |a: &Alarm| {
+            (
+                a.line.clone(),
+                a.track.clone(),
+                a.km.map(|k| (k * 1e6).round() / 1e6),
+            )
+        };
+        assert_eq!(
+            railway(&out),
+            (Some("M2".into()), Some("1".into()), Some(13.8))
+        );
         placer.new_pass();
         // Back from 2000 m of the map: the way out's alarm is not moved onto the way back.
         assert!(placer.update(at(4000.0, true)).is_empty());
@@ -318,6 +361,10 @@ mod tests {
         assert!(placer.place(&mut back).is_empty());
         assert_eq!(back.route_chainage_m, Some(1500.0));
         assert_eq!(back.route_rail, Some(back.rail.other()));
+        assert_eq!(
+            railway(&back),
+            (Some("M2".into()), Some("1".into()), Some(14.0))
+        );
     }
 
     #[test]
@@ -326,6 +373,7 @@ mod tests {
         let mut a = alarm(100.0);
         assert!(placer.place(&mut a).is_empty());
         assert_eq!(a.route_chainage_m, None);
+        assert_eq!((a.line, a.track, a.km), (None, None, None));
         assert!((a.position_sigma_m - 3.0f64.hypot(0.1)).abs() < 1e-9);
         assert!(placer
             .update(Placement {

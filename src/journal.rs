@@ -2,6 +2,8 @@
 //! published, so a published alarm survives any crash; ids are unique, so a replay after a
 //! restart records nothing twice; alarms committed but not yet marked published are published
 //! again at the next start (subscribers may see such an alarm twice, never zero times).
+//! The crew's verdicts on alarms are rows of their own: an alarm is never overwritten by
+//! what was found on site.
 
 use crate::alarm::Alarm;
 use crate::wheel::VehicleAlarm;
@@ -25,6 +27,22 @@ pub enum JournalError {
         /// The database.
         path: PathBuf,
     },
+    /// Written by a newer axlewatch, whose tables this one does not know.
+    #[error("alarm journal {path} has schema version {found}; this axlewatch reads up to {SCHEMA_VERSION}: use the axlewatch that wrote it, or a newer one")]
+    Newer {
+        /// The database.
+        path: PathBuf,
+        /// Its `PRAGMA user_version`.
+        found: i64,
+    },
+    /// No alarm of that id.
+    #[error("alarm journal {path} has no alarm {id:?} (see `axlewatch alarms --db {path}`)")]
+    NoSuchAlarm {
+        /// The database.
+        path: PathBuf,
+        /// The id asked for.
+        id: String,
+    },
     /// A stored record does not parse.
     #[error("alarm journal {path}: row {seq} is not an alarm record: {cause}")]
     Record {
@@ -43,6 +61,67 @@ pub struct Journal {
     path: PathBuf,
 }
 
+/// The crew's verdict on an alarm, after inspecting the site.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum FieldVerdict {
+    /// The defect is there, as alarmed.
+    Confirmed,
+    /// Nothing (or nothing of that class) was found: a false alarm.
+    False,
+    /// The defect was there and has been repaired.
+    Repaired,
+}
+
+impl FieldVerdict {
+    /// As written in the journal and the exports.
+    pub fn name(self) -> &'static str {
+        match self {
+            FieldVerdict::Confirmed => "confirmed",
+            FieldVerdict::False => "false",
+            FieldVerdict::Repaired => "repaired",
+        }
+    }
+
+    fn parse(s: &str) -> Option<FieldVerdict> {
+        [
+            FieldVerdict::Confirmed,
+            FieldVerdict::False,
+            FieldVerdict::Repaired,
+        ]
+        .into_iter()
+        .find(|v| v.name() == s)
+    }
+
+    /// Whether the alarm was right (a repaired defect was there).
+    pub fn alarm_was_right(self) -> bool {
+        self != FieldVerdict::False
+    }
+}
+
+/// A verdict recorded against an alarm.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Ack {
+    /// The alarm (track or vehicle).
+    pub alarm_id: String,
+    /// What the crew found.
+    pub verdict: FieldVerdict,
+    /// Their words, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+    /// When it was recorded, RFC 3339 UTC.
+    pub time_utc: String,
+    /// The same, Unix seconds.
+    pub time_s: f64,
+}
+
+/// The journal's schema version (`PRAGMA user_version`): 1 the alarm tables, 2 with the
+/// crew's verdicts and the runs' coverage. An older journal is brought up to it when opened
+/// for writing.
+pub const SCHEMA_VERSION: i64 = 2;
+
 const SCHEMA: &str = "
 CREATE TABLE IF NOT EXISTS alarms (
     seq INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -53,6 +132,21 @@ CREATE TABLE IF NOT EXISTS alarms (
 );
 CREATE INDEX IF NOT EXISTS alarms_time ON alarms(time_s);
 CREATE TABLE IF NOT EXISTS vehicle_alarms (
+    seq INTEGER PRIMARY KEY AUTOINCREMENT,
+    id TEXT NOT NULL UNIQUE,
+    time_s REAL NOT NULL,
+    record TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS verdicts (
+    seq INTEGER PRIMARY KEY AUTOINCREMENT,
+    alarm_id TEXT NOT NULL,
+    verdict TEXT NOT NULL CHECK (verdict IN ('confirmed', 'false', 'repaired')),
+    note TEXT,
+    time_s REAL NOT NULL,
+    time_utc TEXT NOT NULL
+);
+CREATE INDEX IF NOT EXISTS verdicts_alarm ON verdicts(alarm_id);
+CREATE TABLE IF NOT EXISTS coverage (
     seq INTEGER PRIMARY KEY AUTOINCREMENT,
     id TEXT NOT NULL UNIQUE,
     time_s REAL NOT NULL,
@@ -78,7 +172,19 @@ impl Journal {
         conn.pragma_update(None, "cache_size", -256).map_err(err)?;
         conn.busy_timeout(std::time::Duration::from_secs(5))
             .map_err(err)?;
+        let found: i64 = conn
+            .pragma_query_value(None, "user_version", |r| r.get(0))
+            .map_err(err)?;
+        if found > SCHEMA_VERSION {
+            return Err(JournalError::Newer {
+                path: path.to_path_buf(),
+                found,
+            });
+        }
+        // Every change so far only added tables: creating what is missing migrates.
         conn.execute_batch(SCHEMA).map_err(err)?;
+        conn.pragma_update(None, "user_version", SCHEMA_VERSION)
+            .map_err(err)?;
         Ok(Journal {
             conn,
             path: path.to_path_buf(),
@@ -100,18 +206,110 @@ impl Journal {
             path: path.to_path_buf(),
         };
         // SQLite reads the file lazily: this is where a non-database fails.
-        let tables: i64 = j
-            .conn
-            .query_row(
-                "SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = 'alarms'",
-                [],
-                |r| r.get(0),
-            )
-            .map_err(|c| j.err(c))?;
-        if tables == 0 {
+        if !j.has_table("alarms")? {
             return Err(JournalError::NotAJournal { path: j.path });
         }
+        let found: i64 = j
+            .conn
+            .pragma_query_value(None, "user_version", |r| r.get(0))
+            .map_err(|c| j.err(c))?;
+        if found > SCHEMA_VERSION {
+            return Err(JournalError::Newer {
+                path: j.path,
+                found,
+            });
+        }
         Ok(j)
+    }
+
+    fn has_table(&self, name: &str) -> Result<bool, JournalError> {
+        self.conn
+            .query_row(
+                "SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = ?1",
+                params![name],
+                |r| r.get::<_, i64>(0),
+            )
+            .map(|n| n > 0)
+            .map_err(|c| self.err(c))
+    }
+
+    /// Records the crew's verdict on alarm `alarm_id` (track or vehicle), which must be in
+    /// the journal. A new row: the alarm and earlier verdicts stay as they were.
+    pub fn acknowledge(&mut self, ack: &Ack) -> Result<(), JournalError> {
+        let known: i64 = self
+            .conn
+            .query_row(
+                "SELECT (SELECT count(*) FROM alarms WHERE id = ?1)
+                      + (SELECT count(*) FROM vehicle_alarms WHERE id = ?1)",
+                params![ack.alarm_id],
+                |r| r.get(0),
+            )
+            .map_err(|e| self.err(e))?;
+        if known == 0 {
+            return Err(JournalError::NoSuchAlarm {
+                path: self.path.clone(),
+                id: ack.alarm_id.clone(),
+            });
+        }
+        self.conn
+            .execute(
+                "INSERT INTO verdicts (alarm_id, verdict, note, time_s, time_utc)
+                 VALUES (?1, ?2, ?3, ?4, ?5)",
+                params![
+                    ack.alarm_id,
+                    ack.verdict.name(),
+                    ack.note,
+                    ack.time_s,
+                    ack.time_utc
+                ],
+            )
+            .map_err(|e| self.err(e))?;
+        Ok(())
+    }
+
+    /// Every verdict, in the order recorded (none in a journal older than verdicts).
+    pub fn verdicts(&self) -> Result<Vec<Ack>, JournalError> {
+        if !self.has_table("verdicts")? {
+            return Ok(Vec::new());
+        }
+        let mut stmt = self
+            .conn
+            .prepare("SELECT alarm_id, verdict, note, time_s, time_utc FROM verdicts ORDER BY seq")
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([], |r| {
+                Ok((
+                    r.get::<_, String>(0)?,
+                    r.get::<_, String>(1)?,
+                    r.get::<_, Option<String>>(2)?,
+                    r.get::<_, f64>(3)?,
+                    r.get::<_, String>(4)?,
+                ))
+            })
+            .map_err(|e| self.err(e))?;
+        let mut out = Vec::new();
+        for row in rows {
+            let (alarm_id, verdict, note, time_s, time_utc) = row.map_err(|e| self.err(e))?;
+            // The table's CHECK admits only known verdicts.
+            let verdict = FieldVerdict::parse(&verdict).expect("checked by the schema");
+            out.push(Ack {
+                alarm_id,
+                verdict,
+                note,
+                time_utc,
+                time_s,
+            });
+        }
+        Ok(out)
+    }
+
+    /// The latest verdict on each alarm that has one.
+    pub fn latest_verdicts(&self) -> Result<std::collections::HashMap<String, Ack>, JournalError> {
+        Ok(self
+            .verdicts()?
+            .into_iter()
+            .map(|a| (a.alarm_id.clone(), a))
+            .collect())
     }
 
     fn err(&self, cause: rusqlite::Error) -> JournalError {
@@ -151,18 +349,38 @@ impl Journal {
         Ok(n == 1)
     }
 
+    /// Commits a stretch of a run's coverage; false when one with its id is already there.
+    pub fn commit_coverage(&mut self, s: &crate::coverage::Stretch) -> Result<bool, JournalError> {
+        let record = serde_json::to_string(s).expect("stretches serialise");
+        let n = self
+            .conn
+            .execute(
+                "INSERT OR IGNORE INTO coverage (id, time_s, record) VALUES (?1, ?2, ?3)",
+                params![s.id, s.time_s, record],
+            )
+            .map_err(|e| self.err(e))?;
+        Ok(n == 1)
+    }
+
+    /// The coverage closed at or after `since_s`, in commit order (none in a journal older
+    /// than coverage).
+    pub fn coverage_since(
+        &self,
+        since_s: f64,
+    ) -> Result<Vec<crate::coverage::Stretch>, JournalError> {
+        if !self.has_table("coverage")? {
+            return Ok(Vec::new());
+        }
+        self.select(
+            "SELECT seq, record FROM coverage WHERE time_s >= ?1 ORDER BY seq",
+            since_s,
+        )
+    }
+
     /// Vehicle alarms raised at or after `since_s`, in commit order (none in a journal
     /// written before vehicle alarms existed).
     pub fn vehicle_since(&self, since_s: f64) -> Result<Vec<VehicleAlarm>, JournalError> {
-        let exists: i64 = self
-            .conn
-            .query_row(
-                "SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = 'vehicle_alarms'",
-                [],
-                |r| r.get(0),
-            )
-            .map_err(|c| self.err(c))?;
-        if exists == 0 {
+        if !self.has_table("vehicle_alarms")? {
             return Ok(Vec::new());
         }
         self.select(
@@ -250,6 +468,9 @@ mod tests {
             position_sigma_m: 0.4,
             route_chainage_m: None,
             route_rail: None,
+            line: None,
+            track: None,
+            km: None,
             revision: 0,
             speed_mps: 12.0,
             rail: Rail::Right,
@@ -307,6 +528,92 @@ mod tests {
         assert!(!j.commit(&first).unwrap());
         assert!(!j.commit(&revised).unwrap());
         assert_eq!(j.since(0.0).unwrap(), vec![revised]);
+    }
+
+    fn ack(id: &str, verdict: FieldVerdict, t: f64) -> Ack {
+        Ack {
+            alarm_id: id.into(),
+            verdict,
+            note: (verdict == FieldVerdict::False).then(|| "nothing at the spot".into()),
+            time_utc: axlewatch_wire::utc::rfc3339(t),
+            time_s: t,
+        }
+    }
+
+    #[test]
+    fn verdicts_are_rows_of_their_own_and_name_only_known_alarms() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("j.db");
+        let mut j = Journal::open(&p).unwrap();
+        j.commit(&alarm("a", 10.0)).unwrap();
+        j.commit(&alarm("b", 20.0)).unwrap();
+        j.acknowledge(&ack("a", FieldVerdict::Confirmed, 100.0))
+            .unwrap();
+        j.acknowledge(&ack("b", FieldVerdict::False, 110.0))
+            .unwrap();
+        j.acknowledge(&ack("a", FieldVerdict::Repaired, 200.0))
+            .unwrap();
+        let e = j
+            .acknowledge(&ack("zz", FieldVerdict::False, 1.0))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("\"zz\"") && e.contains("j.db"), "{e}");
+        // The alarms are as they were; every verdict is kept, the latest one counts.
+        assert_eq!(
+            j.since(0.0).unwrap(),
+            vec![alarm("a", 10.0), alarm("b", 20.0)]
+        );
+        let r = Journal::open_existing(&p).unwrap();
+        assert_eq!(r.verdicts().unwrap().len(), 3);
+        let latest = r.latest_verdicts().unwrap();
+        assert_eq!(latest["a"].verdict, FieldVerdict::Repaired);
+        assert_eq!(latest["b"], ack("b", FieldVerdict::False, 110.0));
+    }
+
+    #[test]
+    fn an_older_journal_is_migrated_and_a_newer_one_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("old.db");
+        {
+            // As the first journals were written: no verdicts, no version.
+            let c = Connection::open(&p).unwrap();
+            c.execute_batch(
+                "CREATE TABLE alarms (seq INTEGER PRIMARY KEY AUTOINCREMENT, id TEXT NOT NULL UNIQUE,
+                 time_s REAL NOT NULL, record TEXT NOT NULL, published INTEGER NOT NULL DEFAULT 0);",
+            )
+            .unwrap();
+            let record = serde_json::to_string(&alarm("a", 10.0)).unwrap();
+            c.execute(
+                "INSERT INTO alarms (id, time_s, record) VALUES ('a', 10.0, ?1)",
+                params![record],
+            )
+            .unwrap();
+        }
+        let r = Journal::open_existing(&p).unwrap();
+        assert!(r.verdicts().unwrap().is_empty() && r.vehicle_since(0.0).unwrap().is_empty());
+        drop(r);
+        let mut j = Journal::open(&p).unwrap();
+        j.acknowledge(&ack("a", FieldVerdict::Confirmed, 50.0))
+            .unwrap();
+        assert_eq!(j.since(0.0).unwrap(), vec![alarm("a", 10.0)]);
+        let version: i64 = j
+            .conn
+            .pragma_query_value(None, "user_version", |r| r.get(0))
+            .unwrap();
+        assert_eq!(version, SCHEMA_VERSION);
+        j.conn
+            .pragma_update(None, "user_version", SCHEMA_VERSION + 1)
+            .unwrap();
+        drop(j);
+        for e in [
+            Journal::open(&p).err().unwrap().to_string(),
+            Journal::open_existing(&p).err().unwrap().to_string(),
+        ] {
+            assert!(
+                e.contains("old.db") && e.contains(&format!("version {}", SCHEMA_VERSION + 1)),
+                "{e}"
+            );
+        }
     }
 
     #[test]

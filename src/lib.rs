@@ -6,7 +6,7 @@
 //! (where in its window a defect lies), [`model`] (the ONNX classifier), [`alarm`] (from
 //! classified windows to alarms), [`geotag`] (alarms on the map, corrected as the run's
 //! placement improves), [`sink`] (journal, publication, log, status), [`counters`] (what a
-//! run counts), [`image`] (a window as a picture), [`journal`] (the SQLite alarm journal),
+//! run counts), [`coverage`] (what it inspected), [`export`] (alarms as CSV, GeoJSON, KML), [`image`] (a window as a picture), [`journal`] (the SQLite alarm journal),
 //! [`bus`] (iceoryx2 publication), [`config`] (the daemon's settings), [`shutdown`] (one for
 //! the process, seen by every loop) and [`pipeline`] (the stages wired in a row).
 //!
@@ -20,6 +20,8 @@ pub mod bus;
 pub mod can_bus;
 pub mod config;
 pub mod counters;
+pub mod coverage;
+pub mod export;
 pub mod geotag;
 pub mod image;
 pub mod input_watch;

@@ -1,5 +1,6 @@
 //! `axlewatch`: the track-defect detection service's command line: `run` (the service),
-//! `replay` (a recorded run through the same pipeline), `demo`, `alarms` (the journal),
+//! `replay` (a recorded run through the same pipeline), `demo`, `alarms` (the journal, the
+//! crew's verdicts), `eval-field` (precision from the verdicts),
 //! `eval` (the model on a labelled set), `features` and `listen` (inspection).
 
 use anyhow::{bail, Context, Result};
@@ -102,24 +103,11 @@ enum Command {
         #[arg(long, default_value = demo_cmd::DEMO_SCENARIO_PATH)]
         scenario: PathBuf,
     },
-    /// The journal's alarms.
-    Alarms {
-        /// The journal; default: journal.path of --config (or of the defaults).
-        #[arg(long)]
-        db: Option<PathBuf>,
-        /// The configuration naming the journal.
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Only alarms at or after this time (RFC 3339 UTC or Unix seconds).
-        #[arg(long)]
-        since: Option<String>,
-        /// Output format.
-        #[arg(long, value_enum, default_value = "table")]
-        format: alarms_cmd::Format,
-        /// Track alarms, or vehicle alarms (defective wheels).
-        #[arg(long, value_enum, default_value = "track")]
-        target: alarms_cmd::Target,
-    },
+    /// The journal's alarms (table, JSON, JSON lines, CSV, GeoJSON, KML) with the crew's
+    /// verdicts; `alarms ack ID --as confirmed|false|repaired` records one.
+    Alarms(alarms_cmd::AlarmsArgs),
+    /// Precision by class of the alarms the crew acknowledged (`axlewatch alarms ack`).
+    EvalField(alarms_cmd::EvalFieldArgs),
     /// Receive axlewatch frames on CAN interfaces and account for every one of them.
     Listen {
         /// Interfaces (e.g. can0 can1).
@@ -222,19 +210,8 @@ fn main() -> ExitCode {
         Command::Demo { out, scenario } => {
             shutdown(None).and_then(|s| demo_cmd::run(&out, &scenario, s))
         }
-        Command::Alarms {
-            db,
-            config,
-            since,
-            format,
-            target,
-        } => (|| {
-            let db = match db {
-                Some(d) => d,
-                None => daemon::settings(config.as_deref())?.journal.path,
-            };
-            alarms_cmd::run(&db, since.as_deref(), format, target)
-        })(),
+        Command::Alarms(a) => alarms_cmd::run(a),
+        Command::EvalField(a) => alarms_cmd::eval_field(a),
         Command::Listen {
             ifaces,
             blocks,

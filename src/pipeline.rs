@@ -12,6 +12,7 @@ use crate::alarm::{Alarm, AlarmLogic, Record, Verdict};
 use crate::candump::LogRecord;
 use crate::config::{Settings, SettingsError};
 pub use crate::counters::{Counters, LatencyHistogram, Summary};
+use crate::coverage::Coverage;
 use crate::features::{FeatureExtractor, LocatedWindow};
 use crate::geotag::AlarmPlacer;
 use crate::input_watch::{Change, Input, InputWatch};
@@ -252,6 +253,10 @@ fn classify_stage(
         plan.settings.gnss.sigma_m,
     );
     let mut out = Vec::new();
+    let mut coverage = Coverage::new(source);
+    // The latest window's time: what closes the coverage at a turn and at the end (the run's
+    // own clock, so that a replay writes the same records).
+    let mut last_s = 0.0;
     // The alarm logic works by the car's sides (the channels); alarms name the rail in the
     // direction of travel, the other one with the B end leading.
     let mut b_end_leading = false;
@@ -271,6 +276,16 @@ fn classify_stage(
         }
         true
     };
+    // The coverage's closed stretches, placed on the map.
+    let report_coverage = |coverage: &mut Coverage, placer: &AlarmPlacer, b_end_leading: bool| {
+        for mut s in coverage.take(b_end_leading) {
+            placer.place_stretch(&mut s);
+            if alarms.send((Record::Coverage(s), None)).is_err() {
+                return false;
+            }
+        }
+        true
+    };
     for staged in windows {
         let Located {
             window: mut lw,
@@ -281,6 +296,10 @@ fn classify_stage(
         } = match staged {
             Staged::Window(w) => *w,
             Staged::NewPass => {
+                coverage.finish(last_s);
+                if !report_coverage(&mut coverage, &placer, b_end_leading) {
+                    return;
+                }
                 placer.new_pass();
                 continue;
             }
@@ -304,6 +323,12 @@ fn classify_stage(
                 continue;
             }
         };
+        let w = &lw.window;
+        last_s = w.time_s.1;
+        coverage.window(w.channel, w.start_m, w.end_m, &w.flags, last_s);
+        if !report_coverage(&mut coverage, &placer, lw.b_end_leading) {
+            return;
+        }
         let verdict = lw
             .window
             .flags
@@ -369,8 +394,9 @@ fn classify_stage(
     for a in &mut out {
         revised.extend(placer.place(a));
     }
-    if deliver(&mut out, None) {
-        deliver(&mut revised, None);
+    if deliver(&mut out, None) && deliver(&mut revised, None) {
+        coverage.finish(last_s);
+        report_coverage(&mut coverage, &placer, b_end_leading);
     }
     tracing::debug!(
         sightings = placer.landmark_sightings(),

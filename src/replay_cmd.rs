@@ -60,6 +60,8 @@ pub struct Replayed {
     pub summary: Summary,
     pub alarms: Vec<Alarm>,
     pub vehicle_alarms: Vec<VehicleAlarm>,
+    /// What the run inspected, per rail.
+    pub coverage: Vec<axlewatch::coverage::Stretch>,
     pub score: Option<Score>,
     /// Lines of the recording skipped as damaged.
     pub damage: Damage,
@@ -216,11 +218,12 @@ pub fn replay(
         .into());
     }
     let records: Vec<Record> = collected.lock().map(|v| v.clone()).unwrap_or_default();
-    let (mut alarms, mut vehicle_alarms) = (Vec::new(), Vec::new());
+    let (mut alarms, mut vehicle_alarms, mut coverage) = (Vec::new(), Vec::new(), Vec::new());
     for r in records {
         match r {
             Record::Track(a) => alarms.push(a),
             Record::Vehicle(v) => vehicle_alarms.push(v),
+            Record::Coverage(s) => coverage.push(s),
         }
     }
     // A corrected position comes as a later revision of the same alarm.
@@ -230,6 +233,7 @@ pub fn replay(
         summary,
         alarms,
         vehicle_alarms,
+        coverage,
         score,
         damage,
     })
@@ -294,6 +298,7 @@ pub fn run(a: ReplayArgs, shutdown: Shutdown) -> Result<()> {
                     );
                     return;
                 }
+                Record::Coverage(_) => return,
             };
             let route = al
                 .route_chainage_m
@@ -337,6 +342,9 @@ pub fn run(a: ReplayArgs, shutdown: Shutdown) -> Result<()> {
         }
         println!();
     }
+    if !r.coverage.is_empty() {
+        println!("{}", axlewatch::coverage::Summary::of(&r.coverage));
+    }
     if r.damage != Damage::default() {
         println!("recording: {}", r.damage);
     }
@@ -344,7 +352,7 @@ pub fn run(a: ReplayArgs, shutdown: Shutdown) -> Result<()> {
         daemon::print_score(score);
     }
     if let Some(p) = &a.json {
-        let doc = serde_json::json!({"summary": s, "recording": r.damage, "score": r.score, "alarms": r.alarms, "vehicle_alarms": r.vehicle_alarms});
+        let doc = serde_json::json!({"summary": s, "recording": r.damage, "score": r.score, "alarms": r.alarms, "vehicle_alarms": r.vehicle_alarms, "coverage": r.coverage});
         axlewatch::atomic_file::write(p, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())
             .with_context(|| format!("cannot write {}", p.display()))
             .map_err(RunFailed)?;

@@ -6,6 +6,7 @@ use axlewatch::alarm::Record;
 use axlewatch::can_bus::{run_source, Received, SourceStats};
 use axlewatch::candump::{LogRecord, Recorder};
 use axlewatch::config::Settings;
+use axlewatch::coverage::Inspection;
 use axlewatch::pipeline::{Counters, Detector};
 use axlewatch::shutdown::Shutdown;
 use std::io::Write;
@@ -104,6 +105,11 @@ pub fn run(config: &Path, rt: &Handle, shutdown: Shutdown) -> Result<()> {
                 id = %v.id, axle = v.axle, rail = ?v.rail, defect = v.defect.name(),
                 chainage_m = v.chainage_m, coherence = v.coherence, "vehicle alarm: defective wheel"
             ),
+            Record::Coverage(s) if s.state != Inspection::Inspected => tracing::info!(
+                rail = ?s.rail, from_m = s.from_m, to_m = s.to_m, route_from_m = ?s.route_from_m,
+                route_to_m = ?s.route_to_m, state = s.state.name(), "not inspected"
+            ),
+            Record::Coverage(_) => {}
         }),
     )?;
     let source = format!(

@@ -162,6 +162,7 @@ pub fn read_records(path: &Path) -> Result<(Vec<Alarm>, Vec<VehicleAlarm>)> {
         match record {
             Record::Track(a) => track.push(a),
             Record::Vehicle(v) => vehicle.push(v),
+            Record::Coverage(_) => {}
         }
     }
     Ok((latest_revisions(track), vehicle))

@@ -190,6 +190,14 @@ pub fn sink_loop(
             Ok((Record::Vehicle(v), _)) => {
                 deliver_vehicle(v, &mut journal, bus.as_ref(), &mut jsonl, &mut *on_alarm, c)?;
             }
+            Ok((Record::Coverage(s), _)) => {
+                // Journalled and logged; a replay after a restart adds nothing twice.
+                if journal.commit_coverage(&s)? {
+                    let record = Record::Coverage(s);
+                    write_line(&mut jsonl, &record, c);
+                    on_alarm(&record);
+                }
+            }
             Err(RecvTimeoutError::Disconnected) => break,
             Err(RecvTimeoutError::Timeout) => {}
         }

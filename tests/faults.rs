@@ -148,6 +148,34 @@ fn every_fault_is_survived_detected_and_counted() {
         f.log
     );
     assert!(u(&s["silences"]) >= 1, "{s}");
+    // The other axles of that side inspected what axle 2 missed.
+    let not_inspected = |f: &Faulted, rail: &str| -> f64 {
+        let stretches = f.replay["coverage"].as_array().unwrap();
+        assert!(!stretches.is_empty(), "{}", f.replay);
+        stretches
+            .iter()
+            .filter(|c| c["rail"] == rail && c["state"] != "inspected")
+            .map(|c| c["to_m"].as_f64().unwrap() - c["from_m"].as_f64().unwrap())
+            .sum()
+    };
+    assert_eq!(not_inspected(&f, "left") + not_inspected(&f, "right"), 0.0);
+    // Every sensor of the left side silent for 3 s: that stretch of the left rail was not
+    // inspected (the windows there are degraded), and is recorded so; the right rail was.
+    let f = faulted(
+        &log,
+        d,
+        "left-silent",
+        &[
+            "--silent", "0:4:3", "--silent", "2:4:3", "--silent", "4:4:3", "--silent", "6:4:3",
+        ],
+    );
+    let left = not_inspected(&f, "left");
+    assert!(
+        left >= 20.0,
+        "{left} m of the left rail not inspected: {}",
+        f.replay["coverage"]
+    );
+    assert_eq!(not_inspected(&f, "right"), 0.0, "{}", f.replay["coverage"]);
 
     // GNSS outage (a tunnel) and odometry dropout: the run goes on, alarms stay geo-tagged.
     let f = faulted(

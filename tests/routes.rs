@@ -351,17 +351,27 @@ fn held_out_routes_place_alarms_on_landmarks() {
     assert!(f("placement_within_2_sigma") >= 0.5, "{q:#}");
 }
 
-/// The alarms of a JSON-lines log, one per id at its latest revision.
 /// Replays `log` as on a train with CI route 3000's map and the start from GNSS, writing
-/// `STEM.alarms.jsonl` and `STEM.db`.
+/// `STEM.alarms.jsonl` and `STEM.db`. The map names a line, a track and the kilometre at its
+/// first vertex: every alarm placed on it carries them, its `km` counted from
+/// `route_chainage_m`.
 fn replay_on_route_3000(log: &Path, stem: &Path) {
     let (first, _) = ci_routes();
     let with = |ext: &str| stem.with_extension(ext);
+    let line = std::fs::read_to_string(first.join("runs/route-3000.route.geojson")).unwrap();
+    let map = with("map.geojson");
+    std::fs::write(
+        &map,
+        format!(
+            r#"{{"type":"Feature","properties":{{"line":"CI line","track":2,"km_at_start":7.25}},"geometry":{line}}}"#
+        ),
+    )
+    .unwrap();
     let o = Command::new(bin("axlewatch"))
         .arg("replay")
         .arg(log)
         .arg("--route")
-        .arg(first.join("runs/route-3000.route.geojson"))
+        .arg(&map)
         .args(["--route-start", "gnss", "--quiet", "--alarms"])
         .arg(with("alarms.jsonl"))
         .arg("--journal")
@@ -371,6 +381,22 @@ fn replay_on_route_3000(log: &Path, stem: &Path) {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let alarms = latest_track_alarms(&with("alarms.jsonl"));
+    assert!(!alarms.is_empty());
+    for a in alarms {
+        match a["route_chainage_m"].as_f64() {
+            Some(m) => {
+                assert_eq!(
+                    (&a["line"], &a["track"]),
+                    (&json!("CI line"), &json!("2")),
+                    "{a}"
+                );
+                let km = a["km"].as_f64().unwrap();
+                assert!((km - (7.25 + m / 1000.0)).abs() < 1e-9, "{a}");
+            }
+            None => assert!(a.get("km").is_none() && a.get("line").is_none(), "{a}"),
+        }
+    }
 }
 
 /// At least 8 defects found both ways, whose route chainages (their differences `diffs`)
@@ -394,6 +420,7 @@ fn assert_agree_both_ways(what: &str, diffs: &mut [f64]) {
     );
 }
 
+/// The track alarms of a JSON-lines log, one per id at its latest revision.
 fn latest_track_alarms(p: &Path) -> Vec<Value> {
     let mut latest = std::collections::BTreeMap::<String, Value>::new();
     for line in std::fs::read_to_string(p).unwrap().lines() {

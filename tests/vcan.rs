@@ -432,10 +432,12 @@ fn daemon_over_vcan(run: &Path) {
 
     // The alarms: those of the replay (same rail and class, located alike), each in the journal
     // and the JSON lines.
+    // The log's track alarms (its coverage lines say what was inspected).
     let live: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("live.jsonl"))
         .unwrap()
         .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|r| r["target"] == "track")
         .collect();
     let replayed = reference["alarms"].as_array().unwrap();
     assert!(

@@ -24,10 +24,13 @@ pub enum TrackRouteError {
 
 /// The route of a track spec: its GeoJSON path, or a straight line from the origin.
 pub fn route_of_track(track: &TrackSpec) -> Result<Route, TrackRouteError> {
-    let route = match &track.path {
+    let mut route = match &track.path {
         None => Route::straight(track.origin, track.heading_deg, track.length_m),
         Some(path) => Route::from_geojson(path.as_ref())?,
     };
+    if let Some(location) = &track.location {
+        route = route.with_location(location.clone());
+    }
     if route.length_m() + 1e-6 < track.length_m {
         return Err(TrackRouteError::TooShort {
             path: track.path.clone().unwrap_or_default(),

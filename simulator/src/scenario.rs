@@ -174,6 +174,10 @@ pub struct TrackSpec {
     /// Alternatively, a GeoJSON file holding a LineString (relative to the scenario file).
     #[serde(default)]
     pub path: Option<String>,
+    /// Where the track lies on the railway (`line`, `track`, `km_at_start`), written into
+    /// the rendered track map; replaces what a `path` map says.
+    #[serde(default)]
+    pub location: Option<axlewatch_position::route::LineLocation>,
 }
 
 fn default_fastener_spacing_m() -> f64 {

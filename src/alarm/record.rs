@@ -75,6 +75,16 @@ pub struct Alarm {
     /// run against it. Absent without a map.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub route_rail: Option<Rail>,
+    /// With a track map that names it (its `line` property): the railway line.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub line: Option<String>,
+    /// With a track map that names it (its `track` property): the track of that line.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track: Option<String>,
+    /// With a track map that gives its `km_at_start`: the line's kilometre here,
+    /// `km_at_start + route_chainage_m / 1000`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub km: Option<f64>,
     /// 0 when first published; a later, better position publishes the alarm again with the
     /// same id and a higher revision (the latest revision replaces the earlier ones).
     #[serde(default)]
@@ -100,7 +110,7 @@ pub struct Alarm {
 }
 
 /// A line of the JSON-lines alarm log: `"target": "track"` for a track defect, `"vehicle"`
-/// for a defective wheel.
+/// for a defective wheel, `"coverage"` for a stretch of rail and how it was inspected.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "target", rename_all = "lowercase")]
 pub enum Record {
@@ -108,4 +118,7 @@ pub enum Record {
     Track(Alarm),
     /// A defect of the car's own wheels.
     Vehicle(crate::wheel::VehicleAlarm),
+    /// What the run inspected of a stretch of rail (journalled and logged, not published
+    /// on iceoryx2).
+    Coverage(crate::coverage::Stretch),
 }

@@ -38,16 +38,14 @@ fn journal_ids(db: &Path) -> Vec<String> {
         .collect()
 }
 
+/// The alarm ids of a JSON-lines file, in order (its coverage lines left out).
 fn jsonl_ids(p: &Path) -> Vec<String> {
     std::fs::read_to_string(p)
         .unwrap_or_default()
         .lines()
-        .map(|l| {
-            serde_json::from_str::<serde_json::Value>(l).unwrap()["id"]
-                .as_str()
-                .unwrap()
-                .to_string()
-        })
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|r| r["target"] != "coverage")
+        .map(|r| r["id"].as_str().unwrap().to_string())
         .collect()
 }
 

@@ -45,7 +45,8 @@ pub(super) fn replay_of_the_recording_is_the_live_run() {
         std::fs::read_to_string(dir.join("live.jsonl"))
             .unwrap()
             .lines()
-            .map(|l| serde_json::from_str(l).unwrap())
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+            .filter(|r| r["target"] == "track")
             .collect(),
     );
     let replayed = sorted(replay["alarms"].as_array().unwrap().clone());

@@ -60,12 +60,79 @@ pub fn metres_per_degree(lat_deg: f64) -> (f64, f64) {
     (m.to_radians(), (n * phi.cos()).to_radians())
 }
 
-/// A route: a polyline with cumulative chainage, and the known assets along it.
+/// A route: a polyline with cumulative chainage, the known assets along it and where it is in
+/// the railway's own terms.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Route {
     points: Vec<GeoPoint>,
     chainage_m: Vec<f64>,
     landmarks: Vec<Landmark>,
+    location: LineLocation,
+}
+
+/// Where the map's line lies in the railway's terms: the properties `line`, `track` and
+/// `km_at_start` of its LineString feature, each optional. The kilometres are taken to grow
+/// in the map's direction (draw the map the way the kilometre posts count up).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LineLocation {
+    /// The line's name or number, as the infrastructure register writes it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub line: Option<String>,
+    /// The track of that line (e.g. "1", "2", "up").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track: Option<String>,
+    /// The line's kilometre at the map's first vertex.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub km_at_start: Option<f64>,
+}
+
+impl LineLocation {
+    /// Whether the map says nothing of where it is.
+    pub fn is_empty(&self) -> bool {
+        *self == LineLocation::default()
+    }
+
+    /// The line's kilometre at `route_chainage_m` along the map, when the map gives one.
+    pub fn km(&self, route_chainage_m: f64) -> Option<f64> {
+        self.km_at_start.map(|k| k + route_chainage_m / 1000.0)
+    }
+
+    /// Reads the properties of the map's LineString feature (others are ignored).
+    fn of_properties(p: Option<&JsonObject>) -> Result<LineLocation, String> {
+        let Some(p) = p else {
+            return Ok(LineLocation::default());
+        };
+        // A track is often numbered: "1" and 1 are the same track.
+        let name = |key: &str| -> Result<Option<String>, String> {
+            match p.get(key) {
+                None | Some(serde_json::Value::Null) => Ok(None),
+                Some(serde_json::Value::String(s)) if !s.trim().is_empty() => Ok(Some(s.clone())),
+                Some(serde_json::Value::Number(n)) => Ok(Some(n.to_string())),
+                Some(v) => Err(format!(
+                    "the LineString's {key} {v} is not a name (a non-empty string or a number)"
+                )),
+            }
+        };
+        let km_at_start = match p.get("km_at_start") {
+            None | Some(serde_json::Value::Null) => None,
+            Some(v) => Some(v.as_f64().filter(|k| k.is_finite()).ok_or_else(|| {
+                format!("the LineString's km_at_start {v} is not a number of kilometres")
+            })?),
+        };
+        Ok(LineLocation {
+            line: name("line")?,
+            track: name("track")?,
+            km_at_start,
+        })
+    }
+
+    fn to_properties(&self) -> JsonObject {
+        match serde_json::to_value(self).expect("a location serialises") {
+            serde_json::Value::Object(o) => o,
+            _ => unreachable!("a struct serialises to an object"),
+        }
+    }
 }
 
 /// What a landmark of the track map is.
@@ -113,6 +180,7 @@ impl Route {
             points: vec![origin, end],
             chainage_m: vec![0.0, length_m],
             landmarks: Vec::new(),
+            location: LineLocation::default(),
         }
     }
 
@@ -126,6 +194,17 @@ impl Route {
     /// The known assets along the route, in chainage order.
     pub fn landmarks(&self) -> &[Landmark] {
         &self.landmarks
+    }
+
+    /// The route placed on a railway line.
+    pub fn with_location(mut self, location: LineLocation) -> Route {
+        self.location = location;
+        self
+    }
+
+    /// Where the route lies in the railway's terms (empty when the map does not say).
+    pub fn location(&self) -> &LineLocation {
+        &self.location
     }
 
     /// Reads a GeoJSON LineString (bare, a Feature, or the first LineString feature of a
@@ -152,13 +231,16 @@ impl Route {
                 ..Feature::default()
             }],
         };
-        let coords = features
+        let (coords, line_properties) = features
             .iter()
             .find_map(|f| match value(f) {
-                Some(GeometryValue::LineString { coordinates }) => Some(coordinates),
+                Some(GeometryValue::LineString { coordinates }) => {
+                    Some((coordinates, f.properties.as_ref()))
+                }
                 _ => None,
             })
             .ok_or("expected a LineString geometry")?;
+        let location = LineLocation::of_properties(line_properties)?;
         let mut points = Vec::with_capacity(coords.len());
         for (i, c) in coords.iter().enumerate() {
             points.push(
@@ -166,7 +248,7 @@ impl Route {
                     .ok_or_else(|| format!("coordinates[{i}] is not a [lon, lat] position"))?,
             );
         }
-        let mut route = Route::through(points)?;
+        let route = Route::through(points)?;
         if route.length_m() <= 0.0 {
             return Err("the LineString has length 0".into());
         }
@@ -204,8 +286,7 @@ impl Route {
                 route_chainage_m,
             });
         }
-        route = route.with_landmarks(landmarks);
-        Ok(route)
+        Ok(route.with_landmarks(landmarks).with_location(location))
     }
 
     /// The route through `points` in order.
@@ -223,6 +304,7 @@ impl Route {
             points,
             chainage_m,
             landmarks: Vec::new(),
+            location: LineLocation::default(),
         })
     }
 
@@ -249,9 +331,23 @@ impl Route {
     }
 
     /// The part of the route from chainage `from_m` to `to_m` (from_m < to_m, both on the
-    /// route), as a GeoJSON LineString: chainage 0 of the result is `from_m` here.
+    /// route), as a GeoJSON LineString (a Feature with its [`LineLocation`] as properties
+    /// where it has one): chainage 0 of the result is `from_m` here.
     pub fn to_geojson(&self, from_m: f64, to_m: f64) -> String {
-        GeoJson::from(self.line_geometry(from_m, to_m)).to_string()
+        if self.location.is_empty() {
+            return GeoJson::from(self.line_geometry(from_m, to_m)).to_string();
+        }
+        GeoJson::from(self.line_feature(from_m, to_m)).to_string()
+    }
+
+    fn line_feature(&self, from_m: f64, to_m: f64) -> Feature {
+        let mut location = self.location.clone();
+        location.km_at_start = location.km(from_m);
+        Feature {
+            geometry: Some(self.line_geometry(from_m, to_m)),
+            properties: Some(location.to_properties()),
+            ..Feature::default()
+        }
     }
 
     fn line_geometry(&self, from_m: f64, to_m: f64) -> Geometry {
@@ -271,11 +367,7 @@ impl Route {
     /// the LineString and one Point feature per landmark within the part, its
     /// `route_chainage_m` counted from `from_m`.
     pub fn to_geojson_map(&self, from_m: f64, to_m: f64, landmarks: &[Landmark]) -> String {
-        let mut features = vec![Feature {
-            geometry: Some(self.line_geometry(from_m, to_m)),
-            properties: Some(JsonObject::new()),
-            ..Feature::default()
-        }];
+        let mut features = vec![self.line_feature(from_m, to_m)];
         for l in landmarks
             .iter()
             .filter(|l| (from_m..=to_m).contains(&l.route_chainage_m))
@@ -588,6 +680,50 @@ mod tests {
                 e.contains("map.geojson") && e.contains("features[1]") && e.contains(expect),
                 "{e}"
             );
+        }
+    }
+
+    #[test]
+    fn a_map_names_its_line_track_and_kilometres_and_a_bad_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("map.geojson");
+        let r = Route::straight(O, 60.0, 3000.0).with_location(LineLocation {
+            line: Some("M2".into()),
+            track: Some("1".into()),
+            km_at_start: Some(12.5),
+        });
+        // A part from 200 m: its first vertex is at km 12.7.
+        std::fs::write(&p, r.to_geojson(200.0, 2200.0)).unwrap();
+        let back = Route::from_geojson(&p).unwrap();
+        let l = back.location();
+        assert_eq!(
+            (l.line.as_deref(), l.track.as_deref()),
+            (Some("M2"), Some("1"))
+        );
+        assert!((l.km(1000.0).unwrap() - 13.7).abs() < 1e-9, "{l:?}");
+        // The map with landmarks carries it too.
+        std::fs::write(&p, r.to_geojson_map(0.0, 3000.0, &[])).unwrap();
+        assert_eq!(Route::from_geojson(&p).unwrap().location(), r.location());
+        // Without properties, nothing is guessed.
+        let bare = Route::straight(O, 60.0, 3000.0);
+        std::fs::write(&p, bare.to_geojson(0.0, 3000.0)).unwrap();
+        let l = Route::from_geojson(&p).unwrap().location().clone();
+        assert!(l.is_empty() && l.km(100.0).is_none(), "{l:?}");
+        let line = bare.to_geojson(0.0, 3000.0);
+        let with =
+            |props: &str| format!(r#"{{"type":"Feature","properties":{props},"geometry":{line}}}"#);
+        // A numbered track is the same track as its name.
+        std::fs::write(&p, with(r#"{"track":2,"line":"M2"}"#)).unwrap();
+        let l = Route::from_geojson(&p).unwrap().location().clone();
+        assert_eq!(l.track.as_deref(), Some("2"));
+        for (props, expect) in [
+            (r#"{"km_at_start":"12+500"}"#, "km_at_start \"12+500\""),
+            (r#"{"line":""}"#, "line \"\""),
+            (r#"{"track":[1]}"#, "track [1]"),
+        ] {
+            std::fs::write(&p, with(props)).unwrap();
+            let e = Route::from_geojson(&p).unwrap_err().to_string();
+            assert!(e.contains("map.geojson") && e.contains(expect), "{e}");
         }
     }
 }
