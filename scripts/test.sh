@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The full test suite, as CI runs it. Installs what it needs: a Python venv with the small
-# test-only packages (target/pyenv), and — for the vcan tests — QEMU, busybox and can-utils
+# test-only packages (target/pyenv), Chromium for the report's browser test, and — for the
+# vcan tests — QEMU, busybox and can-utils
 # through apt (tests/vcan/vm.sh), since this kernel has no CAN.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -21,6 +22,12 @@ if ! command -v systemd-analyze >/dev/null 2>&1; then
   echo "installing systemd (for systemd-analyze verify) ..." >&2
   if [ "$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends systemd >/dev/null
   else sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends systemd >/dev/null; fi
+fi
+# tests/report.rs loads the HTML report in headless Chromium.
+if ! command -v chromium >/dev/null 2>&1; then
+  echo "installing chromium (for the report's browser test) ..." >&2
+  if [ "$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium >/dev/null
+  else sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium >/dev/null; fi
 fi
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings

@@ -65,6 +65,10 @@ struct AxleSighting {
     alone: bool,
     /// Where this window locates the sighting's class.
     at: Spot,
+    /// Where the class's power stands out: the union over this axle's windows that saw it.
+    extent_m: (f64, f64),
+    /// The severity, dB: the most any of those windows gives (one holds the defect whole).
+    severity_db: f64,
     verdict: Verdict,
 }
 
@@ -268,10 +272,12 @@ impl AlarmLogic {
             let r = self.settings.merge_radius_m;
             let time_s = v.time_s;
             let at = v.spot(k);
-            let sighting = AxleSighting {
+            let mut sighting = AxleSighting {
                 confidence: p,
                 alone: !v.bridged || located_low(k),
                 at,
+                extent_m: v.extent_m(k),
+                severity_db: v.contrast_db(k),
                 verdict: v.clone(),
             };
             match self
@@ -283,11 +289,20 @@ impl AlarmLogic {
                 .min_by(|a, b| a.0.total_cmp(&b.0))
             {
                 Some((_, c)) => {
-                    if c.axles[axle]
-                        .as_ref()
-                        .is_none_or(|s| s.rank() < sighting.rank())
-                    {
-                        c.axles[axle] = Some(sighting);
+                    // The axle's windows over one defect: the surest speaks for it, the
+                    // extent is all of theirs.
+                    match &mut c.axles[axle] {
+                        Some(s) if s.rank() >= sighting.rank() => {
+                            s.extent_m = union(s.extent_m, sighting.extent_m);
+                            s.severity_db = s.severity_db.max(sighting.severity_db);
+                        }
+                        slot => {
+                            if let Some(s) = slot {
+                                sighting.extent_m = union(s.extent_m, sighting.extent_m);
+                                sighting.severity_db = s.severity_db.max(sighting.severity_db);
+                            }
+                            *slot = Some(sighting);
+                        }
                     }
                     c.last_time_s = c.last_time_s.max(time_s);
                 }
@@ -459,6 +474,18 @@ impl AlarmLogic {
             .expect("a candidate has a sighting");
         let at = c.at();
         let chainage_m = at.chainage_m;
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            let n = v.len();
+            0.5 * (v[(n - 1) / 2] + v[n / 2])
+        };
+        let severity_db = median(seen.iter().map(|(_, s)| s.severity_db).collect()) as f32;
+        let extent = EXTENDED_CLASSES.contains(&k).then(|| {
+            (
+                median(seen.iter().map(|(_, s)| s.extent_m.0).collect()),
+                median(seen.iter().map(|(_, s)| s.extent_m.1).collect()),
+            )
+        });
         Some(Alarm {
             id: format!(
                 "{}:{}:{:.3}:{:.6}",
@@ -478,6 +505,11 @@ impl AlarmLogic {
             position_sigma_m: first.sigma_m,
             route_chainage_m: None,
             route_rail: None,
+            from_m: extent.map(|e| e.0),
+            to_m: extent.map(|e| e.1),
+            route_from_m: None,
+            route_to_m: None,
+            severity_db,
             line: None,
             track: None,
             km: None,
@@ -493,6 +525,15 @@ impl AlarmLogic {
             model: self.model.clone(),
         })
     }
+}
+
+/// Classes (0-based) of defects that extend along the rail, whose alarms carry where they
+/// start and end: TSS3 corrugation, TSS7 fastener defects (a run of them), TSS8 both.
+const EXTENDED_CLASSES: [usize; 3] = [2, 6, 7];
+
+/// The smallest interval holding both.
+fn union(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {
+    (a.0.min(b.0), a.1.max(b.1))
 }
 
 /// The most probable defect class (0-based, never TSS1) and its probability.

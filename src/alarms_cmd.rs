@@ -33,11 +33,12 @@ pub struct JournalArgs {
     db: Option<PathBuf>,
     /// The configuration naming the journal.
     #[arg(long, global = true)]
-    config: Option<PathBuf>,
+    pub config: Option<PathBuf>,
 }
 
 impl JournalArgs {
-    fn path(&self) -> Result<PathBuf> {
+    /// The journal's path: `--db`, or the configuration's `journal.path`.
+    pub fn path(&self) -> Result<PathBuf> {
         Ok(match &self.db {
             Some(d) => d.clone(),
             None => {

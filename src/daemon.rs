@@ -185,6 +185,8 @@ pub struct Finding {
     pub position_sigma_m: Option<f64>,
     /// The alarm's run chainage (how far into the run it was raised), m.
     pub alarm_chainage_m: Option<f64>,
+    /// An extended defect's alarm: where it says the defect starts and ends, m.
+    pub alarm_extent_m: Option<(f64, f64)>,
 }
 
 /// Alarms against truth.
@@ -279,6 +281,7 @@ pub fn score(alarms: &[Alarm], truth: &Truth) -> Score {
             position_error_m,
             position_sigma_m: position_error_m.and(best.map(|(_, a)| a.position_sigma_m)),
             alarm_chainage_m: best.map(|(_, a)| a.chainage_m),
+            alarm_extent_m: best.and_then(|(_, a)| a.from_m.zip(a.to_m)),
             tss: d.tss,
             rail: *rail,
             start_m: d.start_m,
@@ -378,6 +381,11 @@ mod tests {
             position_sigma_m: 0.0,
             route_chainage_m: None,
             route_rail: None,
+            from_m: None,
+            to_m: None,
+            route_from_m: None,
+            route_to_m: None,
+            severity_db: 12.0,
             line: None,
             track: None,
             km: None,

@@ -200,6 +200,24 @@ pub fn run(out: &Path, scenario: &Path, shutdown: Shutdown) -> Result<()> {
         ))? + "\n",
     )
     .with_context(|| format!("cannot write {}", geo.display()))?;
+    crate::replay_cmd::write_json(&out.join("replay.json"), &r)?;
+    let route = axlewatch::route::Route::from_geojson(&out.join("run.route.geojson"))?;
+    let health = match serde_json::to_value(&r.summary)? {
+        serde_json::Value::Object(o) => o,
+        _ => unreachable!("the summary serialises to an object"),
+    };
+    let page = axlewatch::report::html(&axlewatch::report::ReportInput {
+        title: "the demo run",
+        alarms: &r.alarms,
+        vehicle: &r.vehicle_alarms,
+        coverage: &r.coverage,
+        verdicts: &Default::default(),
+        route: Some(&route),
+        health: Some(&health),
+    });
+    let report = out.join("report.html");
+    axlewatch::atomic_file::write(&report, page.as_bytes())
+        .with_context(|| format!("cannot write {}", report.display()))?;
     let strip = out.join("strip.png");
     let mut defects = Vec::new();
     for d in &truth.defects {
@@ -232,7 +250,7 @@ pub fn run(out: &Path, scenario: &Path, shutdown: Shutdown) -> Result<()> {
     write_strip_png(&strip, truth.length_m, &defects, &alarms)
         .with_context(|| format!("cannot write {}", strip.display()))?;
     println!(
-        "\nOutputs in {}: run.log (+ run.truth.json), alarms.db (journal: axlewatch alarms --db {}), alarms.jsonl, alarms.geojson, strip.png, replay.json",
+        "\nOutputs in {}: run.log (+ run.truth.json), alarms.db (journal: axlewatch alarms --db {}), alarms.jsonl, alarms.geojson, report.html (open it in a browser), strip.png, replay.json",
         out.display(),
         journal.display()
     );

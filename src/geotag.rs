@@ -206,6 +206,8 @@ impl AlarmPlacer {
                 a.lat = at.lat;
                 a.lon = at.lon;
                 a.route_chainage_m = Some(route_m);
+                a.route_from_m = a.from_m.map(|m| p.start.route_m(m));
+                a.route_to_m = a.to_m.map(|m| p.start.route_m(m));
                 a.route_rail = Some(if p.start.reverse {
                     a.rail.other()
                 } else {
@@ -262,6 +264,11 @@ mod tests {
             position_sigma_m: 0.1,
             route_chainage_m: None,
             route_rail: None,
+            from_m: None,
+            to_m: None,
+            route_from_m: None,
+            route_to_m: None,
+            severity_db: 12.0,
             line: None,
             track: None,
             km: None,

@@ -36,29 +36,118 @@ pub struct Spot {
 /// The column (0-based) of a window `[scales × columns]` with the most power in the rows
 /// whose frequency lies in `band_hz` (inclusive), and that power (sum over those rows).
 pub fn peak_column(features: &[f32], cfg: &FeatureConfig, band_hz: (f64, f64)) -> (usize, f64) {
+    peak_of(&band_profile(features, cfg, band_hz))
+}
+
+fn peak_of(energy: &[f64]) -> (usize, f64) {
+    energy
+        .iter()
+        .enumerate()
+        .fold((0, f64::MIN), |b, (i, &e)| if e > b.1 { (i, e) } else { b })
+}
+
+/// Columns each side of a column whose power is averaged for the extent: an eighth of a
+/// metre, over the dips between a corrugation's waves.
+const EXTENT_SMOOTH_COLUMNS: usize = 2;
+
+/// The columns `[first, last]` around `peak` where a defect's power stands out: the run of
+/// columns whose (smoothed) power is above the geometric mean of the peak's and the window's
+/// floor (its 20th percentile) — half way between the two in decibels. Not tuned: the
+/// half-way point of a level is where an edge is.
+pub fn extent_columns(energy: &[f64], peak: usize) -> (usize, usize) {
+    let (smooth, floor) = smoothed_and_floor(energy);
+    let threshold = (floor * smooth[peak].max(floor)).sqrt();
+    let (mut first, mut last) = (peak, peak);
+    while first > 0 && smooth[first - 1] >= threshold {
+        first -= 1;
+    }
+    while last + 1 < smooth.len() && smooth[last + 1] >= threshold {
+        last += 1;
+    }
+    (first, last)
+}
+
+/// The profile averaged over [`EXTENT_SMOOTH_COLUMNS`] each side, and its 20th percentile.
+fn smoothed_and_floor(energy: &[f64]) -> (Vec<f64>, f64) {
+    let n = energy.len();
+    let smooth: Vec<f64> = (0..n)
+        .map(|i| {
+            let (a, b) = (
+                i.saturating_sub(EXTENT_SMOOTH_COLUMNS),
+                (i + EXTENT_SMOOTH_COLUMNS).min(n - 1),
+            );
+            energy[a..=b].iter().sum::<f64>() / (b + 1 - a) as f64
+        })
+        .collect();
+    let mut sorted = smooth.clone();
+    sorted.sort_by(f64::total_cmp);
+    let floor = sorted[n / 5].max(f64::MIN_POSITIVE);
+    (smooth, floor)
+}
+
+/// Power per column in the rows of `band_hz`.
+fn band_profile(features: &[f32], cfg: &FeatureConfig, band_hz: (f64, f64)) -> Vec<f64> {
+    let mut energy = vec![0f64; cfg.columns];
+    for_band_rows(features, cfg, band_hz, |row| {
+        for (e, p) in energy.iter_mut().zip(row) {
+            *e += *p;
+        }
+    });
+    energy
+}
+
+/// Calls `f` with the power (not the log feature) of every row whose frequency lies in
+/// `band_hz`, lowest first.
+fn for_band_rows(
+    features: &[f32],
+    cfg: &FeatureConfig,
+    band_hz: (f64, f64),
+    mut f: impl FnMut(&mut [f64]),
+) {
     let ratio = (cfg.f_max_hz / cfg.f_min_hz).ln();
     let row = |hz: f64| (hz / cfg.f_min_hz).ln() / ratio * (cfg.scales - 1) as f64;
     let last = (cfg.scales - 1) as f64;
     let first_row = row(band_hz.0).ceil().clamp(0.0, last) as usize;
     let last_row = row(band_hz.1).floor().clamp(first_row as f64, last) as usize;
     // Back from the feature to power, 10^(f·scale + offset) = e^(f·a + b): the log would let
-    // quiet rows dominate. (f32 exp: several times cheaper than f64 powf, ample for an argmax.)
+    // quiet rows dominate. (f32 exp: several times cheaper than f64 powf, ample here.)
     let a = (cfg.log_scale * std::f64::consts::LN_10) as f32;
     let b = (cfg.log_offset * std::f64::consts::LN_10) as f32;
-    let mut energy = vec![0f64; cfg.columns];
+    let mut power = vec![0f64; cfg.columns];
     for row in features
         .chunks_exact(cfg.columns)
         .skip(first_row)
         .take(last_row + 1 - first_row)
     {
-        for (e, &f) in energy.iter_mut().zip(row) {
-            *e += (f * a + b).exp() as f64;
+        for (p, &x) in power.iter_mut().zip(row) {
+            *p = (x * a + b).exp() as f64;
         }
+        f(&mut power);
     }
-    energy
-        .iter()
-        .enumerate()
-        .fold((0, f64::MIN), |b, (i, &e)| if e > b.1 { (i, e) } else { b })
+}
+
+/// Lowest frequency of the rows an impact-located defect's severity is read in: below the
+/// 200 Hz that locates impacts, so that corrugation (v / λ: 30–80 mm at 8 m/s is 100–270 Hz)
+/// is in its band at any speed.
+pub const SEVERITY_IMPACT_MIN_HZ: f64 = 100.0;
+
+/// How far a defect stands above the track around it, dB: over the rows of `band_hz`, the
+/// largest ratio of a row's power at `col` (± [`EXTENT_SMOOTH_COLUMNS`]) to that row's own
+/// floor in the window (its quietest fifth). Each frequency against its own background: the
+/// track's roughness and the car's response, which grow with speed and load, cancel.
+pub fn severity_db(features: &[f32], cfg: &FeatureConfig, band_hz: (f64, f64), col: usize) -> f64 {
+    let n = cfg.columns;
+    let (lo, hi) = (
+        col.saturating_sub(EXTENT_SMOOTH_COLUMNS),
+        (col + EXTENT_SMOOTH_COLUMNS).min(n - 1),
+    );
+    let mut best = 1.0f64;
+    for_band_rows(features, cfg, band_hz, |row| {
+        let at = row[lo..=hi].iter().sum::<f64>() / (hi + 1 - lo) as f64;
+        let floor = *row.select_nth_unstable_by(n / 5, f64::total_cmp).1;
+        best = best.max(at / floor.max(f64::MIN_POSITIVE));
+    });
+    10.0 * best.log10()
 }
 
 /// A window with where a defect in it most likely is: by the impact band and by the low band.
@@ -71,6 +160,16 @@ pub struct Located {
     pub impact_power: f64,
     /// Where the most power in [`LOCATE_LOW_HZ`] is.
     pub low: Spot,
+    /// Where the impact band's power stands out around `impact` ([`extent_columns`]),
+    /// chainage from and to, m.
+    pub impact_extent_m: (f64, f64),
+    /// The same in the low band, around `low`.
+    pub low_extent_m: (f64, f64),
+    /// The severity of what stands out at `impact`, dB ([`severity_db`] from
+    /// [`SEVERITY_IMPACT_MIN_HZ`] up).
+    pub impact_contrast_db: f64,
+    /// The same in the low band at `low`.
+    pub low_contrast_db: f64,
     /// When the feature stage closed the window; None when the end of the stream closed it.
     pub closed_at: Option<Instant>,
 }
@@ -82,6 +181,8 @@ pub fn locate(
     cfg: &FeatureConfig,
     closed_at: Option<Instant>,
 ) -> Located {
+    let (start_m, span) = (w.window.start_m, w.window.end_m - w.window.start_m);
+    let column_m = |c: f64| start_m + c * span / cfg.columns as f64;
     let spot = |band_hz: (f64, f64)| {
         if !w.window.flags.usable() {
             let at = Spot {
@@ -89,24 +190,42 @@ pub fn locate(
                 lat: w.lat,
                 lon: w.lon,
             };
-            return (at, 0.0);
+            return (at, 0.0, (w.window.start_m, w.window.end_m), 0);
         }
-        let (col, power) = peak_column(&w.window.features, cfg, band_hz);
-        let span = w.window.end_m - w.window.start_m;
-        let chainage_m = w.window.start_m + (col as f64 + 0.5) * span / cfg.columns as f64;
+        let energy = band_profile(&w.window.features, cfg, band_hz);
+        let (col, power) = peak_of(&energy);
+        let (first, last) = extent_columns(&energy, col);
+        let chainage_m = column_m(col as f64 + 0.5);
         let (lat, lon) = ex.latlon_of(chainage_m);
         let at = Spot {
             chainage_m,
             lat,
             lon,
         };
-        (at, power)
+        let extent = (column_m(first as f64), column_m(last as f64 + 1.0));
+        (at, power, extent, col)
     };
-    let (impact, impact_power) = spot((LOCATE_IMPACT_MIN_HZ, f64::INFINITY));
+    let (impact, impact_power, impact_extent_m, impact_col) =
+        spot((LOCATE_IMPACT_MIN_HZ, f64::INFINITY));
+    let (low, _, low_extent_m, low_col) = spot(LOCATE_LOW_HZ);
+    let usable = w.window.flags.usable();
+    let severity = |band_hz, col| {
+        if usable {
+            severity_db(&w.window.features, cfg, band_hz, col)
+        } else {
+            0.0
+        }
+    };
+    let impact_contrast_db = severity((SEVERITY_IMPACT_MIN_HZ, f64::INFINITY), impact_col);
+    let low_contrast_db = severity(LOCATE_LOW_HZ, low_col);
     Located {
         impact,
         impact_power,
-        low: spot(LOCATE_LOW_HZ).0,
+        low,
+        impact_extent_m,
+        low_extent_m,
+        impact_contrast_db,
+        low_contrast_db,
         window: w,
         closed_at,
     }
@@ -115,6 +234,42 @@ pub fn locate(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn severity_is_a_rows_power_at_the_defect_over_that_rows_own_floor() {
+        let cfg = FeatureConfig::default();
+        // Features are log10 power scaled: power = 10^(f·log_scale + log_offset).
+        let feature = |power: f64| ((power.log10() - cfg.log_offset) / cfg.log_scale) as f32;
+        let mut f = vec![feature(1.0); cfg.scales * cfg.columns];
+        // A loud row everywhere (the car's response) stands out nowhere; one high row is
+        // 1000× its own floor over five columns at 120.
+        for c in 0..cfg.columns {
+            f[60 * cfg.columns + c] = feature(1e6);
+        }
+        for c in 118..=122 {
+            f[110 * cfg.columns + c] = feature(1000.0);
+        }
+        let db = severity_db(&f, &cfg, (SEVERITY_IMPACT_MIN_HZ, f64::INFINITY), 120);
+        assert!((db - 30.0).abs() < 0.1, "{db}");
+        // Elsewhere in the window nothing stands out.
+        let db = severity_db(&f, &cfg, (SEVERITY_IMPACT_MIN_HZ, f64::INFINITY), 20);
+        assert!(db.abs() < 0.1, "{db}");
+    }
+
+    #[test]
+    fn the_extent_is_where_the_power_stands_half_way_above_the_floor_in_decibels() {
+        // A floor of 1, a 40-column stretch at 100 with dips to 30 (a corrugation's waves),
+        // a lone spike at 1000 elsewhere.
+        let mut e = vec![1.0; 256];
+        for (i, v) in e.iter_mut().enumerate().skip(100).take(40) {
+            *v = if i % 3 == 0 { 30.0 } else { 100.0 };
+        }
+        e[20] = 1000.0;
+        assert_eq!(extent_columns(&e, 120), (98, 141));
+        // A spike alone is its few smoothed columns.
+        let (a, b) = extent_columns(&e, 20);
+        assert!(a >= 18 && b <= 22, "{a} {b}");
+    }
 
     #[test]
     fn peak_column_finds_the_loud_column() {

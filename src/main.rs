@@ -1,6 +1,6 @@
 //! `axlewatch`: the track-defect detection service's command line: `run` (the service),
 //! `replay` (a recorded run through the same pipeline), `demo`, `alarms` (the journal, the
-//! crew's verdicts), `eval-field` (precision from the verdicts),
+//! crew's verdicts), `eval-field` (precision from the verdicts), `report` (HTML),
 //! `eval` (the model on a labelled set), `features` and `listen` (inspection).
 
 use anyhow::{bail, Context, Result};
@@ -31,6 +31,7 @@ mod demo_cmd;
 mod eval_cmd;
 mod features_cmd;
 mod replay_cmd;
+mod report_cmd;
 mod run_cmd;
 mod score_cmd;
 
@@ -108,6 +109,9 @@ enum Command {
     Alarms(alarms_cmd::AlarmsArgs),
     /// Precision by class of the alarms the crew acknowledged (`axlewatch alarms ack`).
     EvalField(alarms_cmd::EvalFieldArgs),
+    /// A journal's alarms, coverage and verdicts as one HTML file that opens offline: the
+    /// route, a strip chart per rail, the alarms' table, the vehicle alarms.
+    Report(report_cmd::ReportArgs),
     /// Receive axlewatch frames on CAN interfaces and account for every one of them.
     Listen {
         /// Interfaces (e.g. can0 can1).
@@ -212,6 +216,7 @@ fn main() -> ExitCode {
         }
         Command::Alarms(a) => alarms_cmd::run(a),
         Command::EvalField(a) => alarms_cmd::eval_field(a),
+        Command::Report(a) => report_cmd::run(a),
         Command::Listen {
             ifaces,
             blocks,

@@ -292,6 +292,10 @@ fn classify_stage(
             impact,
             impact_power,
             low,
+            impact_extent_m,
+            low_extent_m,
+            impact_contrast_db,
+            low_contrast_db,
             closed_at,
         } = match staged {
             Staged::Window(w) => *w,
@@ -374,6 +378,10 @@ fn classify_stage(
                 probabilities: p,
                 impact,
                 low,
+                impact_extent_m,
+                low_extent_m,
+                impact_contrast_db,
+                low_contrast_db,
             },
             &mut out,
         );

@@ -67,6 +67,14 @@ pub struct Replayed {
     pub damage: Damage,
 }
 
+/// The replay's `--json` document: its summary, the recording's damage, the score against
+/// truth, the alarms and the coverage.
+pub fn write_json(p: &Path, r: &Replayed) -> Result<()> {
+    let doc = serde_json::json!({"summary": r.summary, "recording": r.damage, "score": r.score, "alarms": r.alarms, "vehicle_alarms": r.vehicle_alarms, "coverage": r.coverage});
+    axlewatch::atomic_file::write(p, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())
+        .with_context(|| format!("cannot write {}", p.display()))
+}
+
 /// The run's identity: the same log gives the same alarm ids, so a replay restarted after a
 /// crash adds nothing twice to the journal.
 fn source_id(log: &Path) -> Result<String> {
@@ -352,10 +360,7 @@ pub fn run(a: ReplayArgs, shutdown: Shutdown) -> Result<()> {
         daemon::print_score(score);
     }
     if let Some(p) = &a.json {
-        let doc = serde_json::json!({"summary": s, "recording": r.damage, "score": r.score, "alarms": r.alarms, "vehicle_alarms": r.vehicle_alarms, "coverage": r.coverage});
-        axlewatch::atomic_file::write(p, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())
-            .with_context(|| format!("cannot write {}", p.display()))
-            .map_err(RunFailed)?;
+        write_json(p, &r).map_err(RunFailed)?;
     }
     // The run went on without the log; the user asked for it, so the command has failed.
     if s.unlogged_alarms > 0 {

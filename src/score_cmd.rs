@@ -138,6 +138,49 @@ pub struct Pooled {
     pub track_false_alarms_from_wheels: u64,
     /// The track alarms' confidence against how often they are right.
     pub calibration: AlarmCalibration,
+    /// Where corrugation starts and ends, by its alarm.
+    pub extent: ExtentScore,
+}
+
+/// How well alarms give where corrugation (TSS3, and TSS8 with a fastener defect under it)
+/// starts and ends: the found sites at least [`EXTENT_MIN_M`] long whose alarm gives an
+/// extent.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ExtentScore {
+    /// Sites graded.
+    pub sites: u64,
+    /// Median and 95th percentile of |alarm's start − true start|, m.
+    pub start_error_m: [Option<f64>; 2],
+    /// The same for the end.
+    pub end_error_m: [Option<f64>; 2],
+    /// Share of the sites with both ends within 0.5 m.
+    pub within_half_metre: Option<f64>,
+}
+
+/// Extended defects shorter than this are not graded for extent.
+pub const EXTENT_MIN_M: f64 = 1.0;
+
+fn extent_score<'a>(findings: impl Iterator<Item = &'a crate::daemon::Finding>) -> ExtentScore {
+    let (mut starts, mut ends, mut within) = (Vec::new(), Vec::new(), 0u64);
+    for f in findings {
+        let Some((from, to)) = f.alarm_extent_m else {
+            continue;
+        };
+        if !matches!(f.tss, 3 | 8) || f.end_m - f.start_m < EXTENT_MIN_M {
+            continue;
+        }
+        let (s, e) = ((from - f.start_m).abs(), (to - f.end_m).abs());
+        within += u64::from(s <= 0.5 && e <= 0.5);
+        starts.push(s);
+        ends.push(e);
+    }
+    let n = starts.len() as u64;
+    ExtentScore {
+        sites: n,
+        start_error_m: [quantile(starts.clone(), 0.5), quantile(starts, 0.95)],
+        end_error_m: [quantile(ends.clone(), 0.5), quantile(ends, 0.95)],
+        within_half_metre: (n > 0).then(|| within as f64 / n as f64),
+    }
 }
 
 /// Reads a JSON-lines alarm file: track alarms (with or without `"target"`) and vehicle
@@ -336,6 +379,7 @@ pub fn pool(runs: &[Run]) -> Pooled {
         wheels,
         false_vehicle_alarms,
         calibration: alarm_calibration(&confidences),
+        extent: extent_score(all_findings.iter()),
     }
 }
 
@@ -394,6 +438,18 @@ pub fn print(p: &Pooled) {
     let q = &p.position;
     let m = |v: Option<f64>| v.map_or("-".into(), |x| format!("{x:.2} m"));
     let pct = |v: Option<f64>| v.map_or("-".into(), |x| format!("{:.1}%", 100.0 * x));
+    let x = &p.extent;
+    if x.sites > 0 {
+        println!(
+            "extent of {} corrugation sites found (≥ {EXTENT_MIN_M:.0} m long): start error p50 {}, p95 {}; end error p50 {}, p95 {}; {} with both ends within 0.5 m",
+            x.sites,
+            m(x.start_error_m[0]),
+            m(x.start_error_m[1]),
+            m(x.end_error_m[0]),
+            m(x.end_error_m[1]),
+            pct(x.within_half_metre)
+        );
+    }
     if q.placed_alarms > 0 {
         println!(
             "placement on the map of {} track alarms after the first {POSITION_AFTER_M:.0} m: error p95 {}, max {}; {} within 2σ (σ p50 {})",

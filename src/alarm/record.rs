@@ -35,6 +35,14 @@ pub struct Verdict {
     pub impact: Spot,
     /// Where in the window the most power in [`crate::locate::LOCATE_LOW_HZ`] is.
     pub low: Spot,
+    /// Where the impact band's power stands out around `impact`: chainage from, to.
+    pub impact_extent_m: (f64, f64),
+    /// Where the low band's power stands out around `low`.
+    pub low_extent_m: (f64, f64),
+    /// The severity of what stands out at `impact`, dB ([`crate::locate::severity_db`]).
+    pub impact_contrast_db: f64,
+    /// The same in the low band at `low`.
+    pub low_contrast_db: f64,
 }
 
 impl Verdict {
@@ -44,6 +52,24 @@ impl Verdict {
             self.low
         } else {
             self.impact
+        }
+    }
+
+    /// How far a defect of class `k` (0-based) stands above the track around it, dB.
+    pub fn contrast_db(&self, k: usize) -> f64 {
+        if located_low(k) {
+            self.low_contrast_db
+        } else {
+            self.impact_contrast_db
+        }
+    }
+
+    /// Where a defect of class `k` (0-based) extends within this window.
+    pub fn extent_m(&self, k: usize) -> (f64, f64) {
+        if located_low(k) {
+            self.low_extent_m
+        } else {
+            self.impact_extent_m
         }
     }
 }
@@ -75,6 +101,26 @@ pub struct Alarm {
     /// run against it. Absent without a map.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub route_rail: Option<Rail>,
+    /// An extended defect (corrugation, a run of fastener defects: TSS3, TSS7, TSS8): where
+    /// it starts and ends along the run, m (median over the axles that saw it). Absent for
+    /// point defects, whose place is `chainage_m`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from_m: Option<f64>,
+    /// See `from_m`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub to_m: Option<f64>,
+    /// With a track map: `from_m` along the map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub route_from_m: Option<f64>,
+    /// With a track map: `to_m` along the map (below `route_from_m` on a run against it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub route_to_m: Option<f64>,
+    /// How far the defect stands above the track around it, dB: at the defect's place, the
+    /// largest ratio over the frequency rows of its class's band (impacts from 100 Hz up;
+    /// welds and fastener defects 30–60 Hz) of a row's power to that row's own floor in the
+    /// window (its quietest fifth); the median over the axles that saw it. How it grows with
+    /// the defect and holds over speed and load: docs/results.md.
+    pub severity_db: f32,
     /// With a track map that names it (its `line` property): the railway line.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub line: Option<String>,
@@ -113,6 +159,9 @@ pub struct Alarm {
 /// for a defective wheel, `"coverage"` for a stretch of rail and how it was inspected.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "target", rename_all = "lowercase")]
+// A record passes a channel a few times a kilometre: its size does not matter, boxing would
+// only cost every reader a dereference.
+#[allow(clippy::large_enum_variant)]
 pub enum Record {
     /// A defect on the track.
     Track(Alarm),

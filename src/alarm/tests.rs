@@ -23,6 +23,10 @@ fn verdict(channel: u8, start_m: f64, peak_m: f64, tss: usize, p: f32, t: f64) -
             lat: 31.2,
             lon: 121.4,
         },
+        impact_extent_m: (peak_m - 0.05, peak_m + 0.05),
+        low_extent_m: (peak_m - 0.05, peak_m + 0.05),
+        impact_contrast_db: 20.0,
+        low_contrast_db: 10.0,
     }
 }
 
@@ -403,4 +407,50 @@ fn welds_and_fasteners_are_located_in_their_band_impacts_in_theirs() {
     l.finish(&mut out);
     assert_eq!(out.len(), 1);
     assert_eq!(out[0].chainage_m, 104.5);
+}
+
+#[test]
+fn corrugation_carries_its_extent_over_an_axles_windows_and_the_axles() {
+    // 3 m of corrugation from 100.0 m on the left rail: each window over it sees the part it
+    // holds (axle a's edges off by 0.1·a m); a squat elsewhere is a point.
+    let (from, to) = (100.0, 103.0);
+    let mut l = logic(2);
+    let mut out = Vec::new();
+    let offsets = [0.0, 2.2, 12.6, 14.8];
+    let mut t = 0.0;
+    for step in 0..70 {
+        let front = step as f64 * 3.2;
+        for (axle, off) in offsets.iter().enumerate() {
+            let start = front - off;
+            if start < 0.0 {
+                continue;
+            }
+            t += 0.01;
+            let ch = 2 * axle as u8;
+            let end = start + 6.4;
+            let skew = 0.1 * axle as f64;
+            let v = if start < to && from < end {
+                let part = (from.max(start) + skew, to.min(end) + skew);
+                let mut v = verdict(ch, start, 101.5, 3, 0.9, t);
+                v.impact_extent_m = part;
+                v
+            } else if start <= 150.0 && 150.0 < end {
+                verdict(ch, start, 150.0, 2, 0.9, t)
+            } else {
+                verdict(ch, start, start + 3.2, 1, 0.9, t)
+            };
+            l.push(v, &mut out);
+        }
+    }
+    l.finish(&mut out);
+    assert_eq!(out.len(), 2, "{out:#?}");
+    let c = out.iter().find(|a| a.tss == 3).unwrap();
+    let (f, e) = (c.from_m.unwrap(), c.to_m.unwrap());
+    // The median of the four axles' unions: skews 0, 0.1, 0.2, 0.3 → 0.15.
+    assert!(
+        (f - 100.15).abs() < 1e-9 && (e - 103.15).abs() < 1e-9,
+        "{f} {e}"
+    );
+    let squat = out.iter().find(|a| a.tss == 2).unwrap();
+    assert_eq!((squat.from_m, squat.to_m), (None, None));
 }
