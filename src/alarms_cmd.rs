@@ -18,7 +18,7 @@ pub struct AlarmsArgs {
     /// Output format (docs/interfaces.md: the CSV columns, the KML placemarks).
     #[arg(long, value_enum, default_value = "table")]
     format: Format,
-    /// Track alarms, or vehicle alarms (defective wheels).
+    /// Track alarms, vehicle alarms (defective wheels), or the coverage (what was inspected).
     #[arg(long, value_enum, default_value = "track")]
     target: Target,
     #[command(subcommand)]

@@ -165,13 +165,30 @@ pub struct Located {
     pub impact_extent_m: (f64, f64),
     /// The same in the low band, around `low`.
     pub low_extent_m: (f64, f64),
-    /// The severity of what stands out at `impact`, dB ([`severity_db`] from
-    /// [`SEVERITY_IMPACT_MIN_HZ`] up).
-    pub impact_contrast_db: f64,
-    /// The same in the low band at `low`.
-    pub low_contrast_db: f64,
+    /// The column of `impact` in the window (for [`Located::severities_db`]).
+    pub impact_col: usize,
+    /// The column of `low`.
+    pub low_col: usize,
     /// When the feature stage closed the window; None when the end of the stream closed it.
     pub closed_at: Option<Instant>,
+}
+
+impl Located {
+    /// The severity at the impact spot (rows from [`SEVERITY_IMPACT_MIN_HZ`] up) and at the
+    /// low spot ([`LOCATE_LOW_HZ`]), dB ([`severity_db`]). Asked only of the windows the model
+    /// calls a defect: it reads most of the window again.
+    pub fn severities_db(&self, cfg: &FeatureConfig) -> (f64, f64) {
+        let f = &self.window.window.features;
+        (
+            severity_db(
+                f,
+                cfg,
+                (SEVERITY_IMPACT_MIN_HZ, f64::INFINITY),
+                self.impact_col,
+            ),
+            severity_db(f, cfg, LOCATE_LOW_HZ, self.low_col),
+        )
+    }
 }
 
 /// Locates the defect a window may hold, by either band.
@@ -208,24 +225,15 @@ pub fn locate(
     let (impact, impact_power, impact_extent_m, impact_col) =
         spot((LOCATE_IMPACT_MIN_HZ, f64::INFINITY));
     let (low, _, low_extent_m, low_col) = spot(LOCATE_LOW_HZ);
-    let usable = w.window.flags.usable();
-    let severity = |band_hz, col| {
-        if usable {
-            severity_db(&w.window.features, cfg, band_hz, col)
-        } else {
-            0.0
-        }
-    };
-    let impact_contrast_db = severity((SEVERITY_IMPACT_MIN_HZ, f64::INFINITY), impact_col);
-    let low_contrast_db = severity(LOCATE_LOW_HZ, low_col);
+
     Located {
         impact,
         impact_power,
         low,
         impact_extent_m,
         low_extent_m,
-        impact_contrast_db,
-        low_contrast_db,
+        impact_col,
+        low_col,
         window: w,
         closed_at,
     }

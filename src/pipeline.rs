@@ -287,17 +287,7 @@ fn classify_stage(
         true
     };
     for staged in windows {
-        let Located {
-            window: mut lw,
-            impact,
-            impact_power,
-            low,
-            impact_extent_m,
-            low_extent_m,
-            impact_contrast_db,
-            low_contrast_db,
-            closed_at,
-        } = match staged {
+        let located = match staged {
             Staged::Window(w) => *w,
             Staged::NewPass => {
                 coverage.finish(last_s);
@@ -327,17 +317,28 @@ fn classify_stage(
                 continue;
             }
         };
-        let w = &lw.window;
+        let w = &located.window.window;
         last_s = w.time_s.1;
         coverage.window(w.channel, w.start_m, w.end_m, &w.flags, last_s);
-        if !report_coverage(&mut coverage, &placer, lw.b_end_leading) {
+        if !report_coverage(&mut coverage, &placer, located.window.b_end_leading) {
             return;
         }
-        let verdict = lw
-            .window
-            .flags
-            .usable()
-            .then(|| classifier.classify(&lw.window.features));
+        let verdict = w.flags.usable().then(|| classifier.classify(&w.features));
+        // The severity of what the model calls a defect, while the window is at hand.
+        let (impact_contrast_db, low_contrast_db) = match &verdict {
+            Some(Ok(p)) if crate::model::argmax(p).0 != 0 => located.severities_db(&plan.features),
+            _ => (0.0, 0.0),
+        };
+        let Located {
+            window: mut lw,
+            impact,
+            impact_power,
+            low,
+            impact_extent_m,
+            low_extent_m,
+            closed_at,
+            ..
+        } = located;
         // Never blocks: with the feature thread's pool full the buffer is freed.
         let _ = spent.try_send(std::mem::take(&mut lw.window.features));
         let w = &lw.window;

@@ -42,9 +42,9 @@ fn logic(min_confirmations: u32) -> AlarmLogic {
     )
 }
 
-/// Feeds the windows of 4 axles (channels 0, 2, 4, 6: left rail) over 0..200 m, with a
-/// defect seen by `seeing` axles at 100.2 m (two overlapping windows each).
-fn run(l: &mut AlarmLogic, seeing: &[u8], p: f32) -> Vec<Alarm> {
+/// Feeds the windows of 4 axles (channels 0, 2, 4, 6: left rail) over 0..200 m, 6.4 m every
+/// 3.2 m: `window(axle index, channel, start, time)` gives each one's verdict.
+fn drive(l: &mut AlarmLogic, window: impl Fn(usize, u8, f64, f64) -> Verdict) -> Vec<Alarm> {
     let mut out = Vec::new();
     let offsets = [0.0, 2.2, 12.6, 14.8];
     let mut t = 0.0;
@@ -56,18 +56,24 @@ fn run(l: &mut AlarmLogic, seeing: &[u8], p: f32) -> Vec<Alarm> {
                 continue;
             }
             t += 0.01;
-            let ch = 2 * axle as u8;
-            let holds = start <= 100.2 && 100.2 < start + 6.4;
-            let v = if holds && seeing.contains(&(axle as u8 + 1)) {
-                verdict(ch, start, 100.2 + 0.05 * axle as f64, 2, p, t)
-            } else {
-                verdict(ch, start, start + 3.2, 1, 0.9, t)
-            };
-            l.push(v, &mut out);
+            l.push(window(axle, 2 * axle as u8, start, t), &mut out);
         }
     }
     l.finish(&mut out);
     out
+}
+
+/// A defect seen by `seeing` axles at 100.2 m (two overlapping windows each), healthy track
+/// elsewhere.
+fn run(l: &mut AlarmLogic, seeing: &[u8], p: f32) -> Vec<Alarm> {
+    drive(l, |axle, ch, start, t| {
+        let holds = start <= 100.2 && 100.2 < start + 6.4;
+        if holds && seeing.contains(&(axle as u8 + 1)) {
+            verdict(ch, start, 100.2 + 0.05 * axle as f64, 2, p, t)
+        } else {
+            verdict(ch, start, start + 3.2, 1, 0.9, t)
+        }
+    })
 }
 
 #[test]
@@ -414,35 +420,19 @@ fn corrugation_carries_its_extent_over_an_axles_windows_and_the_axles() {
     // 3 m of corrugation from 100.0 m on the left rail: each window over it sees the part it
     // holds (axle a's edges off by 0.1·a m); a squat elsewhere is a point.
     let (from, to) = (100.0, 103.0);
-    let mut l = logic(2);
-    let mut out = Vec::new();
-    let offsets = [0.0, 2.2, 12.6, 14.8];
-    let mut t = 0.0;
-    for step in 0..70 {
-        let front = step as f64 * 3.2;
-        for (axle, off) in offsets.iter().enumerate() {
-            let start = front - off;
-            if start < 0.0 {
-                continue;
-            }
-            t += 0.01;
-            let ch = 2 * axle as u8;
-            let end = start + 6.4;
-            let skew = 0.1 * axle as f64;
-            let v = if start < to && from < end {
-                let part = (from.max(start) + skew, to.min(end) + skew);
-                let mut v = verdict(ch, start, 101.5, 3, 0.9, t);
-                v.impact_extent_m = part;
-                v
-            } else if start <= 150.0 && 150.0 < end {
-                verdict(ch, start, 150.0, 2, 0.9, t)
-            } else {
-                verdict(ch, start, start + 3.2, 1, 0.9, t)
-            };
-            l.push(v, &mut out);
+    let out = drive(&mut logic(2), |axle, ch, start, t| {
+        let end = start + 6.4;
+        let skew = 0.1 * axle as f64;
+        if start < to && from < end {
+            let mut v = verdict(ch, start, 101.5, 3, 0.9, t);
+            v.impact_extent_m = (from.max(start) + skew, to.min(end) + skew);
+            v
+        } else if start <= 150.0 && 150.0 < end {
+            verdict(ch, start, 150.0, 2, 0.9, t)
+        } else {
+            verdict(ch, start, start + 3.2, 1, 0.9, t)
         }
-    }
-    l.finish(&mut out);
+    });
     assert_eq!(out.len(), 2, "{out:#?}");
     let c = out.iter().find(|a| a.tss == 3).unwrap();
     let (f, e) = (c.from_m.unwrap(), c.to_m.unwrap());
