@@ -509,7 +509,7 @@ impl AlarmLogic {
             to_m: extent.map(|e| e.1),
             route_from_m: None,
             route_to_m: None,
-            severity_db,
+            severity_db: Some(severity_db),
             line: None,
             track: None,
             km: None,

@@ -53,6 +53,8 @@ pub struct Counters {
     /// Alarms and vehicle alarms missing from the JSON-lines log because writing it failed
     /// (the journal and iceoryx2 have them; the log is not written again after a failure).
     pub unlogged_alarms: AtomicU64,
+    /// Whether a write to the JSON-lines alarm log failed (it is closed since).
+    pub alarm_log_failed: std::sync::atomic::AtomicBool,
     /// Status samples that could not be published.
     pub status_errors: AtomicU64,
     /// Last fused position of axle 1: (host time, chainage, lat, lon, speed, valid).

@@ -117,7 +117,7 @@ impl Identified for Alarm {
             self.tss.to_string(),
             self.class.clone(),
             num(Some(f64::from(self.confidence))),
-            num(Some(f64::from(self.severity_db))),
+            num(self.severity_db.map(f64::from)),
             self.axles
                 .iter()
                 .map(u8::to_string)

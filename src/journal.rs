@@ -472,7 +472,7 @@ mod tests {
             to_m: None,
             route_from_m: None,
             route_to_m: None,
-            severity_db: 12.0,
+            severity_db: Some(12.0),
             line: None,
             track: None,
             km: None,

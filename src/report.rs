@@ -466,7 +466,7 @@ fn alarm_table(r: &ReportInput, axis: Axis) -> String {
         let _ = writeln!(
             h,
             "<tr data-class=\"TSS{}\"><td><span class=\"swatch\" style=\"background:{}\"></span> TSS{} {}</td>\
-             <td class=\"n\">{}</td><td>{}</td><td>{}</td><td class=\"n\">{}</td><td class=\"n\">{:.1}</td><td class=\"n\">{:.2}</td><td>{}</td><td class=\"n\">{:.2}</td>\
+             <td class=\"n\">{}</td><td>{}</td><td>{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{:.2}</td><td>{}</td><td class=\"n\">{:.2}</td>\
              <td class=\"n\">{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             a.tss,
             CLASS_COLOURS[(a.tss.clamp(1, 10) - 1) as usize],
@@ -478,7 +478,7 @@ fn alarm_table(r: &ReportInput, axis: Axis) -> String {
             a.from_m
                 .zip(a.to_m)
                 .map_or(String::new(), |(f, t)| format!("{:.1}", t - f)),
-            a.severity_db,
+            a.severity_db.map_or(String::new(), |s| format!("{s:.1}")),
             a.confidence,
             a.axles
                 .iter()

@@ -107,18 +107,21 @@ fn deliver_vehicle(
 }
 
 /// Appends one record to the JSON-lines log, an optional sink: a failure is reported and
-/// counted, and detection goes on. After one the log is closed, so that no torn line is
+/// counted (alarms only: a coverage line lost is not an alarm lost), and detection goes on. After one the log is closed, so that no torn line is
 /// followed by whole ones; the journal keeps every alarm (`axlewatch alarms` exports it).
 fn write_line(jsonl: &mut Option<std::fs::File>, record: &Record, c: &Counters) {
+    let alarm = !matches!(record, Record::Coverage(_));
     let Some(f) = jsonl.as_mut() else {
-        if c.unlogged_alarms.load(Ordering::Relaxed) > 0 {
+        if alarm && c.alarm_log_failed.load(Ordering::Relaxed) {
             c.unlogged_alarms.fetch_add(1, Ordering::Relaxed);
         }
         return;
     };
     let line = serde_json::to_string(record).expect("alarm records serialise") + "\n";
     if let Err(e) = f.write_all(line.as_bytes()) {
-        c.unlogged_alarms.fetch_add(1, Ordering::Relaxed);
+        c.alarm_log_failed.store(true, Ordering::Relaxed);
+        c.unlogged_alarms
+            .fetch_add(u64::from(alarm), Ordering::Relaxed);
         tracing::error!(error = %e, "cannot write the JSON-lines alarm log: closed; alarms go on to the journal and iceoryx2");
         *jsonl = None;
     }

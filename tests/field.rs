@@ -27,7 +27,7 @@ fn alarm(id: &str, tss: u8, route_chainage_m: f64) -> Alarm {
         to_m: None,
         route_from_m: None,
         route_to_m: None,
-        severity_db: 12.0,
+        severity_db: Some(12.0),
         line: Some("M2".into()),
         track: Some("1".into()),
         km: Some(12.5 + route_chainage_m / 1000.0),

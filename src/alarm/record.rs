@@ -119,8 +119,10 @@ pub struct Alarm {
     /// largest ratio over the frequency rows of its class's band (impacts from 100 Hz up;
     /// welds and fastener defects 30–60 Hz) of a row's power to that row's own floor in the
     /// window (its quietest fifth); the median over the axles that saw it. How it grows with
-    /// the defect and holds over speed and load: docs/results.md.
-    pub severity_db: f32,
+    /// the defect and holds over speed and load: docs/results.md. Absent in logs written
+    /// before it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub severity_db: Option<f32>,
     /// With a track map that names it (its `line` property): the railway line.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub line: Option<String>,

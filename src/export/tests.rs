@@ -17,7 +17,7 @@ fn alarm(id: &str, lat: f64) -> Alarm {
         to_m: None,
         route_from_m: None,
         route_to_m: None,
-        severity_db: 12.0,
+        severity_db: Some(12.0),
         line: Some("Line 2, \"east\"".into()),
         track: Some("1".into()),
         km: Some(13.7499875),

@@ -16,7 +16,7 @@ fn alarm(id: &str, tss: u8, route_m: f64, km: Option<f64>) -> Alarm {
         to_m: None,
         route_from_m: None,
         route_to_m: None,
-        severity_db: 12.0,
+        severity_db: Some(12.0),
         line: Some("M2 <east>".into()),
         track: Some("1".into()),
         km,
