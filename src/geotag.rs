@@ -255,33 +255,9 @@ mod tests {
 
     fn alarm(chainage_m: f64) -> Alarm {
         Alarm {
-            id: format!("run:L:{chainage_m}"),
-            time_utc: String::new(),
-            time_s: 0.0,
-            chainage_m,
             lat: f64::NAN,
             lon: f64::NAN,
-            position_sigma_m: 0.1,
-            route_chainage_m: None,
-            route_rail: None,
-            from_m: None,
-            to_m: None,
-            route_from_m: None,
-            route_to_m: None,
-            severity_db: Some(12.0),
-            line: None,
-            track: None,
-            km: None,
-            revision: 0,
-            speed_mps: 10.0,
-            rail: crate::alarm::Rail::Left,
-            axles: vec![1, 2],
-            tss: 2,
-            class: String::new(),
-            confidence: 0.9,
-            probabilities: [0.0; 10],
-            confirmations: 2,
-            model: String::new(),
+            ..Alarm::for_test(&format!("run:L:{chainage_m}"), chainage_m)
         }
     }
 

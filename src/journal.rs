@@ -459,33 +459,13 @@ mod tests {
 
     fn alarm(id: &str, t: f64) -> Alarm {
         Alarm {
-            id: id.into(),
             time_utc: axlewatch_wire::utc::rfc3339(t),
             time_s: t,
-            chainage_m: 12.5,
-            lat: 31.2,
-            lon: 121.4,
             position_sigma_m: 0.4,
-            route_chainage_m: None,
-            route_rail: None,
-            from_m: None,
-            to_m: None,
-            route_from_m: None,
-            route_to_m: None,
-            severity_db: Some(12.0),
-            line: None,
-            track: None,
-            km: None,
-            revision: 0,
             speed_mps: 12.0,
             rail: Rail::Right,
-            axles: vec![1, 2],
-            tss: 2,
-            class: "local squats".into(),
-            confidence: 0.9,
             probabilities: [0.1; 10],
-            confirmations: 2,
-            model: "m".into(),
+            ..Alarm::for_test(id, 12.5)
         }
     }
 

@@ -157,6 +157,43 @@ pub struct Alarm {
     pub model: String,
 }
 
+#[cfg(test)]
+impl Alarm {
+    /// A plain alarm for tests: a TSS2 squat on the left rail at `chainage_m`, seen by axles 1
+    /// and 2, not placed on a map; a test sets what it looks at.
+    pub(crate) fn for_test(id: &str, chainage_m: f64) -> Alarm {
+        Alarm {
+            id: id.into(),
+            time_utc: String::new(),
+            time_s: 0.0,
+            chainage_m,
+            lat: 31.2,
+            lon: 121.4,
+            position_sigma_m: 0.1,
+            route_chainage_m: None,
+            route_rail: None,
+            from_m: None,
+            to_m: None,
+            route_from_m: None,
+            route_to_m: None,
+            severity_db: Some(12.0),
+            line: None,
+            track: None,
+            km: None,
+            revision: 0,
+            speed_mps: 10.0,
+            rail: Rail::Left,
+            axles: vec![1, 2],
+            tss: 2,
+            class: "local squats".into(),
+            confidence: 0.9,
+            probabilities: [0.0; CLASSES],
+            confirmations: 2,
+            model: "m".into(),
+        }
+    }
+}
+
 /// A line of the JSON-lines alarm log: `"target": "track"` for a track defect, `"vehicle"`
 /// for a defective wheel, `"coverage"` for a stretch of rail and how it was inspected.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
