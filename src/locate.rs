@@ -55,20 +55,6 @@ const EXTENT_SMOOTH_COLUMNS: usize = 2;
 /// floor (its 20th percentile) — half way between the two in decibels. Not tuned: the
 /// half-way point of a level is where an edge is.
 pub fn extent_columns(energy: &[f64], peak: usize) -> (usize, usize) {
-    let (smooth, floor) = smoothed_and_floor(energy);
-    let threshold = (floor * smooth[peak].max(floor)).sqrt();
-    let (mut first, mut last) = (peak, peak);
-    while first > 0 && smooth[first - 1] >= threshold {
-        first -= 1;
-    }
-    while last + 1 < smooth.len() && smooth[last + 1] >= threshold {
-        last += 1;
-    }
-    (first, last)
-}
-
-/// The profile averaged over [`EXTENT_SMOOTH_COLUMNS`] each side, and its 20th percentile.
-fn smoothed_and_floor(energy: &[f64]) -> (Vec<f64>, f64) {
     let n = energy.len();
     let smooth: Vec<f64> = (0..n)
         .map(|i| {
@@ -79,10 +65,20 @@ fn smoothed_and_floor(energy: &[f64]) -> (Vec<f64>, f64) {
             energy[a..=b].iter().sum::<f64>() / (b + 1 - a) as f64
         })
         .collect();
-    let mut sorted = smooth.clone();
-    sorted.sort_by(f64::total_cmp);
-    let floor = sorted[n / 5].max(f64::MIN_POSITIVE);
-    (smooth, floor)
+    let mut order = smooth.clone();
+    let floor = order
+        .select_nth_unstable_by(n / 5, f64::total_cmp)
+        .1
+        .max(f64::MIN_POSITIVE);
+    let threshold = (floor * smooth[peak].max(floor)).sqrt();
+    let (mut first, mut last) = (peak, peak);
+    while first > 0 && smooth[first - 1] >= threshold {
+        first -= 1;
+    }
+    while last + 1 < n && smooth[last + 1] >= threshold {
+        last += 1;
+    }
+    (first, last)
 }
 
 /// Power per column in the rows of `band_hz`.

@@ -4,33 +4,25 @@ use crate::journal::FieldVerdict;
 
 fn alarm(id: &str, lat: f64) -> Alarm {
     Alarm {
-        id: id.into(),
         time_utc: "2026-01-01T00:00:19.993Z".into(),
         time_s: 1_767_225_619.993,
-        chainage_m: 249.9875,
         lat,
         lon: 121.402_271_784_192_46,
         position_sigma_m: 0.25,
         route_chainage_m: Some(1249.9875),
         route_rail: Some(Rail::Right),
-        from_m: None,
-        to_m: None,
-        route_from_m: None,
-        route_to_m: None,
-        severity_db: Some(12.0),
         line: Some("Line 2, \"east\"".into()),
         track: Some("1".into()),
         km: Some(13.7499875),
         revision: 2,
         speed_mps: 13.5,
-        rail: Rail::Left,
         axles: vec![1, 2, 4],
         tss: 4,
         class: "rail joints".into(),
         confidence: 0.96,
-        probabilities: [0.0; 10],
         confirmations: 3,
         model: "m & <v8>".into(),
+        ..Alarm::for_test(id, 249.9875)
     }
 }
 

@@ -3,33 +3,19 @@ use crate::journal::FieldVerdict;
 
 fn alarm(id: &str, tss: u8, route_m: f64, km: Option<f64>) -> Alarm {
     Alarm {
-        id: id.into(),
         time_utc: "2026-01-01T00:00:19.993Z".into(),
-        time_s: 0.0,
-        chainage_m: route_m - 100.0,
-        lat: 31.2,
         lon: 121.4 + route_m * 1e-5,
         position_sigma_m: 0.3,
         route_chainage_m: Some(route_m),
         route_rail: Some(Rail::Right),
-        from_m: None,
-        to_m: None,
-        route_from_m: None,
-        route_to_m: None,
-        severity_db: Some(12.0),
         line: Some("M2 <east>".into()),
         track: Some("1".into()),
         km,
         revision: 1,
         speed_mps: 15.0,
-        rail: Rail::Left,
-        axles: vec![1, 2],
         tss,
         class: crate::TRACK_SERVICE_STATES[tss as usize - 1].into(),
-        confidence: 0.9,
-        probabilities: [0.0; 10],
-        confirmations: 2,
-        model: "m".into(),
+        ..Alarm::for_test(id, route_m - 100.0)
     }
 }
 
