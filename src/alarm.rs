@@ -3,8 +3,12 @@
 //! A window whose most probable class is a defect (TSS2..TSS10) above that class's threshold
 //! is a *sighting*, located within the window where that class's signature is loudest
 //! ([`crate::locate`]). Sightings
-//! on one rail within `merge_radius_m` are one defect: the two overlapping windows of one axle
-//! count once, successive axles are *confirmations*. A defect closes once every axle that
+//! on one rail within `merge_radius_m` of where another put the defect are one defect: the two
+//! overlapping windows of one axle count once, successive axles are *confirmations*. An
+//! extended defect (corrugation, a run of fastener defects) is loudest in different places in
+//! an axle's two windows, often metres apart, so the window after one that saw it extended is
+//! the same defect wherever it puts it; the defect lies where the axles' windows put it (each
+//! axle's mean, the median over the axles). A defect closes once every axle that
 //! reports on its rail has passed it (or nothing has been seen near it for
 //! [`STALE_AFTER_S`]); it becomes an alarm when confirmed by `min_confirmations` axles or when
 //! one window alone reached `high_confidence` — for a class located by impact power, a window
@@ -39,7 +43,7 @@ pub use crate::protocol::Rail;
 use axlewatch_wire::utc::rfc3339;
 
 mod record;
-pub use record::{Alarm, Record, Verdict};
+pub use record::{record_schema, Alarm, Record, Verdict};
 
 /// A candidate that no axle has added to for this long (sensor lost, train stopped) closes.
 pub const STALE_AFTER_S: f64 = 30.0;
@@ -63,8 +67,14 @@ struct AxleSighting {
     confidence: f32,
     /// Whether this window may raise an alarm alone (see [`AxleSighting::rank`]).
     alone: bool,
-    /// Where this window locates the sighting's class.
-    at: Spot,
+    /// Where each of this axle's windows over the defect locates it: the two overlapping
+    /// windows of a fastener run or a corrugation put it metres apart, each at the loudest
+    /// part of what it holds; between them lies the defect.
+    spots: Vec<Spot>,
+    /// The end of this axle's last window over the defect, m.
+    last_end_m: f64,
+    /// Whether one of those windows called it an extended defect ([`EXTENDED_CLASSES`]).
+    extended: bool,
     /// Where the class's power stands out: the union over this axle's windows that saw it.
     extent_m: (f64, f64),
     /// The severity, dB: the most any of those windows gives (one holds the defect whole).
@@ -81,6 +91,34 @@ impl AxleSighting {
     fn rank(&self) -> (bool, f32) {
         (self.alone, self.confidence)
     }
+
+    /// Where this axle's windows put the defect: the mean of their spots.
+    fn mean_spot(&self) -> Spot {
+        mean_of(&self.spots)
+    }
+
+    /// Adds the record of another window of this axle over the same defect.
+    fn absorb(&mut self, other: &AxleSighting) {
+        self.extent_m = union(self.extent_m, other.extent_m);
+        self.severity_db = self.severity_db.max(other.severity_db);
+        self.spots.extend_from_slice(&other.spots);
+        self.last_end_m = self.last_end_m.max(other.last_end_m);
+        self.extended |= other.extended;
+    }
+}
+
+/// The mean chainage and latitude/longitude of `spots` (metres apart at most, so the mean
+/// latitude/longitude is on the track at the mean chainage).
+fn mean_of(spots: &[Spot]) -> Spot {
+    let (mut sum, n) = ((0.0, 0.0, 0.0), spots.len().max(1) as f64);
+    for p in spots {
+        sum = (sum.0 + p.chainage_m, sum.1 + p.lat, sum.2 + p.lon);
+    }
+    Spot {
+        chainage_m: sum.0 / n,
+        lat: sum.1 / n,
+        lon: sum.2 / n,
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -92,20 +130,26 @@ struct Candidate {
 }
 
 impl Candidate {
-    /// Where the candidate lies: the mean of its sightings (axles ≤ merge radius apart, so
-    /// the mean latitude/longitude is on the track at the mean chainage).
+    /// Where the candidate lies: the median over its axles of where each axle's windows put
+    /// it (one axle's stray spot does not move it).
     fn at(&self) -> Spot {
-        let (mut sum, mut n) = ((0.0, 0.0, 0.0), 0.0);
-        for p in self.axles.iter().flatten().map(|s| &s.at) {
-            sum = (sum.0 + p.chainage_m, sum.1 + p.lat, sum.2 + p.lon);
-            n += 1.0;
+        let mut by_axle: Vec<Spot> = self.axles.iter().flatten().map(|s| s.mean_spot()).collect();
+        by_axle.sort_by(|a, b| a.chainage_m.total_cmp(&b.chainage_m));
+        let n = by_axle.len();
+        if n == 0 {
+            return mean_of(&[]);
         }
-        let n = f64::max(n, 1.0);
-        Spot {
-            chainage_m: sum.0 / n,
-            lat: sum.1 / n,
-            lon: sum.2 / n,
-        }
+        mean_of(&by_axle[(n - 1) / 2..=n / 2])
+    }
+
+    /// How far `at_m` is from the nearest place a window of this candidate put the defect.
+    fn distance_m(&self, at_m: f64) -> f64 {
+        self.axles
+            .iter()
+            .flatten()
+            .flat_map(|s| &s.spots)
+            .map(|p| (p.chainage_m - at_m).abs())
+            .fold(f64::INFINITY, f64::min)
     }
 
     fn impact_power(&self) -> f64 {
@@ -272,34 +316,41 @@ impl AlarmLogic {
             let r = self.settings.merge_radius_m;
             let time_s = v.time_s;
             let at = v.spot(k);
+            let extended = EXTENDED_CLASSES.contains(&k);
             let mut sighting = AxleSighting {
                 confidence: p,
                 alone: !v.bridged || located_low(k),
-                at,
+                spots: vec![at],
+                last_end_m: v.end_m,
+                extended,
                 extent_m: v.extent_m(k),
                 severity_db: v.contrast_db(k),
                 verdict: v.clone(),
+            };
+            // One defect: within the merge radius of where a window put it, or, for an
+            // extended one, in the window after one of this axle's that saw it extended.
+            let next_window = |c: &Candidate| {
+                extended
+                    && c.axles[axle]
+                        .as_ref()
+                        .is_some_and(|s| s.extended && s.last_end_m > v.start_m)
             };
             match self
                 .open
                 .iter_mut()
                 .filter(|c| c.rail == rail)
-                .map(|c| ((c.at().chainage_m - at.chainage_m).abs(), c))
-                .filter(|(d, _)| *d <= r)
+                .map(|c| (c.distance_m(at.chainage_m), next_window(c), c))
+                .filter(|(d, next, _)| *d <= r || *next)
                 .min_by(|a, b| a.0.total_cmp(&b.0))
             {
-                Some((_, c)) => {
+                Some((_, _, c)) => {
                     // The axle's windows over one defect: the surest speaks for it, the
-                    // extent is all of theirs.
+                    // places and the extent are all of theirs.
                     match &mut c.axles[axle] {
-                        Some(s) if s.rank() >= sighting.rank() => {
-                            s.extent_m = union(s.extent_m, sighting.extent_m);
-                            s.severity_db = s.severity_db.max(sighting.severity_db);
-                        }
+                        Some(s) if s.rank() >= sighting.rank() => s.absorb(&sighting),
                         slot => {
                             if let Some(s) = slot {
-                                sighting.extent_m = union(s.extent_m, sighting.extent_m);
-                                sighting.severity_db = s.severity_db.max(sighting.severity_db);
+                                sighting.absorb(s);
                             }
                             *slot = Some(sighting);
                         }
@@ -523,6 +574,10 @@ impl AlarmLogic {
             probabilities: mean,
             confirmations,
             model: self.model.clone(),
+            evidence: seen
+                .iter()
+                .filter_map(|(_, s)| s.verdict.evidence.clone())
+                .collect(),
         })
     }
 }

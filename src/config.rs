@@ -144,7 +144,9 @@ pub struct AlarmSettings {
     /// ...unless one window alone is at least this sure — and, when `min_confirmations` is
     /// above 1, no other axle over that rail passed the spot with a clean window.
     pub high_confidence: f64,
-    /// Candidates on one rail closer than this are one defect, m.
+    /// A sighting this close to where a window put a defect on its rail is that defect, m
+    /// (an extended defect also takes the next window of an axle that saw it, wherever that
+    /// one puts it).
     pub merge_radius_m: f64,
     /// A defect becomes an alarm only when its confidence (the mean probability of its class
     /// over the axles that saw it) is at least this, per class TSS1..TSS10 (TSS1's unused):

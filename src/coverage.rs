@@ -24,7 +24,9 @@ pub const SETTLE_M: f64 = 40.0;
 pub const MAX_STRETCH_M: f64 = 1000.0;
 
 /// How a stretch of rail fared.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Inspection {
     /// No window of any axle covered it: a sensor silent, windows dropped.
@@ -66,7 +68,7 @@ impl Inspection {
 }
 
 /// A stretch of one rail and how it was inspected: the coverage record.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Stretch {
     /// Unique and deterministic for a source.
     pub id: String,

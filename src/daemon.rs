@@ -200,6 +200,9 @@ pub struct Score {
     pub class_accuracy: f64,
     /// Alarms matching no defect.
     pub false_alarms: u64,
+    /// Alarms at a defect another alarm found already: a second alarm for one defect (the
+    /// other half of a long corrugation, the other end of a fastener run).
+    pub repeat_alarms: u64,
     /// Per km of defect-free track (both rails together).
     pub false_alarms_per_km: f64,
     /// 95th percentile of the localisation error of found defects, m.
@@ -305,6 +308,7 @@ pub fn score(alarms: &[Alarm], truth: &Truth) -> Score {
         .map(|(i, _)| i)
         .collect();
     let false_alarms = false_alarm_index.len() as u64;
+    let repeat_alarms = used.iter().filter(|u| !**u).count() as u64 - false_alarms;
     let alarm_right = alarms
         .iter()
         .map(|a| {
@@ -328,6 +332,7 @@ pub fn score(alarms: &[Alarm], truth: &Truth) -> Score {
         class_accuracy: found.iter().filter(|f| f.alarm_tss == Some(f.tss)).count() as f64
             / found.len().max(1) as f64,
         false_alarms,
+        repeat_alarms,
         false_alarms_per_km: false_alarms as f64 / healthy_km,
         localisation_p95_m: (!errors.is_empty()).then(|| {
             errors[((errors.len() as f64 * 0.95).ceil() as usize).clamp(1, errors.len()) - 1]
@@ -399,6 +404,7 @@ mod tests {
             probabilities: [0.0; 10],
             confirmations: 1,
             model: String::new(),
+            evidence: Vec::new(),
         }
     }
 
@@ -440,6 +446,8 @@ mod tests {
         assert!((s.recall - 2.0 / 3.0).abs() < 1e-12);
         assert_eq!(s.false_alarms, 2);
         assert_eq!(s.false_alarm_index, vec![3, 4]);
+        // The corrugation's second alarm on the right rail is neither a find nor false.
+        assert_eq!(s.repeat_alarms, 1);
         assert!((s.precision - 3.0 / 5.0).abs() < 1e-12);
         assert!((s.class_accuracy - 0.5).abs() < 1e-12);
         let e: Vec<Option<f64>> = s.findings.iter().map(|f| f.error_m).collect();

@@ -213,7 +213,8 @@ pub fn run(out: &Path, scenario: &Path, shutdown: Shutdown) -> Result<()> {
         coverage: &r.coverage,
         verdicts: &Default::default(),
         route: Some(&route),
-        health: Some(&health),
+        health: &[("the demo run's counters".to_string(), health)],
+        evidence: &axlewatch::journal::evidence_of(&r.alarms),
     });
     let report = out.join("report.html");
     axlewatch::atomic_file::write(&report, page.as_bytes())

@@ -118,9 +118,10 @@ pub struct Ack {
 }
 
 /// The journal's schema version (`PRAGMA user_version`): 1 the alarm tables, 2 with the
-/// crew's verdicts and the runs' coverage. An older journal is brought up to it when opened
-/// for writing.
-pub const SCHEMA_VERSION: i64 = 2;
+/// crew's verdicts and the runs' coverage, 3 with the alarms' evidence images, the runs'
+/// counters and the records' fields as columns. An older
+/// journal is brought up to it when opened for writing.
+pub const SCHEMA_VERSION: i64 = 3;
 
 const SCHEMA: &str = "
 CREATE TABLE IF NOT EXISTS alarms (
@@ -152,7 +153,148 @@ CREATE TABLE IF NOT EXISTS coverage (
     time_s REAL NOT NULL,
     record TEXT NOT NULL
 );
+CREATE TABLE IF NOT EXISTS evidence (
+    alarm_id TEXT NOT NULL,
+    channel INTEGER NOT NULL,
+    start_m REAL NOT NULL,
+    end_m REAL NOT NULL,
+    tss INTEGER NOT NULL,
+    confidence REAL NOT NULL,
+    png BLOB NOT NULL,
+    PRIMARY KEY (alarm_id, channel)
+);
+CREATE TABLE IF NOT EXISTS health (
+    source TEXT NOT NULL,
+    started_s REAL NOT NULL,
+    time_s REAL NOT NULL,
+    record TEXT NOT NULL,
+    PRIMARY KEY (source, started_s)
+);
 ";
+
+/// The record fields each table also shows as columns of their own (SQLite generated columns,
+/// read from `record`, so they never disagree with it): what a query by hand filters on.
+const RECORD_COLUMNS: [(&str, &[(&str, &str)]); 3] = [
+    (
+        "alarms",
+        &[
+            ("revision", "INTEGER"),
+            ("chainage_m", "REAL"),
+            ("rail", "TEXT"),
+            ("tss", "INTEGER"),
+            ("class", "TEXT"),
+            ("confidence", "REAL"),
+            ("severity_db", "REAL"),
+            ("lat", "REAL"),
+            ("lon", "REAL"),
+            ("position_sigma_m", "REAL"),
+            ("route_chainage_m", "REAL"),
+            ("route_rail", "TEXT"),
+            ("line", "TEXT"),
+            ("track", "TEXT"),
+            ("km", "REAL"),
+            ("from_m", "REAL"),
+            ("to_m", "REAL"),
+        ],
+    ),
+    (
+        "vehicle_alarms",
+        &[
+            ("axle", "INTEGER"),
+            ("rail", "TEXT"),
+            ("defect", "TEXT"),
+            ("chainage_m", "REAL"),
+            ("confidence", "REAL"),
+        ],
+    ),
+    (
+        "coverage",
+        &[
+            ("rail", "TEXT"),
+            ("state", "TEXT"),
+            ("from_m", "REAL"),
+            ("to_m", "REAL"),
+            ("route_from_m", "REAL"),
+            ("route_to_m", "REAL"),
+            ("route_rail", "TEXT"),
+        ],
+    ),
+];
+
+/// Adds the [`RECORD_COLUMNS`] a table lacks (all of them in a journal older than them).
+fn add_record_columns(conn: &Connection) -> rusqlite::Result<()> {
+    for (table, columns) in RECORD_COLUMNS {
+        // table_xinfo, unlike table_info, lists generated columns.
+        let have: Vec<String> = conn
+            .prepare(&format!("SELECT name FROM pragma_table_xinfo('{table}')"))?
+            .query_map([], |r| r.get(0))?
+            .collect::<Result<_, _>>()?;
+        for (name, ty) in columns {
+            if !have.iter().any(|h| h == name) {
+                conn.execute_batch(&format!(
+                    "ALTER TABLE {table} ADD COLUMN {name} {ty} \
+                     GENERATED ALWAYS AS (json_extract(record, '$.{name}')) VIRTUAL"
+                ))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A run's counters as the journal last recorded them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunHealth {
+    /// The run's source (what its alarm ids start with).
+    pub source: String,
+    /// When the run started, Unix seconds.
+    pub started_s: f64,
+    /// When the counters were recorded, Unix seconds.
+    pub time_s: f64,
+    /// The counters ([`crate::counters::Summary`]), by name.
+    pub counters: serde_json::Map<String, serde_json::Value>,
+}
+
+/// One window that raised an alarm, as the journal keeps it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvidenceRow {
+    /// Accelerometer channel (axle = channel / 2 + 1).
+    pub channel: u8,
+    /// The window's chainage, from and to, m.
+    pub start_m: f64,
+    /// See `start_m`.
+    pub end_m: f64,
+    /// What the model called the window and how sure it was.
+    pub tss: u8,
+    /// See `tss`.
+    pub confidence: f64,
+    /// The image ([`crate::evidence::WindowEvidence::png`]).
+    pub png: Vec<u8>,
+}
+
+impl From<&crate::evidence::WindowEvidence> for EvidenceRow {
+    fn from(e: &crate::evidence::WindowEvidence) -> EvidenceRow {
+        EvidenceRow {
+            channel: e.channel,
+            start_m: e.start_m,
+            end_m: e.end_m,
+            tss: e.tss,
+            confidence: e.confidence as f64,
+            png: e.png(),
+        }
+    }
+}
+
+/// The evidence rows of alarms held in memory (a run's alarms before any journal), by id.
+pub fn evidence_of(alarms: &[Alarm]) -> std::collections::HashMap<String, Vec<EvidenceRow>> {
+    alarms
+        .iter()
+        .filter(|a| !a.evidence.is_empty())
+        .map(|a| {
+            let rows = a.evidence.iter().map(|e| EvidenceRow::from(&**e)).collect();
+            (a.id.clone(), rows)
+        })
+        .collect()
+}
 
 impl Journal {
     /// Opens (creating) the journal at `path`; its directory must exist.
@@ -181,8 +323,9 @@ impl Journal {
                 found,
             });
         }
-        // Every change so far only added tables: creating what is missing migrates.
+        // Every change so far only added tables and columns: adding what is missing migrates.
         conn.execute_batch(SCHEMA).map_err(err)?;
+        add_record_columns(&conn).map_err(err)?;
         conn.pragma_update(None, "user_version", SCHEMA_VERSION)
             .map_err(err)?;
         Ok(Journal {
@@ -322,18 +465,85 @@ impl Journal {
     /// Commits `alarm`: a new id, or a higher revision of one already there (which replaces
     /// it, to be published again); false when that id is there at this or a higher revision
     /// (nothing written).
+    ///
+    /// The alarm's evidence images go in with it, in one transaction; a revision, which
+    /// carries the same windows, adds none.
     pub fn commit(&mut self, alarm: &Alarm) -> Result<bool, JournalError> {
         let record = serde_json::to_string(alarm).expect("alarms serialise");
-        let n = self
-            .conn
+        let path = self.path.clone();
+        let err = |cause| JournalError::Sqlite {
+            path: path.clone(),
+            cause,
+        };
+        let tx = self.conn.transaction().map_err(err)?;
+        let n = tx
             .execute(
                 "INSERT INTO alarms (id, time_s, record) VALUES (?1, ?2, ?3)
                  ON CONFLICT(id) DO UPDATE SET record = excluded.record, published = 0
                  WHERE coalesce(json_extract(alarms.record, '$.revision'), 0) < ?4",
                 params![alarm.id, alarm.time_s, record, alarm.revision],
             )
-            .map_err(|e| self.err(e))?;
+            .map_err(err)?;
+        // A revision carries the same windows: kept once (the first commit's).
+        if n == 1 {
+            for e in alarm.evidence.iter().map(|e| EvidenceRow::from(&**e)) {
+                tx.execute(
+                    "INSERT OR IGNORE INTO evidence
+                     (alarm_id, channel, start_m, end_m, tss, confidence, png)
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                    params![
+                        alarm.id,
+                        e.channel,
+                        e.start_m,
+                        e.end_m,
+                        e.tss,
+                        e.confidence,
+                        e.png
+                    ],
+                )
+                .map_err(err)?;
+            }
+        }
+        tx.commit().map_err(err)?;
         Ok(n == 1)
+    }
+
+    /// The evidence images of every alarm that has some, by alarm id, in channel order
+    /// (none in a journal older than evidence).
+    pub fn evidence(
+        &self,
+    ) -> Result<std::collections::HashMap<String, Vec<EvidenceRow>>, JournalError> {
+        let mut out = std::collections::HashMap::<String, Vec<EvidenceRow>>::new();
+        if !self.has_table("evidence")? {
+            return Ok(out);
+        }
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT alarm_id, channel, start_m, end_m, tss, confidence, png FROM evidence
+                 ORDER BY alarm_id, channel",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([], |r| {
+                Ok((
+                    r.get::<_, String>(0)?,
+                    EvidenceRow {
+                        channel: r.get(1)?,
+                        start_m: r.get(2)?,
+                        end_m: r.get(3)?,
+                        tss: r.get(4)?,
+                        confidence: r.get(5)?,
+                        png: r.get(6)?,
+                    },
+                ))
+            })
+            .map_err(|e| self.err(e))?;
+        for row in rows {
+            let (id, e) = row.map_err(|e| self.err(e))?;
+            out.entry(id).or_default().push(e);
+        }
+        Ok(out)
     }
 
     /// Commits a vehicle alarm; false when one with its id is already there.
@@ -387,6 +597,69 @@ impl Journal {
             "SELECT seq, record FROM vehicle_alarms WHERE time_s >= ?1 ORDER BY seq",
             since_s,
         )
+    }
+
+    /// Records the counters of the run `source` that started at `started_s` (Unix seconds),
+    /// as of `time_s`: each call replaces the run's previous record.
+    pub fn record_health(
+        &mut self,
+        source: &str,
+        started_s: f64,
+        time_s: f64,
+        summary: &crate::counters::Summary,
+    ) -> Result<(), JournalError> {
+        let record = serde_json::to_string(summary).expect("summaries serialise");
+        self.conn
+            .execute(
+                "INSERT INTO health (source, started_s, time_s, record) VALUES (?1, ?2, ?3, ?4)
+                 ON CONFLICT(source, started_s) DO UPDATE SET time_s = excluded.time_s,
+                 record = excluded.record",
+                params![source, started_s, time_s, record],
+            )
+            .map_err(|e| self.err(e))?;
+        Ok(())
+    }
+
+    /// The runs whose counters were last recorded at or after `since_s`, oldest first (none
+    /// in a journal older than them).
+    pub fn health_since(&self, since_s: f64) -> Result<Vec<RunHealth>, JournalError> {
+        if !self.has_table("health")? {
+            return Ok(Vec::new());
+        }
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT source, started_s, time_s, record, rowid FROM health WHERE time_s >= ?1
+                 ORDER BY started_s",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map(params![since_s], |r| {
+                Ok((
+                    r.get::<_, String>(0)?,
+                    r.get::<_, f64>(1)?,
+                    r.get::<_, f64>(2)?,
+                    r.get::<_, String>(3)?,
+                    r.get::<_, i64>(4)?,
+                ))
+            })
+            .map_err(|e| self.err(e))?;
+        let mut out = Vec::new();
+        for row in rows {
+            let (source, started_s, time_s, text, seq) = row.map_err(|e| self.err(e))?;
+            let counters = serde_json::from_str(&text).map_err(|cause| JournalError::Record {
+                path: self.path.clone(),
+                seq,
+                cause,
+            })?;
+            out.push(RunHealth {
+                source,
+                started_s,
+                time_s,
+                counters,
+            });
+        }
+        Ok(out)
     }
 
     /// Marks `id` published.
@@ -515,6 +788,70 @@ mod tests {
         assert_eq!(j.since(0.0).unwrap(), vec![revised]);
     }
 
+    #[test]
+    fn an_alarms_evidence_goes_in_with_it_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut j = Journal::open(&dir.path().join("j.db")).unwrap();
+        let cfg = crate::wps::FeatureConfig::default();
+        let window = |channel: u8| {
+            let f = vec![0.5f32; cfg.scales * cfg.columns];
+            std::sync::Arc::new(crate::evidence::WindowEvidence::of(
+                &f,
+                &cfg,
+                channel,
+                (10.0, 16.4),
+                (2, 0.8),
+                12.5,
+            ))
+        };
+        let first = Alarm {
+            evidence: vec![window(1), window(3)],
+            ..alarm("a", 10.0)
+        };
+        assert!(j.commit(&first).unwrap());
+        assert!(j.commit(&alarm("b", 20.0)).unwrap());
+        // A revision carries the same windows: no second row of any.
+        let revised = Alarm {
+            revision: 1,
+            ..first.clone()
+        };
+        assert!(j.commit(&revised).unwrap());
+        let e = j.evidence().unwrap();
+        assert_eq!(e.keys().collect::<Vec<_>>(), vec!["a"], "b has none");
+        let a = &e["a"];
+        assert_eq!(a.iter().map(|r| r.channel).collect::<Vec<_>>(), vec![1, 3]);
+        assert_eq!((a[0].start_m, a[0].end_m, a[0].tss), (10.0, 16.4, 2));
+        assert!((a[0].confidence - 0.8).abs() < 1e-6);
+        assert_eq!(a[0].png, first.evidence[0].png());
+        assert!(a[0].png.starts_with(b"\x89PNG"));
+    }
+
+    #[test]
+    fn a_runs_counters_are_one_row_that_its_later_records_replace() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut j = Journal::open(&dir.path().join("j.db")).unwrap();
+        let c = crate::counters::Counters::default();
+        let summary = |frames: u64| {
+            c.frames.store(frames, std::sync::atomic::Ordering::Relaxed);
+            crate::counters::Summary::of(&c, 1.0)
+        };
+        j.record_health("run-a", 100.0, 160.0, &summary(10))
+            .unwrap();
+        j.record_health("run-a", 100.0, 220.0, &summary(25))
+            .unwrap();
+        j.record_health("run-b", 500.0, 560.0, &summary(7)).unwrap();
+        let h = j.health_since(0.0).unwrap();
+        let got: Vec<_> = h
+            .iter()
+            .map(|r| (r.source.as_str(), r.time_s, r.counters["frames"].as_u64()))
+            .collect();
+        assert_eq!(
+            got,
+            vec![("run-a", 220.0, Some(25)), ("run-b", 560.0, Some(7))]
+        );
+        assert_eq!(j.health_since(300.0).unwrap().len(), 1);
+    }
+
     fn ack(id: &str, verdict: FieldVerdict, t: f64) -> Ack {
         Ack {
             alarm_id: id.into(),
@@ -581,6 +918,17 @@ mod tests {
         j.acknowledge(&ack("a", FieldVerdict::Confirmed, 50.0))
             .unwrap();
         assert_eq!(j.since(0.0).unwrap(), vec![alarm("a", 10.0)]);
+        // The old row's fields are columns now, as a new one's are.
+        assert!(j.commit(&alarm("b", 20.0)).unwrap());
+        let cols: Vec<(i64, String, f64, Option<f64>)> = j
+            .conn
+            .prepare("SELECT tss, rail, chainage_m, route_chainage_m FROM alarms ORDER BY seq")
+            .unwrap()
+            .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(cols, vec![(2, "right".into(), 12.5, None); 2]);
         let version: i64 = j
             .conn
             .pragma_query_value(None, "user_version", |r| r.get(0))

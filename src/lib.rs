@@ -21,6 +21,7 @@ pub mod can_bus;
 pub mod config;
 pub mod counters;
 pub mod coverage;
+pub mod evidence;
 pub mod export;
 pub mod geotag;
 pub mod image;

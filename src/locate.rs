@@ -156,6 +156,8 @@ pub struct Located {
     pub impact_power: f64,
     /// Where the most power in [`LOCATE_LOW_HZ`] is.
     pub low: Spot,
+    /// That power.
+    pub low_power: f64,
     /// Where the impact band's power stands out around `impact` ([`extent_columns`]),
     /// chainage from and to, m.
     pub impact_extent_m: (f64, f64),
@@ -220,12 +222,13 @@ pub fn locate(
     };
     let (impact, impact_power, impact_extent_m, impact_col) =
         spot((LOCATE_IMPACT_MIN_HZ, f64::INFINITY));
-    let (low, _, low_extent_m, low_col) = spot(LOCATE_LOW_HZ);
+    let (low, low_power, low_extent_m, low_col) = spot(LOCATE_LOW_HZ);
 
     Located {
         impact,
         impact_power,
         low,
+        low_power,
         impact_extent_m,
         low_extent_m,
         impact_col,

@@ -13,6 +13,7 @@ use crate::candump::LogRecord;
 use crate::config::{Settings, SettingsError};
 pub use crate::counters::{Counters, LatencyHistogram, Summary};
 use crate::coverage::Coverage;
+use crate::evidence::WindowEvidence;
 use crate::features::{FeatureExtractor, LocatedWindow};
 use crate::geotag::AlarmPlacer;
 use crate::input_watch::{Change, Input, InputWatch};
@@ -119,7 +120,7 @@ impl Detector {
             });
             let c = counters.clone();
             let (ready_tx, ready_rx) = sync_channel::<bool>(1);
-            let sink = s.spawn(move || sink_loop(sinks, alarm_rx, &c, ready_tx));
+            let sink = s.spawn(move || sink_loop(sinks, source, alarm_rx, &c, ready_tx));
             // Nothing is read before the sinks are open: a bus that cannot be opened stops the
             // run at once instead of at its first alarm.
             if ready_rx.recv().unwrap_or(false) {
@@ -324,16 +325,38 @@ fn classify_stage(
             return;
         }
         let verdict = w.flags.usable().then(|| classifier.classify(&w.features));
-        // The severity of what the model calls a defect, while the window is at hand.
-        let (impact_contrast_db, low_contrast_db) = match &verdict {
-            Some(Ok(p)) if crate::model::argmax(p).0 != 0 => located.severities_db(&plan.features),
-            _ => (0.0, 0.0),
+        // The severity of what the model calls a defect and the window reduced for people,
+        // while it is at hand.
+        let called = match &verdict {
+            Some(Ok(p)) => Some(crate::model::argmax(p)).filter(|(k, _)| *k != 0),
+            _ => None,
+        };
+        let (impact_contrast_db, low_contrast_db, evidence) = match called {
+            Some((k, pk)) => {
+                let at = if crate::locate::located_low(k) {
+                    located.low
+                } else {
+                    located.impact
+                };
+                let (i, l) = located.severities_db(&plan.features);
+                let e = WindowEvidence::of(
+                    &w.features,
+                    &plan.features,
+                    w.channel,
+                    (w.start_m, w.end_m),
+                    (k as u8 + 1, pk),
+                    at.chainage_m,
+                );
+                (i, l, Some(std::sync::Arc::new(e)))
+            }
+            None => (0.0, 0.0, None),
         };
         let Located {
             window: mut lw,
             impact,
             impact_power,
             low,
+            low_power,
             impact_extent_m,
             low_extent_m,
             closed_at,
@@ -362,7 +385,10 @@ fn classify_stage(
             bridged = w.flags.lost_samples > 0,
             impact_power,
             impact_m = impact.chainage_m,
+            impact_extent_m = ?impact_extent_m,
             low_m = low.chainage_m,
+            low_power,
+            low_extent_m = ?low_extent_m,
             probabilities = ?p,
             "window classified"
         );
@@ -383,6 +409,7 @@ fn classify_stage(
                 low_extent_m,
                 impact_contrast_db,
                 low_contrast_db,
+                evidence,
             },
             &mut out,
         );

@@ -7,9 +7,10 @@
 
 use crate::alarm::{Alarm, Rail};
 use crate::coverage::{Inspection, Stretch, Summary};
-use crate::journal::Ack;
+use crate::journal::{Ack, EvidenceRow};
 use crate::route::{metres_per_degree, GeoPoint, Route};
 use crate::wheel::VehicleAlarm;
+use base64::Engine;
 use quick_xml::escape::escape;
 use std::collections::HashMap;
 use std::fmt::Write;
@@ -28,8 +29,11 @@ pub struct ReportInput<'a> {
     pub verdicts: &'a HashMap<String, Ack>,
     /// The track map, if known.
     pub route: Option<&'a Route>,
-    /// The run's counters (a replay's summary), shown as they are.
-    pub health: Option<&'a serde_json::Map<String, serde_json::Value>>,
+    /// Runs' counters (the journal's, or a replay's summary), each with a heading, shown as
+    /// they are.
+    pub health: &'a [(String, serde_json::Map<String, serde_json::Value>)],
+    /// The windows that raised each alarm, by alarm id (the journal's evidence).
+    pub evidence: &'a HashMap<String, Vec<EvidenceRow>>,
 }
 
 /// A colour per track service state TSS1..TSS10 (Okabe–Ito and Tol: told apart with the
@@ -157,6 +161,8 @@ h1 {{ font-size: 1.4em; }} h2 {{ font-size: 1.15em; margin-top: 1.6em; }}
 table {{ border-collapse: collapse; }} td, th {{ padding: 2px 8px; border-bottom: 1px solid #ddd; text-align: left; white-space: nowrap; }}
 th {{ cursor: pointer; background: #f4f4f4; position: sticky; top: 0; }}
 td.n {{ text-align: right; font-variant-numeric: tabular-nums; }}
+img.evidence {{ image-rendering: pixelated; width: 128px; height: 68px; margin-right: 4px; vertical-align: top; }}
+figure {{ display: inline-block; margin: 0 6px 0 0; }} figcaption {{ font-size: 0.8em; color: #555; }}
 .swatch {{ display: inline-block; width: 0.9em; height: 0.9em; border: 1px solid #666; vertical-align: -0.1em; }}
 .scroll {{ overflow-x: auto; }} .note {{ color: #555; }}
 </style></head>
@@ -451,7 +457,7 @@ fn alarm_table(r: &ReportInput, axis: Axis) -> String {
          <th data-type=\"text\">class</th><th data-type=\"num\">{}</th><th data-type=\"text\">line / track</th>\
          <th data-type=\"text\">rail</th><th data-type=\"num\">extent m</th><th data-type=\"num\">severity dB</th><th data-type=\"num\">confidence</th><th data-type=\"text\">axles</th>\
          <th data-type=\"num\">±σ m</th><th data-type=\"num\">revision</th><th data-type=\"text\">verdict</th>\
-         <th data-type=\"text\">time (UTC)</th><th data-type=\"text\">id</th></tr></thead><tbody>\n",
+         <th data-type=\"text\">time (UTC)</th><th data-type=\"text\">id</th><th data-type=\"text\">evidence</th></tr></thead><tbody>\n",
         axis.label()
     );
     for a in r.alarms {
@@ -467,7 +473,7 @@ fn alarm_table(r: &ReportInput, axis: Axis) -> String {
             h,
             "<tr data-class=\"TSS{}\"><td><span class=\"swatch\" style=\"background:{}\"></span> TSS{} {}</td>\
              <td class=\"n\">{}</td><td>{}</td><td>{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{:.2}</td><td>{}</td><td class=\"n\">{:.2}</td>\
-             <td class=\"n\">{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+             <td class=\"n\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             a.tss,
             CLASS_COLOURS[(a.tss.clamp(1, 10) - 1) as usize],
             a.tss,
@@ -489,10 +495,41 @@ fn alarm_table(r: &ReportInput, axis: Axis) -> String {
             a.revision,
             verdict,
             escape(&a.time_utc),
-            escape(&a.id)
+            escape(&a.id),
+            evidence_cell(r.evidence.get(&a.id).map_or(&[], Vec::as_slice)),
         );
     }
     h.push_str("</tbody></table>\n");
+    h.push_str(
+        "<p class=\"note\">Evidence: for each axle that saw the alarm, the window it was surest \
+         in, as the model saw it — the wavelet power spectrum, 20 Hz at the bottom to 2 kHz at \
+         the top (log), the window's 6.4 m from left to right in the direction of travel, \
+         brighter is more power; the ticks mark where the defect was located.</p>\n",
+    );
+    h
+}
+
+/// The evidence images of one alarm, folded (a click opens them).
+fn evidence_cell(rows: &[EvidenceRow]) -> String {
+    if rows.is_empty() {
+        return String::new();
+    }
+    let mut h = format!("<details><summary>{} windows</summary>", rows.len());
+    for e in rows {
+        let axle = e.channel / 2 + 1;
+        let side = if e.channel % 2 == 0 { "left" } else { "right" };
+        let _ = write!(
+            h,
+            "<figure><img class=\"evidence\" alt=\"axle {axle} {side}\" src=\"data:image/png;base64,{}\">\
+             <figcaption>axle {axle} {side} · {:.1}–{:.1} m · TSS{} {:.2}</figcaption></figure>",
+            base64::engine::general_purpose::STANDARD.encode(&e.png),
+            e.start_m,
+            e.end_m,
+            e.tss,
+            e.confidence
+        );
+    }
+    h.push_str("</details>");
     h
 }
 
@@ -543,8 +580,14 @@ fn health_table(r: &ReportInput, axis: Axis) -> String {
             rail_name(rail)
         );
     }
-    if let Some(health) = r.health {
-        for (k, v) in health {
+    h.push_str("</tbody></table>\n");
+    for (heading, counters) in r.health {
+        let _ = writeln!(
+            h,
+            "<h3>{}</h3>\n<table class=\"counters\"><tbody>",
+            escape(heading)
+        );
+        for (k, v) in counters {
             if v.is_number() || v.is_string() || v.is_boolean() {
                 let v = v.to_string();
                 let _ = writeln!(
@@ -555,8 +598,8 @@ fn health_table(r: &ReportInput, axis: Axis) -> String {
                 );
             }
         }
+        h.push_str("</tbody></table>\n");
     }
-    h.push_str("</tbody></table>\n");
     h
 }
 
@@ -591,6 +634,10 @@ const SCRIPT: &str = r#"<script>
   });
   apply();
   document.body.dataset.rendered = String(rows.length);
+  window.addEventListener("load", () => {
+    const imgs = Array.from(document.querySelectorAll("img.evidence"));
+    document.body.dataset.evidence = String(imgs.filter(i => i.complete && i.naturalWidth > 0).length);
+  });
 })();
 </script>
 "#;

@@ -6,6 +6,7 @@ use anyhow::{bail, Context, Result};
 use axlewatch::journal::Journal;
 use axlewatch::report::{html, ReportInput};
 use axlewatch::route::Route;
+use axlewatch_wire::utc::rfc3339;
 use std::path::PathBuf;
 
 /// `axlewatch report`.
@@ -71,6 +72,26 @@ pub fn run(a: ReportArgs) -> Result<()> {
     let vehicle = j.vehicle_since(since_s).map_err(read)?;
     let coverage = j.coverage_since(since_s).map_err(read)?;
     let verdicts = j.latest_verdicts().map_err(read)?;
+    let evidence = j.evidence().map_err(read)?;
+    // A replay's summary is its run's counters at their end; without one, the journal's.
+    let health: Vec<(String, serde_json::Map<String, serde_json::Value>)> =
+        match (health, &a.replay) {
+            (Some(h), Some(p)) => vec![(format!("counters of the replay ({})", p.display()), h)],
+            _ => j
+                .health_since(since_s)
+                .map_err(read)?
+                .into_iter()
+                .map(|r| {
+                    let heading = format!(
+                        "counters of run {} ({} to {})",
+                        r.source,
+                        rfc3339(r.started_s),
+                        rfc3339(r.time_s)
+                    );
+                    (heading, r.counters)
+                })
+                .collect(),
+        };
     let title = db.file_name().map_or_else(
         || db.display().to_string(),
         |n| n.to_string_lossy().into_owned(),
@@ -82,7 +103,8 @@ pub fn run(a: ReportArgs) -> Result<()> {
         coverage: &coverage,
         verdicts: &verdicts,
         route: route.as_ref(),
-        health: health.as_ref(),
+        health: &health,
+        evidence: &evidence,
     });
     axlewatch::atomic_file::write(&a.out, page.as_bytes())
         .with_context(|| format!("cannot write {}", a.out.display()))?;

@@ -116,6 +116,8 @@ pub struct Pooled {
     pub right_class_share: f64,
     /// Track alarms matching no defect.
     pub false_alarms: u64,
+    /// Track alarms at a defect that another alarm found already (a crew sent twice).
+    pub repeat_alarms: u64,
     /// Km of defect-free track (both rails together).
     pub healthy_km: f64,
     /// false_alarms / healthy_km.
@@ -273,7 +275,7 @@ pub fn pool(runs: &[Run]) -> Pooled {
             ..Default::default()
         })
         .collect();
-    let (mut false_alarms, mut healthy_km, mut km) = (0u64, 0.0, 0.0);
+    let (mut false_alarms, mut repeat_alarms, mut healthy_km, mut km) = (0u64, 0u64, 0.0, 0.0);
     let mut errors = Vec::new();
     let mut wheels = Vec::new();
     let mut false_vehicle_alarms = 0u64;
@@ -292,6 +294,7 @@ pub fn pool(runs: &[Run]) -> Pooled {
         km += truth.length_m / 1000.0;
         healthy_km += s.healthy_km;
         false_alarms += s.false_alarms;
+        repeat_alarms += s.repeat_alarms;
         for f in &s.findings {
             let c = &mut classes[(f.tss.clamp(1, 10) - 1) as usize];
             c.sites += 1;
@@ -365,6 +368,7 @@ pub fn pool(runs: &[Run]) -> Pooled {
         recall: found as f64 / sites.max(1) as f64,
         right_class_share: right as f64 / found.max(1) as f64,
         false_alarms,
+        repeat_alarms,
         healthy_km,
         false_alarms_per_km: false_alarms as f64 / healthy,
         false_alarms_per_km_95: [ci[0] / healthy, ci[1] / healthy],
@@ -412,6 +416,11 @@ pub fn print(p: &Pooled) {
         p.false_alarms_per_km_95[1],
         p.chainage_error_p95_m
             .map_or("-".into(), |e| format!("{e:.2} m"))
+    );
+    println!(
+        "second alarms at a defect already found: {} ({:.1}% of the found)",
+        p.repeat_alarms,
+        100.0 * p.repeat_alarms as f64 / p.found.max(1) as f64
     );
     if let Some(ece) = p.calibration.ece {
         let bins: Vec<String> = p

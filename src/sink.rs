@@ -28,6 +28,17 @@ pub struct Sinks {
     pub status_period_s: f64,
 }
 
+/// How often a run's counters are journalled (and once more at its end), for the report of a
+/// journal: what a crash loses is at most this much of them.
+const HEALTH_PERIOD: Duration = Duration::from_secs(60);
+
+fn unix_now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or_default()
+}
+
 /// A required sink failed.
 #[derive(Debug, thiserror::Error)]
 pub enum SinkError {
@@ -139,11 +150,17 @@ fn report_sink_error(counter: &AtomicU64, what: &str, e: &dyn std::fmt::Display)
 /// Runs the sink stage until `rx` closes; `ready` says whether the sinks opened.
 pub fn sink_loop(
     sinks: Sinks,
+    source: &str,
     rx: Receiver<(Record, Option<Instant>)>,
     c: &Counters,
     ready: std::sync::mpsc::SyncSender<bool>,
 ) -> Result<(), SinkError> {
     let _span = tracing::info_span!("sink").entered();
+    let (t0, started_s) = (Instant::now(), unix_now_s());
+    let record_health = |journal: &mut Journal| {
+        let summary = crate::counters::Summary::of(c, t0.elapsed().as_secs_f64());
+        journal.record_health(source, started_s, unix_now_s(), &summary)
+    };
     let Sinks {
         mut journal,
         bus,
@@ -175,6 +192,7 @@ pub fn sink_loop(
     let bus = opened?;
     let period = Duration::from_secs_f64(status_period_s.max(0.01));
     let mut next = Instant::now() + period;
+    let mut next_health = Instant::now() + HEALTH_PERIOD;
     let (mut last_frames, mut last_windows, mut last_lost) = (0u64, 0u64, 0u64);
     loop {
         let wait = next.saturating_duration_since(Instant::now());
@@ -204,6 +222,10 @@ pub fn sink_loop(
             Err(RecvTimeoutError::Disconnected) => break,
             Err(RecvTimeoutError::Timeout) => {}
         }
+        if Instant::now() >= next_health {
+            next_health += HEALTH_PERIOD;
+            record_health(&mut journal)?;
+        }
         if Instant::now() >= next {
             next += period;
             if let Some(b) = &bus {
@@ -212,10 +234,7 @@ pub fn sink_loop(
                 let pos = c.last_position.lock().map(|p| *p).unwrap_or_default();
                 let dt = period.as_secs_f64();
                 let sent = b.status(StatusPayload {
-                    time_s: std::time::SystemTime::now()
-                        .duration_since(std::time::UNIX_EPOCH)
-                        .map(|d| d.as_secs_f64())
-                        .unwrap_or_default(),
+                    time_s: unix_now_s(),
                     chainage_m: pos.1,
                     lat: pos.2,
                     lon: pos.3,
@@ -244,6 +263,7 @@ pub fn sink_loop(
             }
         }
     }
+    record_health(&mut journal)?;
     if let Some(f) = jsonl.as_mut() {
         if let Err(e) = f.sync_all() {
             c.unlogged_alarms.fetch_add(1, Ordering::Relaxed);

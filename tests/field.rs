@@ -41,6 +41,7 @@ fn alarm(id: &str, tss: u8, route_chainage_m: f64) -> Alarm {
         probabilities: [0.01; 10],
         confirmations: 3,
         model: "test".into(),
+        evidence: Vec::new(),
     }
 }
 

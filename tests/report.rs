@@ -1,7 +1,7 @@
 //! `axlewatch report` in a real browser: a simulated run replayed into a journal, its report
 //! written, then loaded by headless Chromium (Debian's `chromium`, which `scripts/test.sh`
-//! installs). The page must load with no console message, show every alarm of the journal,
-//! and leave a screenshot in `target/report-test/`.
+//! installs). The page must load with no console message, show every alarm of the journal
+//! with the windows that raised it, and leave a screenshot in `target/report-test/`.
 
 mod common;
 
@@ -92,6 +92,24 @@ fn the_report_of_a_run_opens_offline_with_every_alarm_and_no_console_message() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let html = std::fs::read_to_string(&page).unwrap();
+    // Without the replay's summary, the run's counters come from the journal.
+    let from_journal = out.join("report-journal.html");
+    let o = Command::new(bin("axlewatch"))
+        .arg("report")
+        .arg("--db")
+        .arg(&db)
+        .arg("--out")
+        .arg(&from_journal)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let journal_html = std::fs::read_to_string(&from_journal).unwrap();
+    assert!(
+        journal_html.contains("<h3>counters of run replay-")
+            && journal_html.contains("<tr><td>frames</td>"),
+        "{journal_html}"
+    );
+    assert!(html.contains("<h3>counters of the replay ("));
     // Self-contained: nothing fetched from anywhere.
     for remote in ["http://", "https://", "src=\"//"] {
         let outside = html.match_indices(remote).filter(|(i, _)| {
@@ -117,14 +135,24 @@ fn the_report_of_a_run_opens_offline_with_every_alarm_and_no_console_message() {
     let body = text
         .find("<body")
         .map(|i| &text[i..text[i..].find('>').unwrap() + i]);
+    let images = html.matches("<img class=\"evidence\"").count();
     assert_eq!(
         body,
-        Some(format!("<body data-rendered=\"{}\"", ids.len()).as_str()),
-        "the script ran over every row, with no error"
+        Some(
+            format!(
+                "<body data-rendered=\"{}\" data-evidence=\"{images}\"",
+                ids.len()
+            )
+            .as_str()
+        ),
+        "the script ran over every row with no error, and the browser decoded every evidence image"
     );
     for id in &ids {
         assert!(text.contains(id.as_str()), "alarm {id} not on the page");
     }
+    // Every alarm shows the windows that raised it, one per axle that saw it.
+    assert_eq!(html.matches("<details><summary>").count(), ids.len());
+    assert!(images >= ids.len(), "{images} evidence images");
     let shot = out.join("report.png");
     let _ = std::fs::remove_file(&shot);
     let o = chromium(

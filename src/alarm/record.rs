@@ -43,6 +43,8 @@ pub struct Verdict {
     pub impact_contrast_db: f64,
     /// The same in the low band at `low`.
     pub low_contrast_db: f64,
+    /// The window reduced for people, for a window the model called a defect.
+    pub evidence: Option<std::sync::Arc<crate::evidence::WindowEvidence>>,
 }
 
 impl Verdict {
@@ -75,7 +77,7 @@ impl Verdict {
 }
 
 /// An alarm: the JSON-lines record, the journal's row and the iceoryx2 payload's content.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Alarm {
     /// Unique and deterministic for a source: replaying a run gives the same ids.
     pub id: String,
@@ -83,7 +85,8 @@ pub struct Alarm {
     pub time_utc: String,
     /// The same, Unix seconds.
     pub time_s: f64,
-    /// Located chainage (mean of the confirming axles' peak locations), m.
+    /// Where along the run the defect was located, m: the median over the axles that saw it
+    /// of where each axle's windows put it.
     pub chainage_m: f64,
     /// Latitude, degrees (WGS 84).
     pub lat: f64,
@@ -155,6 +158,10 @@ pub struct Alarm {
     pub confirmations: u32,
     /// The model that classified it.
     pub model: String,
+    /// The window of each axle that saw it (the surest), reduced for people: kept in the
+    /// journal (its `evidence` table) and shown by the report, not in the record itself.
+    #[serde(skip)]
+    pub evidence: Vec<std::sync::Arc<crate::evidence::WindowEvidence>>,
 }
 
 #[cfg(test)]
@@ -190,13 +197,14 @@ impl Alarm {
             probabilities: [0.0; CLASSES],
             confirmations: 2,
             model: "m".into(),
+            evidence: Vec::new(),
         }
     }
 }
 
 /// A line of the JSON-lines alarm log: `"target": "track"` for a track defect, `"vehicle"`
 /// for a defective wheel, `"coverage"` for a stretch of rail and how it was inspected.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "target", rename_all = "lowercase")]
 // A record passes a channel a few times a kilometre: its size does not matter, boxing would
 // only cost every reader a dereference.
@@ -209,4 +217,37 @@ pub enum Record {
     /// What the run inspected of a stretch of rail (journalled and logged, not published
     /// on iceoryx2).
     Coverage(crate::coverage::Stretch),
+}
+
+/// The JSON Schema (draft 2020-12) of a line of the JSON-lines alarm log, a journal row's
+/// `record` and a `replay --json` alarm: generated from the types that write them, and
+/// published as `docs/alarm-record.schema.json`.
+pub fn record_schema() -> serde_json::Value {
+    let mut schema =
+        serde_json::to_value(schemars::schema_for!(Record)).expect("schemas serialise");
+    if let Some(o) = schema.as_object_mut() {
+        o.insert("title".into(), "axlewatch record".into());
+    }
+    schema
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The published schema is the records' own: regenerate it after changing them with
+    /// `AXLEWATCH_WRITE_SCHEMA=1 cargo test --lib published_schema`.
+    #[test]
+    fn the_published_schema_is_the_records_own() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/alarm-record.schema.json");
+        let now = serde_json::to_string_pretty(&record_schema()).unwrap() + "\n";
+        if std::env::var_os("AXLEWATCH_WRITE_SCHEMA").is_some() {
+            std::fs::write(path, &now).unwrap();
+        }
+        let published = std::fs::read_to_string(path).unwrap_or_default();
+        assert!(
+            published == now,
+            "{path} is not the schema of the records: regenerate it (AXLEWATCH_WRITE_SCHEMA=1)"
+        );
+    }
 }

@@ -27,6 +27,7 @@ fn verdict(channel: u8, start_m: f64, peak_m: f64, tss: usize, p: f32, t: f64) -
         low_extent_m: (peak_m - 0.05, peak_m + 0.05),
         impact_contrast_db: 20.0,
         low_contrast_db: 10.0,
+        evidence: None,
     }
 }
 
@@ -443,4 +444,39 @@ fn corrugation_carries_its_extent_over_an_axles_windows_and_the_axles() {
     );
     let squat = out.iter().find(|a| a.tss == 2).unwrap();
     assert_eq!((squat.from_m, squat.to_m), (None, None));
+}
+
+#[test]
+fn a_fastener_run_placed_apart_by_an_axles_two_windows_is_one_alarm_between() {
+    // Loose fasteners over 100.0–101.2 m: of an axle's two windows over them, the one centred
+    // before them puts them 1.9 m before the middle, the one after 1.9 m after (each at the
+    // loudest part of what it holds), further apart than the merge radius.
+    let (from, to, mid) = (100.0, 101.2, 100.6);
+    let out = drive(&mut logic(3), |_, ch, start, t| {
+        let end = start + 6.4;
+        if start <= mid && mid < end {
+            let at = if start + 3.2 < mid {
+                mid - 1.9
+            } else {
+                mid + 1.9
+            };
+            let mut v = verdict(ch, start, 150.0, 7, 0.9, t);
+            v.low.chainage_m = at;
+            v.low_extent_m = (at - 0.5, at + 0.5);
+            v
+        } else {
+            verdict(ch, start, start + 3.2, 1, 0.9, t)
+        }
+    });
+    assert_eq!(out.len(), 1, "{out:#?}");
+    let a = &out[0];
+    assert_eq!((a.tss, a.axles.clone()), (7, vec![1, 2, 3, 4]));
+    // Three axles' windows straddle the run (their means at the middle), the second axle's
+    // both lie after it: the median over the axles is in the run.
+    assert!(
+        from <= a.chainage_m && a.chainage_m <= to,
+        "{}",
+        a.chainage_m
+    );
+    assert!(a.from_m.unwrap() < from && a.to_m.unwrap() > to, "{a:?}");
 }

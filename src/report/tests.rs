@@ -70,7 +70,8 @@ fn every_alarm_is_a_row_and_text_is_escaped() {
         coverage: &coverage,
         verdicts: &verdicts,
         route: Some(&route),
-        health: None,
+        health: &[],
+        evidence: &HashMap::new(),
     });
     assert_eq!(h.matches("<tr data-class=").count(), 2);
     assert!(
@@ -112,7 +113,8 @@ fn without_a_map_alarms_are_placed_by_the_run() {
         coverage: &[],
         verdicts: &HashMap::new(),
         route: None,
-        health: None,
+        health: &[],
+        evidence: &HashMap::new(),
     });
     assert!(h.contains("Strip chart by rail (along the run, km)"));
     assert!(

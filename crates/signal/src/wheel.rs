@@ -60,7 +60,7 @@ const ENVELOPE_POINTS: usize = 8;
 const MAX_STEP_M: f64 = 0.5;
 
 /// What is wrong with a wheel.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum WheelDefect {
     /// A flat spot: one impact per revolution.
@@ -93,7 +93,7 @@ impl WheelDefect {
 }
 
 /// A vehicle alarm: one defective wheel.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct VehicleAlarm {
     /// Unique and deterministic for a source.
     pub id: String,

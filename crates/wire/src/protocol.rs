@@ -19,7 +19,9 @@ pub const GNSS_ID: u32 = 0x300;
 pub const MAX_CHANNELS: u8 = 8;
 
 /// The rail, seen in the direction of travel (increasing run chainage).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Rail {
     /// Left rail.
