@@ -47,10 +47,17 @@ pub struct CanSettings {
     pub interfaces: Vec<String>,
     /// Frames buffered between the sockets and the decoder.
     pub queue_frames: usize,
-    /// Where every received frame is recorded, one candump log per start named like the
-    /// run's alarm ids (`run-<ms>.log`), for `axlewatch replay`; relative to the
+    /// Where every received frame is recorded, candump logs named like the run's alarm ids
+    /// (`run-<ms>.log`, then `run-<ms>.2.log`, …), for `axlewatch replay`; relative to the
     /// configuration file when relative; empty: no recording.
     pub record_dir: PathBuf,
+    /// A recording goes on in a new file (`run-<ms>.2.log`, …) once its file holds this
+    /// many megabytes (10^6 bytes; ~0.46 MB a second with 8 channels).
+    pub record_file_mb: u64,
+    /// The oldest recordings (`run-*.log`) in `record_dir` are deleted once they together
+    /// hold more than this many gigabytes (10^9 bytes): the most recent hours are kept and
+    /// the disk never fills.
+    pub record_max_gb: f64,
 }
 
 impl Default for CanSettings {
@@ -59,6 +66,8 @@ impl Default for CanSettings {
             interfaces: vec!["can0".into()],
             queue_frames: 8192,
             record_dir: PathBuf::new(),
+            record_file_mb: 1000,
+            record_max_gb: 20.0,
         }
     }
 }
@@ -372,6 +381,18 @@ impl Settings {
         };
         if let Some(Err(e)) = self.features.as_ref().map(FeatureConfig::validate) {
             return bad(&format!("features.{}", e.field), e.value, e.reason);
+        }
+        if self.can.record_file_mb == 0 {
+            return bad("can.record_file_mb", "0".into(), "must be at least 1");
+        }
+        if !(self.can.record_max_gb.is_finite()
+            && self.can.record_max_gb * 1000.0 >= self.can.record_file_mb as f64)
+        {
+            return bad(
+                "can.record_max_gb",
+                self.can.record_max_gb.to_string(),
+                "must hold at least one file of can.record_file_mb",
+            );
         }
         if self.can.queue_frames == 0 {
             return bad("can.queue_frames", "0".into(), "must be at least 1");

@@ -30,6 +30,7 @@ pub mod journal;
 pub mod locate;
 pub mod model;
 pub mod pipeline;
+pub mod recording;
 pub mod report;
 pub mod shutdown;
 pub mod sink;

@@ -4,10 +4,11 @@ use crate::daemon;
 use anyhow::{bail, Context, Result};
 use axlewatch::alarm::Record;
 use axlewatch::can_bus::{run_source, Received, SourceStats};
-use axlewatch::candump::{LogRecord, Recorder};
+use axlewatch::candump::LogRecord;
 use axlewatch::config::Settings;
 use axlewatch::coverage::Inspection;
 use axlewatch::pipeline::{Counters, Detector};
+use axlewatch::recording::Recordings;
 use axlewatch::shutdown::Shutdown;
 use std::io::Write;
 use std::path::Path;
@@ -35,22 +36,22 @@ pub fn check_interfaces(ifaces: &[String], from: &str) -> Result<()> {
     Ok(())
 }
 
-/// The recording of this start, `DIR/SOURCE.log`, when `dir` is set. A file that cannot be
-/// created stops the start-up; one that fails later only stops the recording.
-fn recorder(dir: &Path, source: &str) -> Result<Option<Recorder<std::fs::File>>> {
+/// The recording of this start (`DIR/SOURCE.log`, then `SOURCE.2.log`, …), when
+/// `can.record_dir` is set. A file that cannot be created stops the start-up; one that fails
+/// later only stops the recording.
+fn recorder(can: &axlewatch::config::CanSettings, source: &str) -> Result<Option<Recordings>> {
+    let dir = &can.record_dir;
     if dir.as_os_str().is_empty() {
         return Ok(None);
     }
-    std::fs::create_dir_all(dir)
-        .with_context(|| format!("can.record_dir: cannot create {}", dir.display()))?;
-    let path = dir.join(format!("{source}.log"));
-    let file = std::fs::File::options()
-        .write(true)
-        .create_new(true)
-        .open(&path)
-        .with_context(|| format!("can.record_dir: cannot create {}", path.display()))?;
-    tracing::info!(path = %path.display(), "recording the received frames");
-    Ok(Some(Recorder::new(file, path.display().to_string())))
+    let r = Recordings::start(
+        dir,
+        source,
+        can.record_file_mb.saturating_mul(1_000_000),
+        (can.record_max_gb * 1e9) as u64,
+    )
+    .with_context(|| format!("can.record_dir: cannot record in {}", dir.display()))?;
+    Ok(Some(r))
 }
 
 /// What `run` loads before anything starts, and `check` checks: the settings, the model (its
@@ -119,7 +120,7 @@ pub fn run(config: &Path, rt: &Handle, shutdown: Shutdown) -> Result<()> {
             .map(|d| d.as_millis())
             .unwrap_or_default()
     );
-    let mut recorder = recorder(&settings.can.record_dir, &source)?;
+    let mut recorder = recorder(&settings.can, &source)?;
     tracing::info!(
         model = %model,
         interfaces = ?settings.can.interfaces,

@@ -99,6 +99,14 @@ fn unknown_keys_and_bad_values_name_key_value_and_file() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("vehicle.gnss_antenna_m = 40"), "{e}");
+    let e = with("[can]\nrecord_file_mb = 2000\nrecord_max_gb = 1.5\n", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("can.record_max_gb = 1.5"), "{e}");
+    let e = with("[can]\nrecord_file_mb = 0\n", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("can.record_file_mb = 0"), "{e}");
     let e = with("", &[("AXLEWATCH__ALARMS__MERGE_RADIUS_M", "-1")])
         .unwrap_err()
         .to_string();

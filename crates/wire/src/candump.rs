@@ -414,6 +414,7 @@ pub struct Recorder<W: Write> {
     line: String,
     flushed_sec: u64,
     frames: u64,
+    bytes: u64,
     error: Option<String>,
 }
 
@@ -426,6 +427,7 @@ impl<W: Write> Recorder<W> {
             line: String::with_capacity(200),
             flushed_sec: 0,
             frames: 0,
+            bytes: 0,
             error: None,
         }
     }
@@ -444,9 +446,22 @@ impl<W: Write> Recorder<W> {
             res = w.flush();
         }
         match res {
-            Ok(()) => self.frames += 1,
+            Ok(()) => {
+                self.frames += 1;
+                self.bytes += self.line.len() as u64;
+            }
             Err(e) => self.fail(e),
         }
+    }
+
+    /// Bytes of the lines recorded so far.
+    pub fn bytes(&self) -> u64 {
+        self.bytes
+    }
+
+    /// Whether a write failed (nothing more is recorded).
+    pub fn failed(&self) -> bool {
+        self.error.is_some()
     }
 
     fn fail(&mut self, e: std::io::Error) {
