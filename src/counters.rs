@@ -57,6 +57,10 @@ pub struct Counters {
     pub alarm_log_failed: std::sync::atomic::AtomicBool,
     /// Status samples that could not be published.
     pub status_errors: AtomicU64,
+    /// Accelerometer channels heard in this run (bit c: channel c).
+    pub channels_heard: std::sync::atomic::AtomicU8,
+    /// Accelerometer channels heard before but silent now (bit c: channel c).
+    pub channels_silent: std::sync::atomic::AtomicU8,
     /// Last fused position of axle 1: (host time, chainage, lat, lon, speed, valid).
     pub last_position: Mutex<(f64, f64, f64, f64, f64, bool)>,
     /// Alarm latency: from the close of the window that completed the alarm to its

@@ -12,6 +12,13 @@ pub const ODOMETRY_SILENT_S: f64 = 1.0;
 /// dead-reckoned from the odometer.
 pub const GNSS_LOST_S: f64 = 5.0;
 
+/// The accelerometer channels heard so far: bit c for channel c.
+pub fn heard_channels(heard: &LastHeard) -> u8 {
+    (0..8)
+        .filter(|&c| heard.channels.get(c).is_some_and(Option::is_some))
+        .fold(0, |m, c| m | 1 << c)
+}
+
 /// One of the inputs watched.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Input {
@@ -46,6 +53,14 @@ pub struct InputWatch {
 }
 
 impl InputWatch {
+    /// The accelerometer channels silent now: bit c for channel c.
+    pub fn silent_channels(&self) -> u8 {
+        self.silent.iter().fold(0, |m, (i, _)| match i {
+            Input::Channel(c) if *c < 8 => m | 1 << c,
+            _ => m,
+        })
+    }
+
     /// The changes since the last check, at host time `now_s`. An input never heard is not
     /// watched (a car with four channels has no channel 5).
     pub fn check(&mut self, now_s: f64, heard: &LastHeard) -> Vec<Change> {
@@ -112,6 +127,8 @@ mod tests {
         assert_eq!(c.len(), 1, "{c:?}");
         assert_eq!((c[0].input, c[0].silent), (Input::Channel(2), true));
         assert!((c[0].silent_s - 1.2).abs() < 1e-9);
+        assert_eq!(w.silent_channels(), 1 << 2);
+        assert_eq!(heard_channels(&heard), 0b1100);
         at(13.0, &mut heard);
         assert!(w.check(13.0, &heard).is_empty(), "reported once");
         heard.channels[2] = Some(14.0);
@@ -120,6 +137,7 @@ mod tests {
         assert_eq!(c.len(), 1, "{c:?}");
         assert_eq!((c[0].input, c[0].silent), (Input::Channel(2), false));
         assert!((c[0].silent_s - 4.0).abs() < 1e-9);
+        assert_eq!(w.silent_channels(), 0);
         assert_eq!(w.silences, 1);
         // A fix lost for 5 s is a lost fix; under that, a gap.
         heard.channels[2] = Some(18.0);

@@ -16,7 +16,7 @@ use crate::coverage::Coverage;
 use crate::evidence::WindowEvidence;
 use crate::features::{FeatureExtractor, LocatedWindow};
 use crate::geotag::AlarmPlacer;
-use crate::input_watch::{Change, Input, InputWatch};
+use crate::input_watch::{heard_channels, Change, Input, InputWatch};
 use crate::locate::{locate, Located};
 use crate::model::Classifier;
 use crate::route::RunOnRoute;
@@ -220,6 +220,10 @@ fn feature_stage(
                 log_silence(&change);
             }
             c.silences.store(watch.silences, Ordering::Relaxed);
+            c.channels_heard
+                .store(heard_channels(ex.last_heard()), Ordering::Relaxed);
+            c.channels_silent
+                .store(watch.silent_channels(), Ordering::Relaxed);
         }
     }
     let last = ex.finish();

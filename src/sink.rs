@@ -232,6 +232,7 @@ pub fn sink_loop(
                 let g = |a: &AtomicU64| a.load(Ordering::Relaxed);
                 let (frames, windows, lost) = (g(&c.frames), g(&c.windows), g(&c.lost_blocks));
                 let pos = c.last_position.lock().map(|p| *p).unwrap_or_default();
+                let silent = c.channels_silent.load(Ordering::Relaxed);
                 let dt = period.as_secs_f64();
                 let sent = b.status(StatusPayload {
                     time_s: unix_now_s(),
@@ -252,9 +253,11 @@ pub fn sink_loop(
                     corrupt_blocks: g(&c.corrupt_blocks),
                     repaired_samples: g(&c.repaired_samples),
                     rejected_position: g(&c.rejected_position),
-                    healthy: u8::from(frames > last_frames && lost == last_lost),
+                    healthy: u8::from(frames > last_frames && lost == last_lost && silent == 0),
                     position_valid: u8::from(pos.5),
-                    reserved: [0; 6],
+                    channels_heard: c.channels_heard.load(Ordering::Relaxed),
+                    channels_silent: silent,
+                    reserved: [0; 4],
                 });
                 if let Err(e) = sent {
                     report_sink_error(&c.status_errors, "cannot publish the status", &e);

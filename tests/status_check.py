@@ -19,7 +19,9 @@ U64 = ["frames", "windows", "flagged_windows", "lost_blocks", "decode_errors", "
 
 class StatusPayload(ctypes.Structure):
     _fields_ = ([(n, ctypes.c_double) for n in F64] + [(n, ctypes.c_uint64) for n in U64]
-                + [("healthy", ctypes.c_uint8), ("position_valid", ctypes.c_uint8), ("reserved", ctypes.c_uint8 * 6)])
+                + [("healthy", ctypes.c_uint8), ("position_valid", ctypes.c_uint8),
+                   ("channels_heard", ctypes.c_uint8), ("channels_silent", ctypes.c_uint8),
+                   ("reserved", ctypes.c_uint8 * 4)])
 
     @staticmethod
     def type_name() -> str:
@@ -45,7 +47,7 @@ with a.out.open("w") as out:
     while time.monotonic() - t0 < a.max_s:
         while (s := sub.receive()) is not None:
             p = s.payload().contents
-            out.write(json.dumps({n: getattr(p, n) for n in F64 + U64 + ["healthy", "position_valid"]}) + "\n")
+            out.write(json.dumps({n: getattr(p, n) for n in F64 + U64 + ["healthy", "position_valid", "channels_heard", "channels_silent"]}) + "\n")
             out.flush()
             s.delete()
         time.sleep(0.05)

@@ -152,12 +152,18 @@ pub struct StatusPayload {
     pub repaired_samples: u64,
     /// Odometry readings and GNSS fixes refused as implausible.
     pub rejected_position: u64,
-    /// 1 when frames arrive and nothing was lost over the last period.
+    /// 1 when frames arrive, nothing was lost over the last period and no accelerometer
+    /// channel is silent.
     pub healthy: u8,
     /// 1 when the position is GNSS-referenced.
     pub position_valid: u8,
+    /// Accelerometer channels heard in this run: bit c for channel c (axle c / 2 + 1, side
+    /// c % 2: 0 left, 1 right).
+    pub channels_heard: u8,
+    /// Of those, the ones silent now (unheard for 1 s): the sensor to look at.
+    pub channels_silent: u8,
     /// Layout padding, zero.
-    pub reserved: [u8; 6],
+    pub reserved: [u8; 4],
 }
 
 pub(super) fn fill(dst: &mut [u8], s: &str) {

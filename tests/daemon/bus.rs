@@ -258,4 +258,10 @@ fn status_is_published_with_the_runs_counts() {
         "no healthy sample with the frame rate of a running train"
     );
     assert!(samples.iter().any(|s| s["position_valid"] == 1));
+    // Every channel of the car heard, none silent while the run goes on.
+    assert_eq!(last["channels_heard"], 0xff, "{last}");
+    assert!(
+        samples.iter().all(|s| s["channels_silent"] == 0),
+        "{samples:?}"
+    );
 }
