@@ -383,33 +383,10 @@ fn replay_on_route_3000(log: &Path, stem: &Path) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // Every line — track and vehicle alarms, revisions, coverage — is what the published
     // schema says.
-    let schema: Value = serde_json::from_str(
-        &std::fs::read_to_string(repo().join("docs/alarm-record.schema.json")).unwrap(),
-    )
-    .unwrap();
-    let validator = jsonschema::validator_for(&schema).unwrap();
-    let mut targets = std::collections::BTreeSet::new();
-    for line in std::fs::read_to_string(with("alarms.jsonl"))
-        .unwrap()
-        .lines()
-    {
-        let record: Value = serde_json::from_str(line).unwrap();
-        let errors: Vec<String> = validator
-            .iter_errors(&record)
-            .map(|e| e.to_string())
-            .collect();
-        assert!(errors.is_empty(), "{line}: {errors:?}");
-        targets.insert(record["target"].as_str().unwrap().to_string());
-    }
-    assert_eq!(
-        targets.into_iter().collect::<Vec<_>>(),
-        ["coverage", "track", "vehicle"]
-    );
-    // And the schema is no rubber stamp: a track alarm without its class is refused.
+    let mut targets = common::assert_records_valid(&with("alarms.jsonl"));
+    targets.sort();
+    assert_eq!(targets, ["coverage", "track", "vehicle"]);
     let alarms = latest_track_alarms(&with("alarms.jsonl"));
-    let mut bad = alarms[0].clone();
-    bad.as_object_mut().unwrap().remove("tss");
-    assert!(!validator.is_valid(&bad));
     assert!(!alarms.is_empty());
     for a in alarms {
         match a["route_chainage_m"].as_f64() {

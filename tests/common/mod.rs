@@ -60,3 +60,43 @@ pub fn features_index(log: &Path, out: &Path, args: &[&str]) -> serde_json::Valu
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     serde_json::from_slice(&std::fs::read(out.join("index.json")).unwrap()).unwrap()
 }
+
+/// Checks every line of a JSON-lines alarm log against the published schema of the record
+/// (docs/alarm-record.schema.json); returns the `target`s met, in order of first sight.
+pub fn assert_records_valid(log: &Path) -> Vec<String> {
+    let schema: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(repo().join("docs/alarm-record.schema.json")).unwrap(),
+    )
+    .unwrap();
+    let validator = jsonschema::validator_for(&schema).unwrap();
+    let (mut targets, mut track) = (Vec::new(), None);
+    for line in std::fs::read_to_string(log).unwrap().lines() {
+        let record: serde_json::Value = serde_json::from_str(line).unwrap();
+        let errors: Vec<String> = validator
+            .iter_errors(&record)
+            .map(|e| e.to_string())
+            .collect();
+        assert!(errors.is_empty(), "{}: {line}: {errors:?}", log.display());
+        let target = record["target"].as_str().unwrap_or_default().to_string();
+        if target == "track" {
+            track.get_or_insert(record);
+        }
+        if !targets.contains(&target) {
+            targets.push(target);
+        }
+    }
+    // The schema is no rubber stamp: a track alarm without its class, or on no rail, is
+    // refused.
+    if let Some(a) = track {
+        let mut bad = a.clone();
+        bad.as_object_mut().unwrap().remove("tss");
+        assert!(!validator.is_valid(&bad), "a track alarm without tss");
+        let mut bad = a;
+        bad["rail"] = "middle".into();
+        assert!(
+            !validator.is_valid(&bad),
+            "a track alarm on the middle rail"
+        );
+    }
+    targets
+}

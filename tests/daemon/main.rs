@@ -164,6 +164,7 @@ fn every_alarm_reaches_journal_log_and_python_subscriber_exactly_once() {
     let unique: BTreeSet<&String> = journal.iter().collect();
     assert_eq!(unique.len(), journal.len(), "duplicate ids in the journal");
     assert_eq!(jsonl_ids(&jsonl), journal, "JSON-lines log vs journal");
+    assert!(common::assert_records_valid(&jsonl).contains(&"track".to_string()));
     // The subscribers got every alarm the journal holds, and nothing else.
     assert_eq!(jsonl_ids(&py_out), journal, "Python subscriber vs journal");
     assert!(rs_sub.wait().unwrap().success());
