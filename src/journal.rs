@@ -508,10 +508,11 @@ impl Journal {
         Ok(n == 1)
     }
 
-    /// The evidence images of every alarm that has some, by alarm id, in channel order
-    /// (none in a journal older than evidence).
-    pub fn evidence(
+    /// The evidence images of the alarms seen at or after `since_s` (as [`Journal::since`]),
+    /// by alarm id, in channel order (none in a journal older than evidence).
+    pub fn evidence_since(
         &self,
+        since_s: f64,
     ) -> Result<std::collections::HashMap<String, Vec<EvidenceRow>>, JournalError> {
         let mut out = std::collections::HashMap::<String, Vec<EvidenceRow>>::new();
         if !self.has_table("evidence")? {
@@ -521,11 +522,12 @@ impl Journal {
             .conn
             .prepare(
                 "SELECT alarm_id, channel, start_m, end_m, tss, confidence, png FROM evidence
+                 WHERE alarm_id IN (SELECT id FROM alarms WHERE time_s >= ?1)
                  ORDER BY alarm_id, channel",
             )
             .map_err(|e| self.err(e))?;
         let rows = stmt
-            .query_map([], |r| {
+            .query_map(params![since_s], |r| {
                 Ok((
                     r.get::<_, String>(0)?,
                     EvidenceRow {
@@ -816,8 +818,10 @@ mod tests {
             ..first.clone()
         };
         assert!(j.commit(&revised).unwrap());
-        let e = j.evidence().unwrap();
+        let e = j.evidence_since(0.0).unwrap();
         assert_eq!(e.keys().collect::<Vec<_>>(), vec!["a"], "b has none");
+        // Only of the alarms asked for: a at 10 s is before 15 s.
+        assert!(j.evidence_since(15.0).unwrap().is_empty());
         let a = &e["a"];
         assert_eq!(a.iter().map(|r| r.channel).collect::<Vec<_>>(), vec![1, 3]);
         assert_eq!((a[0].start_m, a[0].end_m, a[0].tss), (10.0, 16.4, 2));

@@ -72,7 +72,7 @@ pub fn run(a: ReportArgs) -> Result<()> {
     let vehicle = j.vehicle_since(since_s).map_err(read)?;
     let coverage = j.coverage_since(since_s).map_err(read)?;
     let verdicts = j.latest_verdicts().map_err(read)?;
-    let evidence = j.evidence().map_err(read)?;
+    let evidence = j.evidence_since(since_s).map_err(read)?;
     // A replay's summary is its run's counters at their end; without one, the journal's.
     let health: Vec<(String, serde_json::Map<String, serde_json::Value>)> =
         match (health, &a.replay) {
