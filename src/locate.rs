@@ -22,6 +22,16 @@ pub fn located_low(k: usize) -> bool {
     matches!(k, 5 | 6)
 }
 
+/// Where a defect of class `k` (0-based) lies, of a window's two spots: by the low band for
+/// the classes [`located_low`] names, else by the impact band.
+pub fn class_spot(k: usize, impact: Spot, low: Spot) -> Spot {
+    if located_low(k) {
+        low
+    } else {
+        impact
+    }
+}
+
 /// A place on the track: a chainage and its latitude/longitude.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Spot {
@@ -172,6 +182,11 @@ pub struct Located {
 }
 
 impl Located {
+    /// Where a defect of class `k` (0-based) lies in this window ([`class_spot`]).
+    pub fn spot(&self, k: usize) -> Spot {
+        class_spot(k, self.impact, self.low)
+    }
+
     /// The severity at the impact spot (rows from [`SEVERITY_IMPACT_MIN_HZ`] up) and at the
     /// low spot ([`LOCATE_LOW_HZ`]), dB ([`severity_db`]). Asked only of the windows the model
     /// calls a defect: it reads most of the window again.

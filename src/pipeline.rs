@@ -337,11 +337,7 @@ fn classify_stage(
         };
         let (impact_contrast_db, low_contrast_db, evidence) = match called {
             Some((k, pk)) => {
-                let at = if crate::locate::located_low(k) {
-                    located.low
-                } else {
-                    located.impact
-                };
+                let at = located.spot(k);
                 let (i, l) = located.severities_db(&plan.features);
                 let e = WindowEvidence::of(
                     &w.features,

@@ -50,11 +50,7 @@ pub struct Verdict {
 impl Verdict {
     /// Where a defect of class `k` (0-based) lies in this window.
     pub fn spot(&self, k: usize) -> Spot {
-        if located_low(k) {
-            self.low
-        } else {
-            self.impact
-        }
+        crate::locate::class_spot(k, self.impact, self.low)
     }
 
     /// How far a defect of class `k` (0-based) stands above the track around it, dB.
