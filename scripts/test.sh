@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The full test suite, as CI runs it. Installs what it needs: a Python venv with the small
-# test-only packages (target/pyenv), Chromium for the report's browser test, and — for the
+# test-only packages (target/pyenv), Chromium for the report's browser test, cargo-deb for
+# the package tests, and — for the
 # vcan tests — QEMU, busybox and can-utils
 # through apt (tests/vcan/vm.sh), since this kernel has no CAN.
 set -euo pipefail
@@ -28,6 +29,11 @@ if ! command -v chromium >/dev/null 2>&1; then
   echo "installing chromium (for the report's browser test) ..." >&2
   if [ "$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium >/dev/null
   else sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium >/dev/null; fi
+fi
+# tests/deploy.rs and tests/systemd.rs build the Debian package with cargo-deb.
+if ! cargo deb --version 2>/dev/null | grep -qx 'cargo-deb 3.8.0'; then
+  echo "installing cargo-deb (from crates.io) ..." >&2
+  cargo install --locked --quiet cargo-deb@3.8.0
 fi
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings

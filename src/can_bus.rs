@@ -53,6 +53,8 @@ impl SourceStats {
 
 /// First and largest wait between reopen attempts.
 const BACKOFF: (Duration, Duration) = (Duration::from_millis(50), Duration::from_secs(2));
+/// How often a streak of failed opens is warned of again.
+const REPEAT_WARNING: Duration = Duration::from_secs(60);
 
 /// Receives from `iface` until a shutdown is asked for, passing frames to `tx` (bounded; when
 /// it is full the frame is dropped and counted rather than stalling the socket).
@@ -61,16 +63,40 @@ pub async fn run_source(
     index: usize,
     tx: mpsc::Sender<Received>,
     stats: Arc<SourceStats>,
+    shutdown: Shutdown,
+) {
+    use tracing::Instrument;
+    // Instrumented, not entered: a span entered across an `.await` is lost after it.
+    let span = tracing::info_span!("can_source", iface = %iface);
+    receive(iface, index, tx, stats, shutdown)
+        .instrument(span)
+        .await
+}
+
+async fn receive(
+    iface: String,
+    index: usize,
+    tx: mpsc::Sender<Received>,
+    stats: Arc<SourceStats>,
     mut shutdown: Shutdown,
 ) {
     let mut backoff = BACKOFF.0;
-    let span = tracing::info_span!("can_source", iface = %iface);
-    let _g = span.enter();
+    // A missing adapter is retried every 2 s for as long as it is missing: warn on the first
+    // failure of a streak, then once a minute, not 30 times.
+    let mut failing_since: Option<(std::time::Instant, u64)> = None;
     while !shutdown.is_requested() {
         let sock = match socketcan::tokio::CanFdSocket::open(&iface) {
             Ok(s) => s,
             Err(e) => {
-                tracing::warn!(error = %e, wait_ms = backoff.as_millis() as u64, "cannot open CAN interface; retrying");
+                let now = std::time::Instant::now();
+                let (since, tries) = failing_since.get_or_insert((now, 0));
+                *tries += 1;
+                if *tries == 1 || now.duration_since(*since) >= REPEAT_WARNING {
+                    tracing::warn!(error = %e, tries = *tries, "cannot open CAN interface; retrying every {} s", BACKOFF.1.as_secs());
+                    *since = now;
+                } else {
+                    tracing::debug!(error = %e, "cannot open CAN interface; retrying");
+                }
                 tokio::select! {
                     _ = tokio::time::sleep(backoff) => {}
                     _ = shutdown.requested() => {}
@@ -86,7 +112,10 @@ pub async fn run_source(
             tracing::debug!(error = %e, "cannot subscribe to error frames");
         }
         stats.opens.fetch_add(1, Ordering::Relaxed);
-        tracing::info!("CAN interface open");
+        match failing_since.take() {
+            Some((_, tries)) => tracing::info!(tries, "CAN interface open"),
+            None => tracing::info!("CAN interface open"),
+        }
         loop {
             let r = tokio::select! {
                 r = sock.read_frame_with_timestamp() => r,

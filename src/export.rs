@@ -34,6 +34,9 @@ pub fn with_verdicts<'a, A: Identified>(
 
 /// An alarm of either kind, as its columns.
 pub trait Identified {
+    /// The `target` its line of the JSON-lines alarm log carries (`track`, `vehicle`,
+    /// `coverage`): an exported record reads like a logged one.
+    const TARGET: &'static str;
     /// Its id.
     fn id(&self) -> &str;
     /// The CSV columns, in order.
@@ -62,6 +65,8 @@ fn rail_name<T: serde::Serialize>(rail: &T) -> String {
 }
 
 impl Identified for Alarm {
+    const TARGET: &'static str = "track";
+
     fn id(&self) -> &str {
         &self.id
     }
@@ -130,6 +135,8 @@ impl Identified for Alarm {
 }
 
 impl Identified for VehicleAlarm {
+    const TARGET: &'static str = "vehicle";
+
     fn id(&self) -> &str {
         &self.id
     }
@@ -170,6 +177,8 @@ impl Identified for VehicleAlarm {
 }
 
 impl Identified for crate::coverage::Stretch {
+    const TARGET: &'static str = "coverage";
+
     fn id(&self) -> &str {
         &self.id
     }
@@ -240,13 +249,16 @@ pub fn write_csv<A: Identified, W: Write>(rows: &[Exported<A>], w: W) -> csv::Re
     Ok(())
 }
 
-/// The alarm's record as JSON, with `verdict`, `verdict_note` and `verdict_time_utc` where
-/// the crew gave one.
-pub fn to_json<A: serde::Serialize>(r: &Exported<A>) -> serde_json::Map<String, serde_json::Value> {
+/// The alarm's record as JSON, as the JSON-lines log has it (with its `target`), plus
+/// `verdict`, `verdict_note` and `verdict_time_utc` where the crew gave one.
+pub fn to_json<A: Identified + serde::Serialize>(
+    r: &Exported<A>,
+) -> serde_json::Map<String, serde_json::Value> {
     let mut o = match serde_json::to_value(r.alarm).expect("alarms serialise") {
         serde_json::Value::Object(o) => o,
         _ => unreachable!("an alarm serialises to an object"),
     };
+    o.insert("target".into(), A::TARGET.into());
     if let Some(v) = r.verdict {
         o.insert("verdict".into(), v.verdict.name().into());
         if let Some(n) = &v.note {

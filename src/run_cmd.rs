@@ -18,9 +18,8 @@ use std::time::UNIX_EPOCH;
 use tokio::runtime::Handle;
 use tokio::sync::mpsc;
 
-/// Interfaces that do not exist are a configuration error, not something to retry forever
-/// (an interface that exists but is down is retried: it may come up). `from` says where the
-/// names came from.
+/// For `listen`, typed by someone at the bench: an interface that does not exist is an error
+/// (`run` waits for it instead: [`wait_note`]). `from` says where the names came from.
 pub fn check_interfaces(ifaces: &[String], from: &str) -> Result<()> {
     if ifaces.is_empty() {
         bail!("{from}: no interface given; name at least one CAN interface");
@@ -34,6 +33,21 @@ pub fn check_interfaces(ifaces: &[String], from: &str) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// `run` starts without the interfaces that do not exist yet and opens each when it appears
+/// (a USB-CAN adapter enumerated after the unit started; deploy.md §3): said once here, as
+/// the source's retries are quiet after their first warning.
+fn wait_note(ifaces: &[String], from: &str) {
+    for i in ifaces {
+        if !Path::new("/sys/class/net").join(i).exists() {
+            tracing::warn!(
+                iface = %i,
+                "{from}: CAN interface {i:?} does not exist yet; waiting for it \
+                 (its channels count as silent until it appears)"
+            );
+        }
+    }
 }
 
 /// The recording of this start (`DIR/SOURCE.log`, then `SOURCE.2.log`, …), when
@@ -66,7 +80,7 @@ fn start_up(config: &Path) -> Result<(Settings, String, Detector)> {
 
 /// `axlewatch check`: what `run` would refuse at start, without starting: the settings, the
 /// model and the track map. Interfaces are only reported: on the train a CAN adapter may
-/// appear after the check, and `run` waits for one that exists but is down.
+/// appear after the check, and `run` waits for one that is missing or down.
 pub fn check(config: &Path) -> Result<()> {
     let (settings, model, _) = start_up(config)?;
     println!("{}: the configuration is valid", config.display());
@@ -91,7 +105,7 @@ pub fn check(config: &Path) -> Result<()> {
 pub fn run(config: &Path, rt: &Handle, shutdown: Shutdown) -> Result<()> {
     let (settings, model, detector) = start_up(config)?;
     let from = format!("can.interfaces in {}", config.display());
-    check_interfaces(&settings.can.interfaces, &from)?;
+    wait_note(&settings.can.interfaces, &from);
     let sinks = daemon::sinks(
         &settings,
         Box::new(|r: &Record| match r {

@@ -249,9 +249,12 @@ fn the_daemon_refuses_bad_configurations_and_journals_naming_the_file() {
     let mut files: Vec<(&str, &Path)> = bad.all().to_vec();
     files.push(("truncated", &trunc));
     for (kind, cfg) in files {
-        // An empty configuration is the defaults, whose interface can0 does not exist here.
+        // An empty configuration is valid (the defaults): `run` waits for can0 (tests/daemon
+        // `a_missing_interface_is_waited_for`).
+        if kind == "empty" {
+            continue;
+        }
         let needles: Vec<&str> = match kind {
-            "empty" => vec![name(cfg), "can0"],
             "huge" => vec![name(cfg), "limit"],
             _ => vec![name(cfg), "line"],
         };
@@ -262,15 +265,13 @@ fn the_daemon_refuses_bad_configurations_and_journals_naming_the_file() {
             &needles,
         );
         let log = truncated_log(d);
-        if kind != "empty" {
-            refused(d, "axlewatch", &["check", "--config", s(cfg)], &needles);
-            refused(
-                d,
-                "axlewatch",
-                &["replay", s(&log), "--config", s(cfg), "--quiet"],
-                &needles,
-            );
-        }
+        refused(d, "axlewatch", &["check", "--config", s(cfg)], &needles);
+        refused(
+            d,
+            "axlewatch",
+            &["replay", s(&log), "--config", s(cfg), "--quiet"],
+            &needles,
+        );
         std::fs::remove_file(log).unwrap();
     }
     let bad = BadFiles::make(d, "db");

@@ -35,18 +35,92 @@ fn systemd_unit_verifies_clean() {
 #[test]
 fn example_configuration_is_accepted_by_the_daemon() {
     // Every key of deploy/axlewatch.toml parses (unit tests check it equals the defaults);
-    // here the binary loads it with its model and stops at the missing CAN interface.
+    // here the binary loads it with its model and runs, waiting for its missing CAN
+    // interface, until --max-s.
+    let dir = tempfile::tempdir().unwrap();
     let o = Command::new(bin("axlewatch"))
-        .args(["run", "--config"])
+        .args(["run", "--max-s", "1", "--config"])
         .arg(repo().join("deploy/axlewatch.toml"))
         .env("AXLEWATCH__CAN__INTERFACES", "axlewatch-none0")
+        .env("AXLEWATCH__JOURNAL__PATH", dir.path().join("alarms.db"))
+        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(o.status.code(), Some(0), "{err}");
     assert!(
-        err.contains("axlewatch-none0") && err.contains("can.interfaces"),
+        err.contains("axlewatch running") && err.contains("\"axlewatch-none0\" does not exist yet"),
         "{err}"
+    );
+}
+
+/// `cargo deb` puts the service in its FHS places: what docs/deploy.md §1 lists, the
+/// configuration as a conffile (an upgrade keeps the train's edits), the user made on install.
+#[test]
+fn the_debian_package_holds_the_service_in_its_places() {
+    let dir = tempfile::tempdir().unwrap();
+    let deb = common::debian_package(&dir.path().join("axlewatch.deb"));
+    let dpkg = |args: &[&str]| {
+        let o = Command::new("dpkg-deb")
+            .args(args)
+            .arg(&deb)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "dpkg-deb {args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let files = dpkg(&["--contents"]);
+    for path in [
+        "./usr/bin/axlewatch",
+        "./usr/share/axlewatch/axlewatch-compact.onnx",
+        "./usr/share/axlewatch/axlewatch.dbc",
+        "./etc/axlewatch/axlewatch.toml",
+        "./usr/lib/systemd/system/axlewatch.service",
+        "./usr/share/doc/axlewatch/deploy.md",
+        "./usr/share/doc/axlewatch/alarm-record.schema.json",
+    ] {
+        assert!(
+            files.lines().any(|l| l.ends_with(path)),
+            "{path} not in the package:\n{files}"
+        );
+    }
+    assert!(
+        files
+            .lines()
+            .any(|l| l.starts_with("-rwxr-xr-x") && l.ends_with("./usr/bin/axlewatch")),
+        "{files}"
+    );
+    assert!(dpkg(&["--info"]).contains("conffiles"));
+    let x = dir.path().join("x");
+    let o = Command::new("dpkg-deb")
+        .arg("--control")
+        .arg(&deb)
+        .arg(&x)
+        .status()
+        .unwrap();
+    assert!(o.success());
+    let conffiles = std::fs::read_to_string(x.join("conffiles")).unwrap();
+    assert_eq!(conffiles.trim(), "/etc/axlewatch/axlewatch.toml");
+    let postinst = std::fs::read_to_string(x.join("postinst")).unwrap();
+    assert!(postinst.contains("useradd --system"), "{postinst}");
+    // Installed, not enabled: the configuration names the train's interfaces first.
+    assert!(!postinst.contains("deb-systemd-invoke start"), "{postinst}");
+    // The packaged unit is the repository's.
+    let data = dir.path().join("data");
+    let o = Command::new("dpkg-deb")
+        .arg("--extract")
+        .arg(&deb)
+        .arg(&data)
+        .status()
+        .unwrap();
+    assert!(o.success());
+    assert_eq!(
+        std::fs::read(data.join("usr/lib/systemd/system/axlewatch.service")).unwrap(),
+        std::fs::read(repo().join("deploy/axlewatch.service")).unwrap()
     );
 }
 

@@ -126,6 +126,10 @@ fn alarms_export_every_format_and_the_crews_verdicts_grade_them() {
     );
 
     let jsonl = ok(axlewatch(&db, &["alarms", "--format", "jsonl"]));
+    // The export is the record, with the crew's verdict added.
+    let export = db.with_extension("jsonl");
+    std::fs::write(&export, &jsonl).unwrap();
+    common::assert_records_valid(&export);
     let records: Vec<Value> = jsonl
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())

@@ -44,6 +44,7 @@ fn severity(dir: &Path, name: &str, defect: &str, speed_mps: f64, at_m: f64) -> 
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    common::assert_records_valid(&alarms);
     std::fs::read_to_string(&alarms)
         .unwrap()
         .lines()

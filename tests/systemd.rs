@@ -1,7 +1,7 @@
-//! The systemd unit for real: `deploy/axlewatch.service` installed and started by systemd,
-//! PID 1 of the same QEMU VM the vcan tests boot (`tests/vcan/vm.sh` with
-//! `AXLEWATCH_VM_SYSTEMD=1`, never on this host), then fed a rendered run over vcan0
-//! (`tests/vcan/systemd_unit.sh` does the checks inside). `AXLEWATCH_SKIP_VCAN=1` skips it
+//! The service installed for real: the Debian package installed with dpkg and its unit
+//! started by systemd, PID 1 of the same QEMU VM the vcan tests boot (`tests/vcan/vm.sh` with
+//! `AXLEWATCH_VM_SYSTEMD=1`, never on this host), on an interface created after the start,
+//! then fed a rendered run (`tests/vcan/systemd_unit.sh` does the checks inside). `AXLEWATCH_SKIP_VCAN=1` skips it
 //! and says so loudly.
 
 mod common;
@@ -9,7 +9,7 @@ use common::{bin, repo};
 use std::process::Command;
 
 #[test]
-fn systemd_runs_the_unit_unprivileged_and_hardened_and_it_journals_alarms() {
+fn the_package_installs_a_unit_that_waits_for_its_interface_runs_hardened_and_serves_alarms() {
     if std::env::var("AXLEWATCH_SKIP_VCAN").as_deref() == Ok("1") {
         eprintln!(
             "\n*** SKIPPED: the systemd unit test skipped because AXLEWATCH_SKIP_VCAN=1 ***\n"
@@ -23,10 +23,16 @@ fn systemd_runs_the_unit_unprivileged_and_hardened_and_it_journals_alarms() {
     let log = dir.join("run.log");
     common::render("simulator/scenarios/vcan.toml", &log);
     let bin_dir = bin("axlewatch").parent().unwrap().to_path_buf();
+    assert!(
+        bin_dir.join("examples/subscriber").exists(),
+        "the subscriber example is not built (cargo test --workspace --release builds it)"
+    );
+    let deb = common::debian_package(&dir.join("axlewatch.deb"));
     let o = Command::new(repo().join("tests/vcan/vm.sh"))
         .args(["sh", "tests/vcan/systemd_unit.sh"])
         .arg(&log)
         .arg(&bin_dir)
+        .arg(&deb)
         .env("AXLEWATCH_VM_SYSTEMD", "1")
         .current_dir(repo())
         .output()
@@ -54,6 +60,8 @@ fn systemd_runs_the_unit_unprivileged_and_hardened_and_it_journals_alarms() {
     // Each check said so (the script exits 0 only after all of them, but a script that
     // stopped early with 0 must not pass).
     for check in [
+        "installed with dpkg",
+        "waited for the late interfaces",
         "runs as axlewatch",
         "no capabilities",
         "no new privileges",
@@ -63,6 +71,8 @@ fn systemd_runs_the_unit_unprivileged_and_hardened_and_it_journals_alarms() {
         "iceoryx2 under /run/axlewatch",
         "stopped on SIGTERM",
         "alarms journalled",
+        "a subscriber runs as axlewatch",
+        "the unprivileged subscriber received all",
         "frames received, none lost",
         "a refused configuration stops the unit",
     ] {

@@ -203,7 +203,7 @@ fn inside() {
     let st = Command::new(bin("axlewatch-sim"))
         .args(["play"])
         .arg(&run)
-        .args(["--iface", "can0=vcan0", "--rate", "1.0"])
+        .args(["--map", "vcan0=can0", "--rate", "1.0"])
         .status()
         .unwrap();
     assert!(st.success(), "axlewatch-sim play");
@@ -237,7 +237,7 @@ fn inside() {
     let st = Command::new(bin("axlewatch-sim"))
         .arg("play")
         .arg(&run)
-        .args(["--iface", "can0=vcan0", "--rate", "1.0"])
+        .args(["--map", "vcan0=can0", "--rate", "1.0"])
         .status()
         .unwrap();
     assert!(st.success());
@@ -262,7 +262,7 @@ fn inside() {
     let mut player = Command::new(bin("axlewatch-sim"))
         .arg("play")
         .arg(&run)
-        .args(["--iface", "can0=vcan0", "--rate", "1.0"])
+        .args(["--map", "vcan0=can0", "--rate", "1.0"])
         .spawn()
         .unwrap();
     std::thread::sleep(Duration::from_millis(1000));
@@ -389,14 +389,7 @@ fn daemon_over_vcan(run: &Path) {
     let st = Command::new(bin("axlewatch-sim"))
         .arg("play")
         .arg(run)
-        .args([
-            "--iface",
-            "can0=vcan0",
-            "--iface",
-            "can1=vcan1",
-            "--rate",
-            "1.0",
-        ])
+        .args(["--iface", "vcan0", "--rate", "1.0"])
         .status()
         .unwrap();
     assert!(st.success(), "axlewatch-sim play");
@@ -432,7 +425,9 @@ fn daemon_over_vcan(run: &Path) {
 
     // The alarms: those of the replay (same rail and class, located alike), each in the journal
     // and the JSON lines.
-    // The log's track alarms (its coverage lines say what was inspected).
+    // The log's track alarms (its coverage lines say what was inspected), every record as
+    // the published schema has it.
+    common::assert_records_valid(&dir.join("live.jsonl"));
     let live: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("live.jsonl"))
         .unwrap()
         .lines()

@@ -71,9 +71,15 @@ enum Command {
     Play {
         /// The log.
         log: PathBuf,
-        /// Interface to send on; `LOG=IFACE` maps one log interface (repeatable).
-        #[arg(long, required = true)]
-        iface: Vec<String>,
+        /// The first bus, as for `render` and `live`: the log's interfaces in order go on
+        /// IFACE and the next one (`can0` → `can0`, `can1`; `vcan0` → `vcan0`, `vcan1`).
+        #[arg(long, required_unless_present = "map")]
+        iface: Option<String>,
+        /// `BUS=LOG`, as canplayer's assignment: the log's interface LOG goes on BUS
+        /// (repeatable; with --iface, for the interfaces it names; a log interface named by
+        /// neither is skipped).
+        #[arg(long, value_name = "BUS=LOG")]
+        map: Vec<String>,
         /// Speed-up (2.0 = twice as fast; 0 = as fast as possible).
         #[arg(long, default_value_t = 1.0)]
         rate: f64,
@@ -196,7 +202,12 @@ fn main() -> ExitCode {
             });
             render(&scenario, &out, &iface, quiet, register).map(|_| true)
         }
-        Command::Play { log, iface, rate } => play::play(&log, &iface, rate).map(|_| true),
+        Command::Play {
+            log,
+            iface,
+            map,
+            rate,
+        } => play::play(&log, iface.as_deref(), &map, rate).map(|_| true),
         Command::Faults(a) => faults_cmd::run(&a).map(|_| true),
         Command::Live { scenario, iface } => play::live(&scenario, &iface).map(|_| true),
         Command::Dataset {

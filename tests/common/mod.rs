@@ -17,6 +17,25 @@ pub fn bin(name: &str) -> PathBuf {
     p
 }
 
+/// The Debian package of the built release binary (`cargo deb --no-build`, the
+/// `[package.metadata.deb]` of Cargo.toml) at `out`.
+pub fn debian_package(out: &Path) -> PathBuf {
+    bin("axlewatch");
+    let o = std::process::Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+        .args(["deb", "--no-build", "--quiet", "--output"])
+        .arg(out)
+        .current_dir(repo())
+        .output()
+        .expect("cannot run cargo");
+    assert!(
+        o.status.success(),
+        "cargo deb failed (cargo-deb installed? scripts/test.sh installs it: \
+         cargo install --locked cargo-deb@3.8.0):\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    out.to_path_buf()
+}
+
 /// The repository root.
 pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -93,7 +93,7 @@ fn refused(dir: &Path, args: &[&str], env: &[(&str, &str)], needles: &[&str]) {
 }
 
 #[test]
-fn bad_config_missing_or_mismatched_model_and_unknown_interface_are_refused() {
+fn bad_config_missing_or_mismatched_model_and_impossible_interface_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let model = repo().join("models/axlewatch-compact.onnx");
@@ -178,15 +178,17 @@ fn bad_config_missing_or_mismatched_model_and_unknown_interface_are_refused() {
         &[],
         &["feature", "db71fa8e3daea5ab"],
     );
+    // A name no interface can have is refused; one that merely does not exist is waited for
+    // (`a_missing_interface_is_waited_for`).
     let iface = write(
         "iface.toml",
-        &format!("{base}[can]\ninterfaces = [\"nosuchcan7\"]\n"),
+        &format!("{base}[can]\ninterfaces = [\"no/such/can7\"]\n"),
     );
     refused(
         d,
         &["run", "--config", &iface],
         &[],
-        &["nosuchcan7", "iface.toml"],
+        &["no/such/can7", "iface.toml", "can.interfaces"],
     );
     // Replay refuses the same way, before touching its journal: missing, binary, empty logs.
     let garbage = d.join("garbage.log");
@@ -376,4 +378,37 @@ fn sigterm_during_a_replay_drains_and_exits_cleanly() {
         read > 0 && read < frames_in_log,
         "stopped part way: {read} of {frames_in_log} frames"
     );
+}
+
+/// A USB-CAN adapter may appear after the service started: `run` names the missing interface
+/// once, keeps running and retrying (here until `--max-s`), and does not warn on every retry.
+#[test]
+fn a_missing_interface_is_waited_for() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("late.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[model]\npath = \"{}\"\n[journal]\npath = \"j.db\"\n[iceoryx2]\nenabled = false\n\
+             [can]\ninterfaces = [\"axw-late0\"]\n",
+            repo().join("models/axlewatch-compact.onnx").display()
+        ),
+    )
+    .unwrap();
+    let t0 = std::time::Instant::now();
+    let o = Command::new(bin("axlewatch"))
+        .args(["run", "--config", cfg.to_str().unwrap(), "--max-s", "5"])
+        .env("RUST_LOG", "info")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(t0.elapsed().as_secs_f64() >= 4.5, "stopped early: {err}");
+    assert!(
+        err.contains("\"axw-late0\" does not exist yet; waiting for it"),
+        "{err}"
+    );
+    // Retried every ≤ 2 s for 5 s, warned of once.
+    let warnings = err.matches("cannot open CAN interface").count();
+    assert_eq!(warnings, 1, "{err}");
 }

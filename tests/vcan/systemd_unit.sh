@@ -1,17 +1,22 @@
 #!/bin/sh
-# The service unit for real. Run as a unit of systemd, PID 1 of the test VM
-# (AXLEWATCH_VM_SYSTEMD=1 tests/vcan/vm.sh sh tests/vcan/systemd_unit.sh LOG BIN_DIR, as
-# tests/systemd.rs does; BIN_DIR holds the built axlewatch and axlewatch-sim): installs the
-# daemon as deploy/axlewatch.service's header says, starts it with systemctl (the only change:
-# a drop-in naming vcan0, sending its log to a file and giving the stop more time: under
-# QEMU's emulation the pipeline runs several times slower than real time, so draining what
-# is queued at SIGTERM takes minutes, not the unit's 30 s), checks the process runs as the
-# unprivileged user with no capabilities, no new privileges, a read-only system and a private
-# /tmp, plays the rendered run LOG on vcan0, stops it, and reads the alarms from its journal.
+# The service as it is installed for real. Run as a unit of systemd, PID 1 of the test VM
+# (AXLEWATCH_VM_SYSTEMD=1 tests/vcan/vm.sh sh tests/vcan/systemd_unit.sh LOG BIN_DIR DEB, as
+# tests/systemd.rs does; BIN_DIR holds the built axlewatch-sim and the subscriber example, DEB
+# is the package `cargo deb` made): installs the package with dpkg (its user, files and unit),
+# starts the unit with systemctl on interfaces that do not exist yet (the only change, a
+# drop-in: the interfaces vcan2 and vcan3, the log to a file and more time to stop: under QEMU's
+# emulation the pipeline runs several times slower than real time, so draining what is queued
+# at SIGTERM takes minutes, not the unit's 30 s), creates them late and checks that
+# the daemon opens them without a restart, checks the process runs as the unprivileged user
+# with no capabilities, no new privileges, a read-only system and a private /tmp, plays the
+# rendered run LOG on them while a subscriber running as the service's unprivileged
+# user (not root) receives its alarms over iceoryx2, stops the unit and reads the alarms from
+# its journal.
 set -u
-repo=$(cd "$(dirname "$0")/../.." && pwd)
 log=$1
 bin_dir=$2
+deb=$3
+iface=vcan2 # and vcan3, the second bus
 daemon_log=/run/axw-daemon.log
 fail() {
   echo "systemd-unit: FAIL: $*"
@@ -20,16 +25,28 @@ fail() {
   exit 1
 }
 ok() { echo "systemd-unit: ok: $*"; }
+# Waits up to $1 half-seconds for the daemon's log to hold $2.
+wait_log() {
+  j=0
+  until grep -q "$2" "$daemon_log" 2>/dev/null; do
+    j=$((j + 1))
+    [ $j -le "$1" ] || return 1
+    sleep 0.5
+  done
+}
 
-useradd --system --no-create-home axlewatch || fail "useradd"
-install -m 0755 "$bin_dir/axlewatch" /usr/bin/axlewatch || fail "install binary"
-install -D -m 0644 "$repo/models/axlewatch-compact.onnx" /usr/share/axlewatch/axlewatch-compact.onnx
-install -D -m 0644 "$repo/deploy/axlewatch.toml" /etc/axlewatch/axlewatch.toml
-install -m 0644 "$repo/deploy/axlewatch.service" /etc/systemd/system/axlewatch.service
+dpkg -i "$deb" > /run/axw-dpkg.log 2>&1 || { cat /run/axw-dpkg.log; fail "dpkg -i $deb"; }
+getent passwd axlewatch > /dev/null || fail "the package made no user axlewatch"
+for f in /usr/bin/axlewatch /usr/share/axlewatch/axlewatch-compact.onnx /usr/share/axlewatch/axlewatch.dbc \
+  /etc/axlewatch/axlewatch.toml /usr/lib/systemd/system/axlewatch.service; do
+  [ -f "$f" ] || fail "the package installed no $f"
+done
+[ "$(systemctl is-enabled axlewatch 2>&1)" = disabled ] || fail "the unit is $(systemctl is-enabled axlewatch 2>&1) after install, not disabled"
+ok "installed with dpkg: user axlewatch, binary, model, DBC, configuration, unit (disabled until configured)"
 mkdir -p /etc/systemd/system/axlewatch.service.d
 cat > /etc/systemd/system/axlewatch.service.d/test.conf <<EOF
 [Service]
-Environment=AXLEWATCH__CAN__INTERFACES=vcan0
+Environment=AXLEWATCH__CAN__INTERFACES=vcan2,vcan3
 StandardOutput=append:$daemon_log
 StandardError=append:$daemon_log
 TimeoutStopSec=900
@@ -46,6 +63,19 @@ until grep -q "axlewatch running" "$daemon_log" 2>/dev/null; do
   sleep 0.5
 done
 ok "running after $((i / 2)) s"
+
+# The CAN adapter comes late (a USB adapter enumerated after the unit started).
+grep -q "\"$iface\" does not exist yet; waiting for it" "$daemon_log" || fail "no word of the missing $iface"
+sleep 5
+[ "$(systemctl show -p ActiveState --value axlewatch)" = active ] && [ "$(systemctl show -p NRestarts --value axlewatch)" = 0 ] \
+  || fail "waiting for $iface: the unit is $(systemctl show -p ActiveState --value axlewatch) after $(systemctl show -p NRestarts --value axlewatch) restarts"
+for i in vcan2 vcan3; do
+  ip link add dev $i type vcan && ip link set $i mtu 72 && ip link set $i up || fail "cannot create $i"
+done
+wait_log 120 "can_source{iface=vcan3}.*CAN interface open" && wait_log 20 "can_source{iface=vcan2}.*CAN interface open" \
+  || fail "vcan2 and vcan3 not opened within 60 s of appearing"
+[ "$(systemctl show -p NRestarts --value axlewatch)" = 0 ] || fail "restarted while waiting for the interfaces"
+ok "waited for the late interfaces vcan2 and vcan3 and opened them when they appeared, without a restart"
 
 pid=$(systemctl show -p MainPID --value axlewatch)
 [ "$pid" -gt 0 ] 2>/dev/null || fail "no main PID"
@@ -75,8 +105,23 @@ perm=$(stat -c %a /run/axlewatch)
 [ -d /run/axlewatch/iceoryx2 ] || fail "no iceoryx2 root under /run/axlewatch"
 ok "state under /var/lib/axlewatch, iceoryx2 under /run/axlewatch (mode $perm)"
 
-"$bin_dir/axlewatch-sim" play "$log" --iface vcan0 || fail "play"
-ok "played $log on vcan0"
+# A subscriber as the service's user, not root, with the unit's iceoryx2 root path.
+sub_out=/run/axw-sub.jsonl
+runuser -u axlewatch -- "$bin_dir/examples/subscriber" axlewatch/alarms 1024 0 /run/axlewatch/iceoryx2/ \
+  > "$sub_out" 2> /run/axw-sub.err &
+sub_pid=$!
+j=0
+until grep -q "subscribed to" /run/axw-sub.err 2>/dev/null; do
+  j=$((j + 1))
+  { [ $j -le 240 ] && kill -0 "$sub_pid" 2>/dev/null; } || { cat /run/axw-sub.err; fail "the subscriber did not subscribe"; }
+  sleep 0.5
+done
+sub_uid=$(pgrep -u axlewatch -f examples/subscriber | head -n 1 | xargs -r -I{} awk '/^Uid:/ {print $2}' /proc/{}/status)
+[ "$sub_uid" = "$uid" ] || fail "the subscriber runs as uid '$sub_uid', not axlewatch's $uid"
+ok "a subscriber runs as axlewatch (uid $sub_uid) with the unit's root path"
+
+"$bin_dir/axlewatch-sim" play "$log" --iface "$iface" || fail "play"
+ok "played $log on $iface"
 sleep 2
 t0=$(date +%s)
 systemctl stop axlewatch || fail "systemctl stop"
@@ -88,6 +133,11 @@ alarms=$(/usr/bin/axlewatch alarms --db /var/lib/axlewatch/alarms.db --format js
 n=$(printf '%s' "$alarms" | grep -o '"tss"' | wc -l)
 [ "$n" -ge 1 ] || fail "no alarm in the journal: $alarms"
 ok "$n alarms journalled"
+pkill -TERM -u axlewatch -f examples/subscriber; wait "$sub_pid" 2>/dev/null
+# Revisions come again with the alarm's id: count ids.
+got=$(grep -o '"id":"[^"]*"' "$sub_out" | sort -u | wc -l)
+[ "$got" = "$n" ] || { cat /run/axw-sub.err; fail "the unprivileged subscriber received $got alarms of the $n journalled"; }
+ok "the unprivileged subscriber received all $n alarms"
 summary=$(grep -o '^{"frames".*' "$daemon_log" | tail -n 1)
 [ -n "$summary" ] || fail "no summary in the daemon's log"
 played=$(wc -l < "$log")
@@ -99,7 +149,7 @@ esac
 # A configuration it refuses (exit status 2) is not restarted over and over: the unit fails
 # once and says why.
 # Named to sort after test.conf, whose interface it overrides.
-printf '[Service]\nEnvironment=AXLEWATCH__CAN__INTERFACES=nosuchcan0\n' \
+printf '[Service]\nEnvironment=AXLEWATCH__CAN__INTERFACES=no/such/can0\n' \
   > /etc/systemd/system/axlewatch.service.d/zz-refused.conf
 systemctl daemon-reload || fail "daemon-reload"
 systemctl reset-failed axlewatch 2>/dev/null
@@ -115,6 +165,6 @@ code=$(systemctl show -p ExecMainStatus --value axlewatch)
 restarts=$(systemctl show -p NRestarts --value axlewatch)
 [ "$state" = failed ] && [ "$code" = 2 ] && [ "$restarts" = 0 ] ||
   fail "refused configuration: state $state, exit status $code, $restarts restarts"
-grep -q 'nosuchcan0' "$daemon_log" || fail "the refusal does not name the interface"
+grep -q 'no/such/can0' "$daemon_log" || fail "the refusal does not name the interface"
 ok "a refused configuration stops the unit (exit status 2) without restarts"
 exit 0
