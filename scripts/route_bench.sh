@@ -46,4 +46,4 @@ for s in $seeds; do
   pairs+=("$out/runs/route-$s.truth.json" "$out/runs/route-$s.alarms.jsonl")
 done
 "$bin/axlewatch" score "${pairs[@]}" | tee "$out/score.txt"
-"$bin/axlewatch" score "${pairs[@]}" --json > "$out/score.json"
+"$bin/axlewatch" score "${pairs[@]}" --format json > "$out/score.json"

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# The full test suite, as CI runs it. Installs what it needs: a Python venv with the small
-# test-only packages (target/pyenv), Chromium for the report's browser test, cargo-deb for
-# the package tests, and — for the
-# vcan tests — QEMU, busybox and can-utils
-# through apt (tests/vcan/vm.sh), since this kernel has no CAN.
+# The full test suite, as CI runs it. Installs what it needs: a C toolchain (setup.sh), a
+# Python venv with the small test-only packages (target/pyenv: cantools, onnxruntime,
+# iceoryx2, numpy), systemd-analyze, Chromium for the report's browser test, cargo-deb for the
+# package tests, cargo-fuzz for the fuzz smoke run, and — for the vcan tests — QEMU, busybox
+# and can-utils through apt (tests/vcan/vm.sh), since this kernel has no CAN.
+# AXLEWATCH_SKIP_VCAN=1 skips the VM tests, and says so loudly.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/setup.sh

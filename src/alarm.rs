@@ -1,7 +1,10 @@
 //! From classified windows to alarms a maintenance crew can act on.
 //!
 //! A window whose most probable class is a defect (TSS2..TSS10) above that class's threshold
-//! is a *sighting*, located within the window where that class's signature is loudest
+//! is a *sighting* — or, for the classes whose signature is an impact ([`IMPACT_CLASSES`]),
+//! one whose defect classes together pass the threshold of the likeliest of them, so that an
+//! impact the model splits between healthy track and a squat is a squat —, located within
+//! the window where that class's signature is loudest
 //! ([`crate::locate`]). Sightings
 //! on one rail within `merge_radius_m` of where another put the defect are one defect: the two
 //! overlapping windows of one axle count once, successive axles are *confirmations*. An
@@ -308,10 +311,20 @@ impl AlarmLogic {
         if !v.bridged {
             self.cover(ch, v.start_m, v.end_m);
         }
-        let (k, p) = crate::model::argmax(&v.probabilities);
+        let (k, p) = best_defect_class(&v.probabilities);
+        // An impact the model splits between healthy track and an impact defect is that
+        // defect: the defect classes together decide. Other classes must be likelier than
+        // healthy track themselves (their signatures are what healthy track varies in).
+        let p_sighting = if IMPACT_CLASSES.contains(&k) {
+            1.0 - v.probabilities[0]
+        } else if p > v.probabilities[0] {
+            p
+        } else {
+            0.0
+        };
         let axle = (v.channel / 2) as usize;
         let masked = self.masks(ch, k);
-        if k != 0 && !masked && p as f64 >= self.settings.min_confidence[k] && axle < 4 {
+        if !masked && p_sighting as f64 >= self.settings.min_confidence[k] && axle < 4 {
             let rail = Rail::of_channel(v.channel);
             let r = self.settings.merge_radius_m;
             let time_s = v.time_s;
@@ -423,7 +436,7 @@ impl AlarmLogic {
             let ch = 2 * axle + usize::from(c.rail == Rail::Right);
             let k = s
                 .as_ref()
-                .map(|s| crate::model::argmax(&s.verdict.probabilities).0);
+                .map(|s| best_defect_class(&s.verdict.probabilities).0);
             if k.is_some_and(|k| self.masks(ch, k)) {
                 *s = None;
             }
@@ -585,6 +598,11 @@ impl AlarmLogic {
 /// Classes (0-based) of defects that extend along the rail, whose alarms carry where they
 /// start and end: TSS3 corrugation, TSS7 fastener defects (a run of them), TSS8 both.
 const EXTENDED_CLASSES: [usize; 3] = [2, 6, 7];
+
+/// Classes (0-based) whose signature is an impact at a point: TSS2 squats, TSS4 joints, TSS5
+/// joint squats, TSS9 and TSS10 (those with fastener defects). Chosen on the development
+/// routes against every class: the others' extra sightings were false alarms (docs/results.md).
+const IMPACT_CLASSES: [usize; 5] = [1, 3, 4, 8, 9];
 
 /// The smallest interval holding both.
 fn union(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {

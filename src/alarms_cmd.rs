@@ -71,9 +71,9 @@ enum Action {
 pub struct EvalFieldArgs {
     #[command(flatten)]
     journal: JournalArgs,
-    /// As JSON.
-    #[arg(long)]
-    json: bool,
+    /// `json`: as JSON.
+    #[arg(long, value_enum, default_value_t = crate::FiguresFormat::Text)]
+    format: crate::FiguresFormat,
 }
 
 /// Which alarms.
@@ -402,7 +402,7 @@ pub fn eval_field(args: EvalFieldArgs) -> Result<()> {
             c
         })
         .collect();
-    if args.json {
+    if args.format == crate::FiguresFormat::Json {
         return print_json(&rows, true);
     }
     println!(

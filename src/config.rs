@@ -144,8 +144,10 @@ impl Default for ModelSettings {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AlarmSettings {
-    /// A window is a defect candidate when its most probable class is TSS2..TSS10 with at
-    /// least this probability; index 0 is TSS1 and unused.
+    /// A window is a sighting of its most probable class when that is TSS2..TSS10 with at
+    /// least this probability — for the impact classes (TSS2, 4, 5, 9, 10), of its likeliest
+    /// defect class when the defect classes together (1 − P(TSS1)) have at least that
+    /// class's value; index 0 is TSS1 and unused.
     pub min_confidence: [f64; CLASSES],
     /// Axles that must see a candidate (same rail, within `merge_radius_m`) before it is an
     /// alarm...

@@ -16,9 +16,9 @@ pub struct EvalArgs {
     /// The ONNX model.
     #[arg(long, default_value = "models/axlewatch-compact.onnx")]
     pub model: PathBuf,
-    /// Print the figures as JSON (`accuracy`, `per_class`, `confusion`, `model`).
-    #[arg(long)]
-    pub json: bool,
+    /// `json`: the figures as JSON (`accuracy`, `per_class`, `confusion`, `model`).
+    #[arg(long, value_enum, default_value_t = crate::FiguresFormat::Text)]
+    pub format: crate::FiguresFormat,
     /// Also write every window's probabilities as float32 [n, 10] `.npy`.
     #[arg(long)]
     pub probabilities: Option<PathBuf>,
@@ -158,7 +158,7 @@ pub fn run(a: EvalArgs) -> Result<bool> {
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     let pass = a.min_accuracy.is_none_or(|m| eval.accuracy >= m);
-    if a.json {
+    if a.format == crate::FiguresFormat::Json {
         let mut doc = serde_json::to_value(&eval)?;
         doc["model"] = serde_json::to_value(model.info())?;
         doc["dataset"] = a.dir.display().to_string().into();

@@ -66,6 +66,16 @@ struct Cli {
     log_format: LogFormat,
 }
 
+/// `--format` of the commands that print figures: a table for a terminal, or JSON (`--json`
+/// elsewhere names a file the JSON is written to, as `replay --json FILE`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FiguresFormat {
+    /// Lines and tables for a terminal.
+    Text,
+    /// One JSON document.
+    Json,
+}
+
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum LogFormat {
     Text,

@@ -68,9 +68,17 @@ pub struct Replayed {
 }
 
 /// The replay's `--json` document: its summary, the recording's damage, the score against
-/// truth, the alarms and the coverage.
+/// truth, and the alarms, vehicle alarms and coverage as the records of the JSON-lines log
+/// (with their `target`; docs/alarm-record.schema.json).
 pub fn write_json(p: &Path, r: &Replayed) -> Result<()> {
-    let doc = serde_json::json!({"summary": r.summary, "recording": r.damage, "score": r.score, "alarms": r.alarms, "vehicle_alarms": r.vehicle_alarms, "coverage": r.coverage});
+    let doc = serde_json::json!({
+        "summary": r.summary,
+        "recording": r.damage,
+        "score": r.score,
+        "alarms": r.alarms.iter().cloned().map(Record::Track).collect::<Vec<_>>(),
+        "vehicle_alarms": r.vehicle_alarms.iter().cloned().map(Record::Vehicle).collect::<Vec<_>>(),
+        "coverage": r.coverage.iter().cloned().map(Record::Coverage).collect::<Vec<_>>(),
+    });
     axlewatch::atomic_file::write(p, (serde_json::to_string_pretty(&doc)? + "\n").as_bytes())
         .with_context(|| format!("cannot write {}", p.display()))
 }
@@ -265,21 +273,22 @@ pub fn checked_log(log: &Path, strict: bool) -> Result<Damage> {
     Ok(damage)
 }
 
-/// The first damaged lines one by one, and how many there are.
+/// The first damaged lines one by one, and how many there are (log warnings, so that
+/// `--log-format json` carries them too).
 fn warn_damage(log: &Path, damage: &Damage) {
     for d in &damage.first {
-        eprintln!("warning: skipped a damaged line: {d}");
+        tracing::warn!("skipped a damaged line: {d}");
     }
     if damage.skipped_lines > damage.first.len() as u64 {
-        eprintln!(
-            "warning: {}: {} more damaged lines skipped",
+        tracing::warn!(
+            "{}: {} more damaged lines skipped",
             log.display(),
             damage.skipped_lines - damage.first.len() as u64
         );
     }
     if damage.cut_last_line {
-        eprintln!(
-            "warning: {}: the last line is cut short (a recording stopped mid-write): read as its end",
+        tracing::warn!(
+            "{}: the last line is cut short (a recording stopped mid-write): read as its end",
             log.display()
         );
     }

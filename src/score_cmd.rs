@@ -27,9 +27,9 @@ pub struct ScoreArgs {
     /// `replay --alarms`), as many pairs as runs.
     #[arg(required = true, num_args = 2.., value_names = ["TRUTH", "ALARMS"])]
     files: Vec<PathBuf>,
-    /// Print the score as JSON instead of a table.
-    #[arg(long)]
-    json: bool,
+    /// `json`: the score as JSON instead of a table.
+    #[arg(long, value_enum, default_value_t = crate::FiguresFormat::Text)]
+    format: crate::FiguresFormat,
     /// Also the operating curve: for each class, recall and false alarms per km as its
     /// alarm confidence threshold rises.
     #[arg(long)]
@@ -549,7 +549,7 @@ pub fn run(a: &ScoreArgs) -> Result<()> {
     let p = pool(&runs);
     let c = (a.curve || a.choose).then(|| curve(&runs));
     let chosen = a.choose.then(|| choose(&runs, c.as_deref().unwrap_or(&[])));
-    if a.json {
+    if a.format == crate::FiguresFormat::Json {
         let mut doc = serde_json::to_value(&p)?;
         if let Some(c) = &c {
             doc["curve"] = serde_json::to_value(c)?;

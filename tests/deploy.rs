@@ -42,6 +42,11 @@ fn example_configuration_is_accepted_by_the_daemon() {
         .args(["run", "--max-s", "1", "--config"])
         .arg(repo().join("deploy/axlewatch.toml"))
         .env("AXLEWATCH__CAN__INTERFACES", "axlewatch-none0")
+        // The example names the installed model and journal: here, the repository's.
+        .env(
+            "AXLEWATCH__MODEL__PATH",
+            repo().join("models/axlewatch-compact.onnx"),
+        )
         .env("AXLEWATCH__JOURNAL__PATH", dir.path().join("alarms.db"))
         .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
         .output()
@@ -76,6 +81,7 @@ fn the_debian_package_holds_the_service_in_its_places() {
     let files = dpkg(&["--contents"]);
     for path in [
         "./usr/bin/axlewatch",
+        "./usr/bin/axlewatch-sim",
         "./usr/share/axlewatch/axlewatch-compact.onnx",
         "./usr/share/axlewatch/axlewatch.dbc",
         "./etc/axlewatch/axlewatch.toml",
@@ -122,6 +128,18 @@ fn the_debian_package_holds_the_service_in_its_places() {
         std::fs::read(data.join("usr/lib/systemd/system/axlewatch.service")).unwrap(),
         std::fs::read(repo().join("deploy/axlewatch.service")).unwrap()
     );
+    // The packaged binary runs the demo anywhere, with the packaged simulator beside it.
+    let elsewhere = dir.path().join("elsewhere");
+    std::fs::create_dir(&elsewhere).unwrap();
+    let o = Command::new(data.join("usr/bin/axlewatch"))
+        .args(["demo", "--out", "demo", "--scenario"])
+        .arg(repo().join("simulator/scenarios/vcan.toml"))
+        .current_dir(&elsewhere)
+        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(elsewhere.join("demo/alarms.db").exists());
 }
 
 #[test]
@@ -130,7 +148,11 @@ fn check_validates_a_configuration_without_starting() {
         let mut c = Command::new(bin("axlewatch"));
         c.args(["check", "--config"])
             .arg(repo().join("deploy/axlewatch.toml"))
-            .env("AXLEWATCH__CAN__INTERFACES", "axlewatch-none0");
+            .env("AXLEWATCH__CAN__INTERFACES", "axlewatch-none0")
+            .env(
+                "AXLEWATCH__MODEL__PATH",
+                repo().join("models/axlewatch-compact.onnx"),
+            );
         for (k, v) in envs {
             c.env(k, v);
         }

@@ -41,6 +41,7 @@ fn replay_logged(log: &Path, dir: &Path, name: &str) -> (serde_json::Value, Stri
     let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(o.status.success(), "replay {name}: {stderr}");
     let json = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    common::assert_replay_records_valid(&json, name);
     (json, stderr)
 }
 
@@ -374,6 +375,7 @@ fn a_damaged_recording_replays_past_its_damaged_lines() {
     assert!(o.status.success(), "{err}");
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    common::assert_replay_records_valid(&r, "damaged.json");
     assert_eq!(
         u(&r["recording"]["skipped_lines"]),
         12,

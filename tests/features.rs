@@ -189,7 +189,7 @@ fn a_damaged_line_is_skipped_or_with_strict_refused_naming_file_and_line() {
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(r.status.success(), "{err}");
     assert!(
-        err.contains("warning: skipped a damaged line") && err.contains("bad.log:2"),
+        err.contains("skipped a damaged line") && err.contains("bad.log:2"),
         "{err}"
     );
     std::fs::remove_dir_all(&out).unwrap();

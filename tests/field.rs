@@ -160,7 +160,7 @@ fn alarms_export_every_format_and_the_crews_verdicts_grade_them() {
     );
 
     let graded: Value =
-        serde_json::from_str(&ok(axlewatch(&db, &["eval-field", "--json"]))).unwrap();
+        serde_json::from_str(&ok(axlewatch(&db, &["eval-field", "--format", "json"]))).unwrap();
     let joints = graded
         .as_array()
         .unwrap()

@@ -35,7 +35,7 @@ fn fresh_held_out_set_meets_the_model_card_and_tract_matches_onnxruntime() {
     assert!(st.success());
     let probs = dir.path().join("probs.npy");
     let out = Command::new(bin("axlewatch"))
-        .args(["eval", "--json", "--quiet", "--model"])
+        .args(["eval", "--format", "json", "--quiet", "--model"])
         .arg(repo().join(MODEL))
         .arg("--probabilities")
         .arg(&probs)

@@ -57,6 +57,9 @@ fn the_report_of_a_run_opens_offline_with_every_alarm_and_no_console_message() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let replayed: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&replay_json).unwrap()).unwrap();
+    common::assert_replay_records_valid(&replayed, "replay --json");
     let ids: Vec<String> = {
         let o = Command::new(bin("axlewatch"))
             .args(["alarms", "--format", "jsonl", "--db"])
@@ -64,15 +67,15 @@ fn the_report_of_a_run_opens_offline_with_every_alarm_and_no_console_message() {
             .output()
             .unwrap();
         assert!(o.status.success());
-        String::from_utf8(o.stdout)
+        let records: Vec<serde_json::Value> = String::from_utf8(o.stdout)
             .unwrap()
             .lines()
-            .map(|l| {
-                serde_json::from_str::<serde_json::Value>(l).unwrap()["id"]
-                    .as_str()
-                    .unwrap()
-                    .to_string()
-            })
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        common::assert_json_records_valid(&records, "alarms --format jsonl");
+        records
+            .iter()
+            .map(|r| r["id"].as_str().unwrap().to_string())
             .collect()
     };
     assert!(ids.len() >= 5, "the short run raises alarms: {ids:?}");

@@ -87,7 +87,7 @@ fn score_pools_runs_and_tells_vehicle_from_track_alarms() {
             d.join("b.truth.json"),
             d.join("b.jsonl"),
         ])
-        .arg("--json")
+        .args(["--format", "json"])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -125,7 +125,12 @@ fn score_pools_runs_and_tells_vehicle_from_track_alarms() {
     let o = Command::new(bin("axlewatch"))
         .arg("score")
         .args([d.join("a.truth.json"), d.join("a.jsonl")])
-        .args(["--json", "--min-alarm-confidence", "0,0.95,0,0,0,0,0,0,0,0"])
+        .args([
+            "--format",
+            "json",
+            "--min-alarm-confidence",
+            "0,0.95,0,0,0,0,0,0,0,0",
+        ])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -171,6 +176,13 @@ fn route_bench_ci(out: &Path, map: &str) -> Value {
         String::from_utf8_lossy(&o.stderr)
     );
     println!("{}", String::from_utf8_lossy(&o.stdout));
+    // Every record the replays wrote is the published schema's.
+    for e in std::fs::read_dir(out.join("runs")).unwrap() {
+        let p = e.unwrap().path();
+        if p.to_string_lossy().ends_with(".alarms.jsonl") {
+            common::assert_records_valid(&p);
+        }
+    }
     serde_json::from_str(&std::fs::read_to_string(out.join("score.json")).unwrap()).unwrap()
 }
 
@@ -222,6 +234,7 @@ fn held_out_routes_meet_the_wheel_targets() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    common::assert_json_records_valid(v.as_array().unwrap(), "alarms --target vehicle");
     let w = &wheels[0];
     assert_eq!(v.as_array().map(Vec::len), Some(1), "{v:#}");
     assert_eq!(
@@ -233,7 +246,7 @@ fn held_out_routes_meet_the_wheel_targets() {
 /// The detection targets on held-out routes. Not met (docs/results.md has the measured
 /// figures): ignored until a model and settings chosen on the development routes reach them.
 #[test]
-#[ignore = "not met: on these two routes recall 90.3% (target 98%); no false alarm (0 per km, 95% interval to 0.39) and right class 96.4% meet theirs (docs/results.md)"]
+#[ignore = "not met: on these two routes recall 93.5% (target 98%); no false alarm (0 per km, 95% interval to 0.39) and right class 96.6% meet theirs (docs/results.md)"]
 fn held_out_routes_meet_the_detection_targets() {
     let (_, p) = ci_routes();
     let (recall, right, fa) = (
@@ -316,6 +329,7 @@ fn corrected_positions_are_revisions_of_one_alarm() {
             .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let journal: Vec<Value> = serde_json::from_slice(&o.stdout).unwrap();
+        common::assert_json_records_valid(&journal, "alarms --format json");
         assert_eq!(journal.len(), latest.len(), "one row per alarm");
         for j in &journal {
             let l = &latest[j["id"].as_str().unwrap()];

@@ -57,10 +57,15 @@ fn the_package_installs_a_unit_that_waits_for_its_interface_runs_hardened_and_se
             .join("\n"),
         String::from_utf8_lossy(&o.stderr)
     );
+    let journalled: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("journalled.json")).unwrap())
+            .unwrap();
+    common::assert_json_records_valid(journalled.as_array().unwrap(), "the unit's journal");
     // Each check said so (the script exits 0 only after all of them, but a script that
     // stopped early with 0 must not pass).
     for check in [
         "installed with dpkg",
+        "the installed configuration checks",
         "waited for the late interfaces",
         "runs as axlewatch",
         "no capabilities",

@@ -324,6 +324,7 @@ fn daemon_over_vcan(run: &Path) {
     let reference: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(work_dir().join("replay.json")).unwrap())
             .unwrap();
+    common::assert_replay_records_valid(&reference, "replay --json");
     // SQLite's WAL needs shared memory maps, which the VM's 9p share of the repository lacks.
     let dir = &std::env::temp_dir().join("axlewatch-vcan-daemon");
     let _ = std::fs::remove_dir_all(dir);
@@ -491,6 +492,7 @@ fn daemon_over_vcan(run: &Path) {
         .unwrap();
     assert!(o.status.success());
     let journalled: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    common::assert_json_records_valid(journalled.as_array().unwrap(), "alarms --format json");
     let ids = |v: &[serde_json::Value]| -> std::collections::BTreeSet<String> {
         v.iter()
             .map(|a| a["id"].as_str().unwrap().to_string())

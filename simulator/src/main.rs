@@ -29,6 +29,13 @@ struct Cli {
     command: Command,
 }
 
+/// `validate --format`: lines for a terminal or one JSON document (as `axlewatch score`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Figures {
+    Text,
+    Json,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Simulate a scenario and write the axle-box signals as .npy files plus truth.json.
@@ -160,9 +167,9 @@ enum Command {
     },
     /// Run the physics checks; exit 1 when a graded one fails.
     Validate {
-        /// Print the checks as JSON.
-        #[arg(long)]
-        json: bool,
+        /// `json`: the checks as JSON.
+        #[arg(long, value_enum, default_value_t = Figures::Text)]
+        format: Figures,
     },
     /// Real-time factor and peak memory (metro-b, 8 channels, 20 m/s, one thread).
     Bench {
@@ -251,7 +258,7 @@ fn main() -> ExitCode {
             &out,
         )
         .map(|_| true),
-        Command::Validate { json } => validate(json),
+        Command::Validate { format } => validate(format == Figures::Json),
         Command::Bench { length_m, memory } => bench(length_m, memory).map(|_| true),
         Command::MemoryProbe { length_m } => memory_probe(length_m).map(|_| true),
     };

@@ -144,7 +144,10 @@ fn invalid_scenario_fails_naming_field_and_value_and_writes_nothing() {
 
 #[test]
 fn validate_json_lists_every_check_and_exit_code_follows_them() {
-    let st = sim().args(["validate", "--json"]).output().unwrap();
+    let st = sim()
+        .args(["validate", "--format", "json"])
+        .output()
+        .unwrap();
     let checks: serde_json::Value = serde_json::from_slice(&st.stdout).unwrap();
     let checks = checks.as_array().unwrap();
     assert!(checks.len() >= 19);

@@ -289,9 +289,59 @@ fn below_threshold_is_no_sighting() {
         "m",
     );
     let mut out = Vec::new();
-    l.push(verdict(0, 98.0, 100.0, 2, 0.9, 1.0), &mut out);
+    // The defect classes together 0.9: below the threshold, however the 0.9 is shared.
+    let mut v = verdict(0, 98.0, 100.0, 2, 0.9, 1.0);
+    v.probabilities = [0.1, 0.9, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    l.push(v, &mut out);
     l.finish(&mut out);
     assert!(out.is_empty());
+}
+
+/// A strong impact the model splits between healthy (0.43) and a squat (0.39): the defect
+/// classes together pass the threshold (0.57 ≥ 0.5), so it is a sighting of its likeliest
+/// defect class, with that class's probability.
+#[test]
+fn a_window_split_between_healthy_and_a_defect_is_a_sighting_of_that_defect() {
+    let mut l = AlarmLogic::new(
+        AlarmSettings {
+            min_confirmations: 1,
+            min_confidence: [0.5; CLASSES],
+            ..AlarmSettings::default()
+        },
+        6.4,
+        "t",
+        "m",
+    );
+    let mut out = Vec::new();
+    let mut v = verdict(0, 98.0, 100.0, 2, 0.39, 1.0);
+    v.probabilities = [0.43, 0.39, 0.01, 0.06, 0.03, 0.02, 0.02, 0.01, 0.02, 0.01];
+    l.push(v, &mut out);
+    l.finish(&mut out);
+    assert_eq!(out.len(), 1, "{out:?}");
+    assert_eq!(out[0].tss, 2);
+    assert!(
+        (out[0].confidence - 0.39).abs() < 1e-6,
+        "{}",
+        out[0].confidence
+    );
+
+    // Not so a fastener defect: what healthy track varies in must beat healthy track itself.
+    let mut l = AlarmLogic::new(
+        AlarmSettings {
+            min_confirmations: 1,
+            min_confidence: [0.3; CLASSES],
+            ..AlarmSettings::default()
+        },
+        6.4,
+        "t",
+        "m",
+    );
+    let mut out = Vec::new();
+    let mut v = verdict(0, 98.0, 100.0, 7, 0.39, 1.0);
+    v.probabilities = [0.43, 0.02, 0.01, 0.06, 0.03, 0.02, 0.39, 0.01, 0.02, 0.01];
+    l.push(v, &mut out);
+    l.finish(&mut out);
+    assert!(out.is_empty(), "{out:?}");
 }
 
 /// Four axles on the left rail over 0..300 m; `seeing` axles see a squat at 40.2 m; the

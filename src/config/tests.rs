@@ -16,9 +16,17 @@ fn the_shipped_example_is_the_defaults() {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/axlewatch.toml");
     let mut s = Settings::load_with_env(Some(&p), []).unwrap();
     let d = Settings::default();
-    // Paths are resolved against the file; compare the rest.
+    // The example names where the package installs things (docs/deploy.md §1)...
+    assert_eq!(
+        s.model.path,
+        Path::new("/usr/share/axlewatch/axlewatch-compact.onnx")
+    );
+    assert_eq!(s.journal.path, Path::new("/var/lib/axlewatch/alarms.db"));
+    assert_eq!(s.iceoryx2.root_path, "/run/axlewatch/iceoryx2/");
+    // ...(other paths are resolved against the file); every other value is the default.
     s.model.path = d.model.path.clone();
     s.journal.path = d.journal.path.clone();
+    s.iceoryx2.root_path = d.iceoryx2.root_path.clone();
     s.output.alarms_jsonl = d.output.alarms_jsonl.clone();
     s.route.geojson = d.route.geojson.clone();
     s.can.interfaces = d.can.interfaces.clone();

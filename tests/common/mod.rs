@@ -83,22 +83,33 @@ pub fn features_index(log: &Path, out: &Path, args: &[&str]) -> serde_json::Valu
 /// Checks every line of a JSON-lines alarm log against the published schema of the record
 /// (docs/alarm-record.schema.json); returns the `target`s met, in order of first sight.
 pub fn assert_records_valid(log: &Path) -> Vec<String> {
+    let records: Vec<serde_json::Value> = std::fs::read_to_string(log)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_json_records_valid(&records, &log.display().to_string())
+}
+
+/// Checks records (JSON-lines log lines, `alarms --format json` entries, the record arrays of
+/// `replay --json`) against the published schema; `origin` names where they came from.
+/// Returns the `target`s met, in order of first sight.
+pub fn assert_json_records_valid(records: &[serde_json::Value], origin: &str) -> Vec<String> {
     let schema: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(repo().join("docs/alarm-record.schema.json")).unwrap(),
     )
     .unwrap();
     let validator = jsonschema::validator_for(&schema).unwrap();
     let (mut targets, mut track) = (Vec::new(), None);
-    for line in std::fs::read_to_string(log).unwrap().lines() {
-        let record: serde_json::Value = serde_json::from_str(line).unwrap();
+    for record in records {
         let errors: Vec<String> = validator
-            .iter_errors(&record)
+            .iter_errors(record)
             .map(|e| e.to_string())
             .collect();
-        assert!(errors.is_empty(), "{}: {line}: {errors:?}", log.display());
+        assert!(errors.is_empty(), "{origin}: {record}: {errors:?}");
         let target = record["target"].as_str().unwrap_or_default().to_string();
         if target == "track" {
-            track.get_or_insert(record);
+            track.get_or_insert(record.clone());
         }
         if !targets.contains(&target) {
             targets.push(target);
@@ -118,4 +129,14 @@ pub fn assert_records_valid(log: &Path) -> Vec<String> {
         );
     }
     targets
+}
+
+/// [`assert_json_records_valid`] on the record arrays of a `replay --json` document.
+pub fn assert_replay_records_valid(doc: &serde_json::Value, origin: &str) {
+    for key in ["alarms", "vehicle_alarms", "coverage"] {
+        let records = doc[key]
+            .as_array()
+            .unwrap_or_else(|| panic!("{origin}: no {key} array"));
+        assert_json_records_valid(records, &format!("{origin} {key}"));
+    }
 }

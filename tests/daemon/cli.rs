@@ -56,6 +56,7 @@ fn alarms_command_prints_table_json_and_geojson() {
         assert!(!f[0]["properties"][k].is_null(), "{k}");
     }
     let all: Vec<serde_json::Value> = serde_json::from_str(&run(&["--format", "json"])).unwrap();
+    common::assert_json_records_valid(&all, "alarms --format json");
     assert_eq!(all.len(), n);
     let t = all[n / 2]["time_utc"].as_str().unwrap().to_string();
     let later: Vec<serde_json::Value> =
@@ -285,6 +286,7 @@ fn replay_takes_the_model_to_use() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let doc: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    common::assert_replay_records_valid(&doc, "replay --model --json");
     assert!(!doc["alarms"].as_array().unwrap().is_empty());
     let missing = dir.path().join("missing.onnx");
     let o = replay(

@@ -94,6 +94,7 @@ fn the_demo_replays_to_alarms_on_its_defects() {
     assert!(st.success());
     let doc: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    common::assert_replay_records_valid(&doc, "replay --json");
     // Geo-tags: each alarm's lat/lon against the true position of the nearest point of its
     // defect (the rendered trajectory, interpolated by chainage). On the map only the
     // along-track error remains; on the GNSS fixes alone it would be metres.

@@ -43,6 +43,10 @@ for f in /usr/bin/axlewatch /usr/share/axlewatch/axlewatch-compact.onnx /usr/sha
 done
 [ "$(systemctl is-enabled axlewatch 2>&1)" = disabled ] || fail "the unit is $(systemctl is-enabled axlewatch 2>&1) after install, not disabled"
 ok "installed with dpkg: user axlewatch, binary, model, DBC, configuration, unit (disabled until configured)"
+runuser -u axlewatch -- /usr/bin/axlewatch check > /run/axw-check.log 2>&1 \
+  || { cat /run/axw-check.log; fail "axlewatch check of the installed configuration"; }
+grep -q "configuration is valid" /run/axw-check.log || fail "check: $(cat /run/axw-check.log)"
+ok "the installed configuration checks as the service's user, as installed (no overrides)"
 mkdir -p /etc/systemd/system/axlewatch.service.d
 cat > /etc/systemd/system/axlewatch.service.d/test.conf <<EOF
 [Service]
@@ -132,6 +136,8 @@ ok "stopped on SIGTERM after $(($(date +%s) - t0)) s (queued windows drained): r
 alarms=$(/usr/bin/axlewatch alarms --db /var/lib/axlewatch/alarms.db --format json) || fail "axlewatch alarms"
 n=$(printf '%s' "$alarms" | grep -o '"tss"' | wc -l)
 [ "$n" -ge 1 ] || fail "no alarm in the journal: $alarms"
+# Beside the log, for tests/systemd.rs to check against the record's schema.
+printf '%s\n' "$alarms" > "$(dirname "$log")/journalled.json"
 ok "$n alarms journalled"
 pkill -TERM -u axlewatch -f examples/subscriber; wait "$sub_pid" 2>/dev/null
 # Revisions come again with the alarm's id: count ids.
