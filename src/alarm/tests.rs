@@ -43,6 +43,20 @@ fn logic(min_confirmations: u32) -> AlarmLogic {
     )
 }
 
+/// One window is enough, at a sighting threshold of `min_confidence` for every class.
+fn one_window_logic(min_confidence: f64) -> AlarmLogic {
+    AlarmLogic::new(
+        AlarmSettings {
+            min_confirmations: 1,
+            min_confidence: [min_confidence; CLASSES],
+            ..AlarmSettings::default()
+        },
+        6.4,
+        "t",
+        "m",
+    )
+}
+
 /// Feeds the windows of 4 axles (channels 0, 2, 4, 6: left rail) over 0..200 m, 6.4 m every
 /// 3.2 m: `window(axle index, channel, start, time)` gives each one's verdict.
 fn drive(l: &mut AlarmLogic, window: impl Fn(usize, u8, f64, f64) -> Verdict) -> Vec<Alarm> {
@@ -278,16 +292,7 @@ fn defects_on_other_rails_or_further_apart_stay_apart() {
 
 #[test]
 fn below_threshold_is_no_sighting() {
-    let mut l = AlarmLogic::new(
-        AlarmSettings {
-            min_confirmations: 1,
-            min_confidence: [0.95; CLASSES],
-            ..AlarmSettings::default()
-        },
-        6.4,
-        "t",
-        "m",
-    );
+    let mut l = one_window_logic(0.95);
     let mut out = Vec::new();
     // The defect classes together 0.9: below the threshold, however the 0.9 is shared.
     let mut v = verdict(0, 98.0, 100.0, 2, 0.9, 1.0);
@@ -302,16 +307,7 @@ fn below_threshold_is_no_sighting() {
 /// defect class, with that class's probability.
 #[test]
 fn a_window_split_between_healthy_and_a_defect_is_a_sighting_of_that_defect() {
-    let mut l = AlarmLogic::new(
-        AlarmSettings {
-            min_confirmations: 1,
-            min_confidence: [0.5; CLASSES],
-            ..AlarmSettings::default()
-        },
-        6.4,
-        "t",
-        "m",
-    );
+    let mut l = one_window_logic(0.5);
     let mut out = Vec::new();
     let mut v = verdict(0, 98.0, 100.0, 2, 0.39, 1.0);
     v.probabilities = [0.43, 0.39, 0.01, 0.06, 0.03, 0.02, 0.02, 0.01, 0.02, 0.01];
@@ -326,16 +322,7 @@ fn a_window_split_between_healthy_and_a_defect_is_a_sighting_of_that_defect() {
     );
 
     // Not so a fastener defect: what healthy track varies in must beat healthy track itself.
-    let mut l = AlarmLogic::new(
-        AlarmSettings {
-            min_confirmations: 1,
-            min_confidence: [0.3; CLASSES],
-            ..AlarmSettings::default()
-        },
-        6.4,
-        "t",
-        "m",
-    );
+    let mut l = one_window_logic(0.3);
     let mut out = Vec::new();
     let mut v = verdict(0, 98.0, 100.0, 7, 0.39, 1.0);
     v.probabilities = [0.43, 0.02, 0.01, 0.06, 0.03, 0.02, 0.39, 0.01, 0.02, 0.01];
