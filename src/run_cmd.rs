@@ -18,12 +18,18 @@ use std::time::UNIX_EPOCH;
 use tokio::runtime::Handle;
 use tokio::sync::mpsc;
 
-/// For `listen`, typed by someone at the bench: an interface that does not exist is an error
-/// (`run` waits for it instead: [`wait_note`]). `from` says where the names came from.
-pub fn check_interfaces(ifaces: &[String], from: &str) -> Result<()> {
+/// Every command that reads CAN needs an interface to read.
+fn at_least_one(ifaces: &[String], from: &str) -> Result<()> {
     if ifaces.is_empty() {
         bail!("{from}: no interface given; name at least one CAN interface");
     }
+    Ok(())
+}
+
+/// For `listen`, typed by someone at the bench: an interface that does not exist is an error
+/// (`run` waits for it instead: [`interfaces_at_start`]). `from` says where the names came from.
+pub fn check_interfaces(ifaces: &[String], from: &str) -> Result<()> {
+    at_least_one(ifaces, from)?;
     for i in ifaces {
         if !Path::new("/sys/class/net").join(i).exists() {
             bail!(
@@ -35,10 +41,11 @@ pub fn check_interfaces(ifaces: &[String], from: &str) -> Result<()> {
     Ok(())
 }
 
-/// `run` starts without the interfaces that do not exist yet and opens each when it appears
-/// (a USB-CAN adapter enumerated after the unit started; deploy.md §3): said once here, as
-/// the source's retries are quiet after their first warning.
-fn wait_note(ifaces: &[String], from: &str) {
+/// `run` needs at least one interface, but starts without those that do not exist yet and
+/// opens each when it appears (a USB-CAN adapter enumerated after the unit started;
+/// deploy.md §3): said once here, as the source's retries are quiet after their first warning.
+fn interfaces_at_start(ifaces: &[String], from: &str) -> Result<()> {
+    at_least_one(ifaces, from)?;
     for i in ifaces {
         if !Path::new("/sys/class/net").join(i).exists() {
             tracing::warn!(
@@ -48,6 +55,7 @@ fn wait_note(ifaces: &[String], from: &str) {
             );
         }
     }
+    Ok(())
 }
 
 /// The recording of this start (`DIR/SOURCE.log`, then `SOURCE.2.log`, …), when
@@ -83,6 +91,10 @@ fn start_up(config: &Path) -> Result<(Settings, String, Detector)> {
 /// appear after the check, and `run` waits for one that is missing or down.
 pub fn check(config: &Path) -> Result<()> {
     let (settings, model, _) = start_up(config)?;
+    at_least_one(
+        &settings.can.interfaces,
+        &format!("can.interfaces in {}", config.display()),
+    )?;
     println!("{}: the configuration is valid", config.display());
     println!("  model {model} ({})", settings.model.path.display());
     println!("  journal {}", settings.journal.path.display());
@@ -105,7 +117,7 @@ pub fn check(config: &Path) -> Result<()> {
 pub fn run(config: &Path, rt: &Handle, shutdown: Shutdown) -> Result<()> {
     let (settings, model, detector) = start_up(config)?;
     let from = format!("can.interfaces in {}", config.display());
-    wait_note(&settings.can.interfaces, &from);
+    interfaces_at_start(&settings.can.interfaces, &from)?;
     let sinks = daemon::sinks(
         &settings,
         Box::new(|r: &Record| match r {

@@ -191,6 +191,15 @@ fn bad_config_missing_or_mismatched_model_and_impossible_interface_are_refused()
         &[],
         &["no/such/can7", "iface.toml", "can.interfaces"],
     );
+    let none = write("none.toml", &format!("{base}[can]\ninterfaces = []\n"));
+    for cmd in ["run", "check"] {
+        refused(
+            d,
+            &[cmd, "--config", &none],
+            &[],
+            &["no interface given", "none.toml"],
+        );
+    }
     // Replay refuses the same way, before touching its journal: missing, binary, empty logs.
     let garbage = d.join("garbage.log");
     std::fs::write(&garbage, [0x93u8, 0, 0xff, 0x13, b'\n', 7, 7]).unwrap();
