@@ -566,7 +566,8 @@ impl AlarmLogic {
             chainage_m,
             lat: at.lat,
             lon: at.lon,
-            position_sigma_m: first.sigma_m,
+            // Where the defect lies, not only where the window was.
+            position_sigma_m: first.sigma_m.hypot(crate::locate::LOCATION_SIGMA_M[k]),
             route_chainage_m: None,
             route_rail: None,
             from_m: extent.map(|e| e.0),

@@ -56,6 +56,17 @@ const BACKOFF: (Duration, Duration) = (Duration::from_millis(50), Duration::from
 /// How often a streak of failed opens is warned of again.
 const REPEAT_WARNING: Duration = Duration::from_secs(60);
 
+/// Whether `iface` is up (`IFF_UP` in its sysfs flags); `None` where sysfs does not say.
+fn is_up(iface: &str) -> Option<bool> {
+    flags_up(&std::fs::read_to_string(format!("/sys/class/net/{iface}/flags")).ok()?)
+}
+
+/// `IFF_UP` of a sysfs `flags` file's text (`0x1003`, hexadecimal).
+fn flags_up(text: &str) -> Option<bool> {
+    let hex = text.trim().trim_start_matches("0x");
+    Some(u32::from_str_radix(hex, 16).ok()? & 1 != 0)
+}
+
 /// Receives from `iface` until a shutdown is asked for, passing frames to `tx` (bounded; when
 /// it is full the frame is dropped and counted rather than stalling the socket).
 pub async fn run_source(
@@ -85,7 +96,13 @@ async fn receive(
     // failure of a streak, then once a minute, not 30 times.
     let mut failing_since: Option<(std::time::Instant, u64)> = None;
     while !shutdown.is_requested() {
-        let sock = match socketcan::tokio::CanFdSocket::open(&iface) {
+        // Not bound while it is down: an adapter being set up (added, its MTU set, brought
+        // up) can bounce a socket bound too early.
+        let opened = match is_up(&iface) {
+            Some(false) => Err(std::io::Error::other("the interface is down")),
+            _ => socketcan::tokio::CanFdSocket::open(&iface),
+        };
+        let sock = match opened {
             Ok(s) => s,
             Err(e) => {
                 let now = std::time::Instant::now();
@@ -113,7 +130,12 @@ async fn receive(
         }
         stats.opens.fetch_add(1, Ordering::Relaxed);
         match failing_since.take() {
-            Some((_, tries)) => tracing::info!(tries, "CAN interface open"),
+            Some((_, tries)) => {
+                // The adapter came after a long wait: should it bounce while being set up, it
+                // is reopened at once, not after the 2 s that wait had reached.
+                backoff = BACKOFF.0;
+                tracing::info!(tries, "CAN interface open")
+            }
             None => tracing::info!("CAN interface open"),
         }
         loop {
@@ -159,5 +181,18 @@ async fn receive(
             _ = shutdown.requested() => {}
         }
         backoff = (backoff * 2).min(BACKOFF.1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_interface_is_up_by_its_sysfs_flags() {
+        assert_eq!(flags_up("0x1003\n"), Some(true));
+        assert_eq!(flags_up("0x1002"), Some(false));
+        assert_eq!(flags_up("up"), None);
+        assert_eq!(is_up("no-such-interface-here"), None);
     }
 }

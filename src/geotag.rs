@@ -10,7 +10,7 @@ use crate::alarm::Alarm;
 use crate::placement::Placement;
 use crate::route::{LandmarkKind, Route, RunStart};
 /// A revision is published when an alarm's position moved by more than this share of its
-/// new σ …
+/// new placement σ ([`Alarm::placement_sigma_m`]) …
 const REVISE_MOVED_SIGMA: f64 = 0.5;
 /// … (and at least this far, m) …
 const REVISE_MOVED_MIN_M: f64 = 0.1;
@@ -23,9 +23,6 @@ const KEEP_ALARMS: usize = 10_000;
 /// TSS6 welds, TSS10 joint squats with fastener defects. Either kind of asset is matched, as
 /// the two are sometimes taken for each other.
 const LANDMARK_CLASSES: [u8; 4] = [4, 5, 6, 10];
-/// 1σ of the start one sighting gives: the detector's location of a weld or joint
-/// (~0.1–0.2 m) and the register's own error, assumed.
-const LANDMARK_SIGMA_M: f64 = 0.25;
 /// Sightings whose starts agree within this are the same placement. A register entry off by
 /// more (misplaced, or an asset taken for another) does not join them, and a placement needs
 /// two that agree: one entry alone is never trusted.
@@ -45,8 +42,9 @@ pub struct AlarmPlacer {
     gnss: Option<Placement>,
     /// From the fixes and the landmarks: what alarms are placed with.
     placement: Option<Placement>,
-    /// The start each landmark sighting gives.
-    sightings: Vec<f64>,
+    /// The start each landmark sighting gives, and its 1σ: the detector's location of the
+    /// class it was seen as (the register's entries that agree are taken as exact).
+    sightings: Vec<(f64, f64)>,
     /// Published alarms (their latest revision) and the run-chainage σ each came with.
     placed: std::collections::VecDeque<(Alarm, f64)>,
 }
@@ -131,11 +129,13 @@ impl AlarmPlacer {
             .min_by(|x, y| (x - route_m).abs().total_cmp(&(y - route_m).abs()));
         match nearest {
             Some(l) if (l - route_m).abs() <= gate_m => {
-                self.sightings.push(if g.start.reverse {
+                let start_m = if g.start.reverse {
                     l + a.chainage_m
                 } else {
                     l - a.chainage_m
-                });
+                };
+                self.sightings
+                    .push((start_m, crate::locate::location_sigma_m(a.tss)));
                 true
             }
             _ => false,
@@ -152,25 +152,26 @@ impl AlarmPlacer {
         let best = self
             .sightings
             .iter()
-            .map(|&s| {
-                let group: Vec<f64> = self
+            .map(|&(s, _)| {
+                let group: Vec<(f64, f64)> = self
                     .sightings
                     .iter()
                     .copied()
-                    .filter(|t| (t - s).abs() <= LANDMARK_AGREE_M)
+                    .filter(|(t, _)| (t - s).abs() <= LANDMARK_AGREE_M)
                     .collect();
-                let mean = group.iter().sum::<f64>() / group.len() as f64;
-                (group.len(), -(mean - g.start.start_m).abs(), mean)
+                let weight: f64 = group.iter().map(|(_, sd)| sd.powi(-2)).sum();
+                let mean = group.iter().map(|(t, sd)| t * sd.powi(-2)).sum::<f64>() / weight;
+                (group.len(), -(mean - g.start.start_m).abs(), mean, weight)
             })
             .max_by(|a, b| (a.0, a.1).partial_cmp(&(b.0, b.1)).expect("finite"));
-        let Some((n, _, mean)) = best else {
+        let Some((n, _, mean, wl)) = best else {
             return Some(g);
         };
         let consistent = (mean - g.start.start_m).abs() <= LANDMARK_GATE_SIGMA * g.sigma_m + 1.0;
         if n < 2 || !consistent {
             return Some(g);
         }
-        let (wg, wl) = (g.sigma_m.powi(-2), n as f64 / LANDMARK_SIGMA_M.powi(2));
+        let wg = g.sigma_m.powi(-2);
         Some(Placement {
             start: RunStart {
                 start_m: (wg * g.start.start_m + wl * mean) / (wg + wl),
@@ -237,8 +238,11 @@ impl AlarmPlacer {
                 (Some(o), Some(n)) => (n - o).abs(),
                 _ => f64::INFINITY,
             };
-            let revise = moved > (REVISE_MOVED_SIGMA * a.position_sigma_m).max(REVISE_MOVED_MIN_M)
-                || a.position_sigma_m < REVISE_SIGMA_RATIO * old.position_sigma_m;
+            // By the placement's part of σ: a defect located to metres still gets the run's
+            // better placement.
+            let (new_m, old_m) = (a.placement_sigma_m(), old.placement_sigma_m());
+            let revise = moved > (REVISE_MOVED_SIGMA * new_m).max(REVISE_MOVED_MIN_M)
+                || new_m < REVISE_SIGMA_RATIO * old_m;
             if revise {
                 a.revision = old.revision + 1;
                 self.placed[i].0 = a.clone();
@@ -408,9 +412,14 @@ mod tests {
         let mut joint = classed(1300.0, 4);
         let revised = placer.place(&mut joint);
         assert_eq!(revised.len(), 2, "{revised:?}");
-        let expect = (1001.5 + 32.0 * 1000.0) / 33.0;
+        // The fixes' σ 1 m and the two sightings' (a weld's and a joint's location σ),
+        // weighted by their variances.
+        let sd = crate::locate::LOCATION_SIGMA_M;
+        let wl = sd[5].powi(-2) + sd[3].powi(-2);
+        let expect = (1001.5 + wl * 1000.0) / (1.0 + wl);
         assert!((joint.route_chainage_m.unwrap() - (expect + 1300.0)).abs() < 1e-9);
-        assert!((joint.position_sigma_m - (33f64.sqrt().recip()).hypot(0.1)).abs() < 1e-9);
+        let sigma_m = (1.0 + wl).sqrt().recip();
+        assert!((joint.position_sigma_m - sigma_m.hypot(0.1)).abs() < 1e-9);
         assert!(revised
             .iter()
             .all(|a| (a.route_chainage_m.unwrap() - a.chainage_m - expect).abs() < 1e-9));

@@ -32,6 +32,23 @@ pub fn class_spot(k: usize, impact: Spot, low: Spot) -> Spot {
     }
 }
 
+/// 1σ of where a defect of class TSS1..TSS10 lies along the rail from its alarm's chainage:
+/// the detector's location of it in its windows, which every alarm's `position_sigma_m`
+/// includes. Chosen on the development routes (1000–1019) by a rule fixed before they were
+/// scored: half the 95th percentile of the distance from the class's alarms to the centres
+/// of the point defects they found (`axlewatch score`, its `location` line), to the
+/// centimetre. TSS1 raises no alarm; its entry is the largest.
+pub const LOCATION_SIGMA_M: [f64; 10] =
+    [1.40, 0.06, 0.55, 0.07, 0.08, 0.29, 1.40, 0.97, 0.11, 0.06];
+
+/// [`LOCATION_SIGMA_M`] of class `tss` (1..=10; others get the largest).
+pub fn location_sigma_m(tss: u8) -> f64 {
+    match tss {
+        1..=10 => LOCATION_SIGMA_M[tss as usize - 1],
+        _ => LOCATION_SIGMA_M.iter().copied().fold(0.0, f64::max),
+    }
+}
+
 /// A place on the track: a chainage and its latitude/longitude.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Spot {

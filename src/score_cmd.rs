@@ -461,7 +461,7 @@ pub fn print(p: &Pooled) {
     }
     if q.placed_alarms > 0 {
         println!(
-            "placement on the map of {} track alarms after the first {POSITION_AFTER_M:.0} m: error p95 {}, max {}; {} within 2σ (σ p50 {})",
+            "placement on the map of {} track alarms after the first {POSITION_AFTER_M:.0} m: error p95 {}, max {}; {} within 2σ of its part of σ (p50 {})",
             q.placed_alarms,
             m(q.placement_error_p95_m),
             m(q.placement_error_max_m),
@@ -477,6 +477,26 @@ pub fn print(p: &Pooled) {
             m(q.error_p95_m),
             m(q.error_max_m),
             pct(q.within_2_sigma),
+        );
+    }
+    if !q.location.is_empty() {
+        let classes: Vec<String> = q
+            .location
+            .iter()
+            .map(|c| {
+                format!(
+                    "TSS{} {} p50 {} p95 {} (σ {:.2} m)",
+                    c.tss,
+                    c.point_defects,
+                    m(c.error_p50_m),
+                    m(c.error_p95_m),
+                    c.sigma_m
+                )
+            })
+            .collect();
+        println!(
+            "location along the rail, alarm to the centre of the point defect it found, by the alarm's class: {}",
+            classes.join("; ")
         );
     }
     if !p.wheels.is_empty() || p.false_vehicle_alarms > 0 {

@@ -271,6 +271,10 @@ fn held_out_routes_place_alarms_with_an_honest_sigma() {
     assert!(q["placed_alarms"].as_u64().unwrap() >= 20, "{q:#}");
     assert!((0.2..=1.5).contains(&f("sigma_p50_m")), "{q:#}");
     assert!(f("placement_within_2_sigma") >= 0.5, "{q:#}");
+    // Where a crew searches: the defect itself lies within 2σ of the alarm, as σ includes the
+    // detector's location of the class (94% of the 17 point defects here; 97% on the report
+    // routes).
+    assert!(f("within_2_sigma") >= 0.85, "{q:#}");
     assert!(
         f("placement_error_max_m") <= 3.0 * f("sigma_p50_m"),
         "{q:#}"

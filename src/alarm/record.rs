@@ -88,8 +88,11 @@ pub struct Alarm {
     pub lat: f64,
     /// Longitude, degrees (WGS 84).
     pub lon: f64,
-    /// 1σ along-track uncertainty of `lat`/`lon` (and `route_chainage_m`), m: with a track
-    /// map the placement filter's ([`crate::placement`]), without one the GNSS receiver's.
+    /// 1σ along-track uncertainty of where the defect lies from `lat`/`lon` (and
+    /// `route_chainage_m`), m: the placement's — with a track map the placement filter's
+    /// ([`crate::placement`]), without one the GNSS receiver's — with the odometry's and the
+    /// detector's location of the alarm's class in its window
+    /// ([`crate::locate::LOCATION_SIGMA_M`]).
     pub position_sigma_m: f64,
     /// With a track map: where `lat`/`lon` lie along the map's line from its first vertex, m
     /// (the key passes are merged on); absent without a map.
@@ -158,6 +161,16 @@ pub struct Alarm {
     /// journal (its `evidence` table) and shown by the report, not in the record itself.
     #[serde(skip)]
     pub evidence: Vec<std::sync::Arc<crate::evidence::WindowEvidence>>,
+}
+
+impl Alarm {
+    /// The placement's part of `position_sigma_m` (with the odometry's): its class's location
+    /// σ taken out — what a better placement can improve.
+    pub fn placement_sigma_m(&self) -> f64 {
+        (self.position_sigma_m.powi(2) - crate::locate::location_sigma_m(self.tss).powi(2))
+            .max(0.0)
+            .sqrt()
+    }
 }
 
 #[cfg(test)]

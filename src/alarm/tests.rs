@@ -107,6 +107,13 @@ fn successive_axles_make_one_confirmed_alarm() {
     );
     assert!((a[0].confidence - 0.8).abs() < 1e-6);
     assert_eq!(l.open_candidates(), 0);
+    // Its σ is where the squat lies: the window's chainage σ and the class's location σ.
+    let want = 0.3f64.hypot(crate::locate::LOCATION_SIGMA_M[1]);
+    assert!(
+        (a[0].position_sigma_m - want).abs() < 1e-9,
+        "{} vs {want}",
+        a[0].position_sigma_m
+    );
 }
 
 #[test]

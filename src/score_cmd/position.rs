@@ -1,8 +1,9 @@
 //! How far alarms' positions lie from the truth, and whether their own σ says so.
 
 use super::quantile;
-use crate::daemon::Truth;
+use crate::daemon::{Truth, POINT_DEFECT_M};
 use axlewatch::alarm::Alarm;
+use axlewatch::locate::location_sigma_m;
 use serde::Serialize;
 
 /// Positions are graded on alarms raised after this much of a run: before it the placement
@@ -22,10 +23,10 @@ pub struct PositionScore {
     pub placement_error_p95_m: Option<f64>,
     /// Largest placement error, m.
     pub placement_error_max_m: Option<f64>,
-    /// Share of those alarms whose placement error is within 2 × their `position_sigma_m`
-    /// (a true Gaussian σ: 95.4%).
+    /// Share of those alarms whose placement error is within 2 × the placement's part of
+    /// their `position_sigma_m` (its class's location σ taken out; a true Gaussian σ: 95.4%).
     pub placement_within_2_sigma: Option<f64>,
-    /// Median `position_sigma_m` of those alarms, m.
+    /// Median of those alarms' placement part of σ ([`Alarm::placement_sigma_m`]), m.
     pub sigma_p50_m: Option<f64>,
     /// Point defects found after [`POSITION_AFTER_M`] whose truth has a position.
     pub point_defects: u64,
@@ -37,6 +38,26 @@ pub struct PositionScore {
     pub error_max_m: Option<f64>,
     /// Share within 2 × `position_sigma_m`.
     pub within_2_sigma: Option<f64>,
+    /// Per alarm class: how far along the rail its alarms lie from the centre of the point
+    /// defect they found — the detector's location alone, without the placement.
+    pub location: Vec<ClassLocation>,
+}
+
+/// How far the alarms of one class lie from the centre of the point defects they found,
+/// along the rail (run chainage against the truth's), over a whole run.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClassLocation {
+    /// The alarms' class.
+    pub tss: u8,
+    /// Point defects found by an alarm of this class.
+    pub point_defects: u64,
+    /// Distance from the alarm's chainage to the defect's centre, median, m.
+    pub error_p50_m: Option<f64>,
+    /// 95th percentile, m.
+    pub error_p95_m: Option<f64>,
+    /// The 1σ of the class's location the alarms carry in `position_sigma_m`
+    /// ([`axlewatch::locate::LOCATION_SIGMA_M`]), m.
+    pub sigma_m: f64,
 }
 
 /// How far an alarm's latitude/longitude lie from the true position of its own chainage:
@@ -67,9 +88,28 @@ pub fn position_score<'a>(
     };
     let placed: Vec<(f64, f64)> = alarms
         .filter(|(a, _)| a.chainage_m >= POSITION_AFTER_M && a.route_chainage_m.is_some())
-        .filter_map(|(a, t)| Some((placement_error_m(a, t)?, a.position_sigma_m)))
+        // The placement alone, against the placement's part of σ.
+        .filter_map(|(a, t)| Some((placement_error_m(a, t)?, a.placement_sigma_m())))
+        .collect();
+    let findings: Vec<_> = findings.collect();
+    let location = (1..=10u8)
+        .filter_map(|tss| {
+            let e: Vec<f64> = findings
+                .iter()
+                .filter(|f| f.alarm_tss == Some(tss) && f.end_m - f.start_m <= POINT_DEFECT_M)
+                .filter_map(|f| Some((f.alarm_chainage_m? - 0.5 * (f.start_m + f.end_m)).abs()))
+                .collect();
+            (!e.is_empty()).then(|| ClassLocation {
+                tss,
+                point_defects: e.len() as u64,
+                error_p50_m: quantile(e.clone(), 0.5),
+                error_p95_m: quantile(e, 0.95),
+                sigma_m: location_sigma_m(tss),
+            })
+        })
         .collect();
     let found: Vec<(f64, f64)> = findings
+        .iter()
         .filter(|f| f.alarm_chainage_m.is_some_and(|c| c >= POSITION_AFTER_M))
         .filter_map(|f| Some((f.position_error_m?, f.position_sigma_m?)))
         .collect();
@@ -85,5 +125,6 @@ pub fn position_score<'a>(
         error_p95_m: quantile(errors(&found), 0.95),
         error_max_m: quantile(errors(&found), 1.0),
         within_2_sigma: share(&found),
+        location,
     }
 }
