@@ -44,7 +44,7 @@ pub struct PositionScore {
 }
 
 /// How far the alarms of one class lie from the centre of the point defects they found,
-/// along the rail (run chainage against the truth's), over a whole run.
+/// along the rail (run chainage against the truth's), pooled over the runs scored.
 #[derive(Debug, Clone, Serialize)]
 pub struct ClassLocation {
     /// The alarms' class.
