@@ -14,7 +14,7 @@ use axlewatch::protocol::{decode, Frame};
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 #[test]
 fn vcan_suite() {
@@ -265,7 +265,19 @@ fn inside() {
         .args(["--map", "vcan0=can0", "--rate", "1.0"])
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(1000));
+    // The outage must fall inside the run: under emulation the player can take longer to start
+    // than any fixed wait, and an interface taken down before its first frame shows no gap.
+    // The listener's log grows once frames flow.
+    let recv3 = dir.join("recv3.log");
+    let flowing = Instant::now();
+    while std::fs::metadata(&recv3).map_or(0, |m| m.len()) == 0 {
+        assert!(
+            flowing.elapsed() < Duration::from_secs(60),
+            "no frame reached the listener within 60 s of starting the player"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(300));
     assert!(Command::new("ip")
         .args(["link", "set", "vcan0", "down"])
         .status()
@@ -290,7 +302,7 @@ fn inside() {
         "the socket was reopened"
     );
     // Frames after the outage arrived: the last block of channel 0 is the run's last.
-    let recv = std::fs::read_to_string(dir.join("recv3.log")).unwrap();
+    let recv = std::fs::read_to_string(&recv3).unwrap();
     let last_seq = recv
         .lines()
         .rev()
@@ -355,7 +367,7 @@ fn daemon_over_vcan(run: &Path) {
         .stderr(Stdio::null())
         .spawn()
         .expect("start examples/subscriber");
-    let t0 = std::time::Instant::now();
+    let t0 = Instant::now();
     let mut daemon = Command::new(bin("axlewatch"))
         .args(["run", "--max-s", "600", "--config"])
         .arg(&config)
