@@ -145,6 +145,30 @@ impl Candidate {
         mean_of(&by_axle[(n - 1) / 2..=n / 2])
     }
 
+    /// The place at `chainage_m`, near the candidate: its latitude/longitude carried along
+    /// the line through its windows' spots.
+    fn moved_to(&self, chainage_m: f64) -> Spot {
+        let at = self.at();
+        let spots = self.axles.iter().flatten().flat_map(|s| &s.spots);
+        let (lo, hi) = spots.fold((at, at), |(lo, hi), s| {
+            (
+                if s.chainage_m < lo.chainage_m { *s } else { lo },
+                if s.chainage_m > hi.chainage_m { *s } else { hi },
+            )
+        });
+        let span_m = hi.chainage_m - lo.chainage_m;
+        let f = if span_m > 0.1 {
+            (chainage_m - at.chainage_m) / span_m
+        } else {
+            0.0
+        };
+        Spot {
+            chainage_m,
+            lat: at.lat + f * (hi.lat - lo.lat),
+            lon: at.lon + f * (hi.lon - lo.lon),
+        }
+    }
+
     /// How far `at_m` is from the nearest place a window of this candidate put the defect.
     fn distance_m(&self, at_m: f64) -> f64 {
         self.axles
@@ -536,20 +560,16 @@ impl AlarmLogic {
             .map(|(_, s)| &s.verdict)
             .min_by(|a, b| a.time_s.total_cmp(&b.time_s))
             .expect("a candidate has a sighting");
-        let at = c.at();
-        let chainage_m = at.chainage_m;
-        let median = |mut v: Vec<f64>| {
-            v.sort_by(f64::total_cmp);
-            let n = v.len();
-            0.5 * (v[(n - 1) / 2] + v[n / 2])
+        let extent = EXTENDED_CLASSES
+            .contains(&k)
+            .then(|| agreed_extent_m(&seen));
+        // An extended defect is where its extent is, not where its loudest column was.
+        let at = match extent {
+            Some((from, to)) => c.moved_to(0.5 * (from + to)),
+            None => c.at(),
         };
-        let severity_db = median(seen.iter().map(|(_, s)| s.severity_db).collect()) as f32;
-        let extent = EXTENDED_CLASSES.contains(&k).then(|| {
-            (
-                median(seen.iter().map(|(_, s)| s.extent_m.0).collect()),
-                median(seen.iter().map(|(_, s)| s.extent_m.1).collect()),
-            )
-        });
+        let chainage_m = at.chainage_m;
+        let severity_db = median(sorted(seen.iter().map(|(_, s)| s.severity_db).collect())) as f32;
         Some(Alarm {
             id: format!(
                 "{}:{}:{:.3}:{:.6}",
@@ -604,6 +624,34 @@ const EXTENDED_CLASSES: [usize; 3] = [2, 6, 7];
 /// joint squats, TSS9 and TSS10 (those with fastener defects). Chosen on the development
 /// routes against every class: the others' extra sightings were false alarms (docs/results.md).
 const IMPACT_CLASSES: [usize; 5] = [1, 3, 4, 8, 9];
+
+/// Where an extended defect starts and ends, of the axles' sightings of it. An axle also
+/// hears its bogie partner pass over it, through the bogie frame, a wheelbase later or
+/// earlier along its own chainage: a leading axle's extent runs long at the end, a trailing
+/// axle's at the start. The upper median of the starts and the lower median of the ends are
+/// where both halves agree; where they agree nowhere, the medians.
+fn agreed_extent_m(seen: &[(u8, &AxleSighting)]) -> (f64, f64) {
+    let starts = sorted(seen.iter().map(|(_, s)| s.extent_m.0).collect());
+    let ends = sorted(seen.iter().map(|(_, s)| s.extent_m.1).collect());
+    let n = starts.len();
+    let agreed = (starts[n / 2], ends[(n - 1) / 2]);
+    if agreed.0 <= agreed.1 {
+        agreed
+    } else {
+        (median(starts), median(ends))
+    }
+}
+
+fn sorted(mut v: Vec<f64>) -> Vec<f64> {
+    v.sort_by(f64::total_cmp);
+    v
+}
+
+/// The median of sorted values.
+fn median(v: Vec<f64>) -> f64 {
+    let n = v.len();
+    0.5 * (v[(n - 1) / 2] + v[n / 2])
+}
 
 /// The smallest interval holding both.
 fn union(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {

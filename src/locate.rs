@@ -22,6 +22,13 @@ pub fn located_low(k: usize) -> bool {
     matches!(k, 5 | 6)
 }
 
+/// Whether class `k` (0-based) holds corrugation, whose extent is where its passing
+/// frequency stands out ([`corrugation_extent_columns`]): TSS3, and TSS8 with a fastener
+/// defect under it.
+pub fn corrugated(k: usize) -> bool {
+    matches!(k, 2 | 7)
+}
+
 /// Where a defect of class `k` (0-based) lies, of a window's two spots: by the low band for
 /// the classes [`located_low`] names, else by the impact band.
 pub fn class_spot(k: usize, impact: Spot, low: Spot) -> Spot {
@@ -39,7 +46,7 @@ pub fn class_spot(k: usize, impact: Spot, low: Spot) -> Spot {
 /// of the point defects they found (`axlewatch score`, its `location` line), to the
 /// centimetre. TSS1 raises no alarm; its entry is the largest.
 pub const LOCATION_SIGMA_M: [f64; 10] =
-    [1.40, 0.06, 0.55, 0.07, 0.08, 0.29, 1.40, 0.97, 0.11, 0.06];
+    [1.36, 0.06, 0.10, 0.07, 0.08, 0.29, 1.36, 0.09, 0.11, 0.06];
 
 /// [`LOCATION_SIGMA_M`] of class `tss` (1..=10; others get the largest).
 pub fn location_sigma_m(tss: u8) -> f64 {
@@ -82,8 +89,35 @@ const EXTENT_SMOOTH_COLUMNS: usize = 2;
 /// floor (its 20th percentile) — half way between the two in decibels. Not tuned: the
 /// half-way point of a level is where an edge is.
 pub fn extent_columns(energy: &[f64], peak: usize) -> (usize, usize) {
+    let smooth = smoothed(energy);
+    let floor = floor_of(&smooth);
+    run_above(&smooth, peak, (floor * smooth[peak].max(floor)).sqrt())
+}
+
+/// The columns `[first, last]` where a stretch of power such as a corrugation's begins and
+/// ends: where the power, coming in from the outer ends of [`extent_columns`]' run around
+/// `peak`, first reaches half way between the window's floor and the run's median
+/// level. A wavelet smears a step in power symmetrically, so it crosses half its height where
+/// the step is whatever the wavelet's length; the half-way point in decibels lies further out
+/// the longer the wavelet (by a metre at 30 Hz), and the median level holds over a part of the
+/// stretch that is louder than the rest.
+pub fn edges_at_half_power(energy: &[f64], peak: usize) -> (usize, usize) {
+    let smooth = smoothed(energy);
+    let floor = floor_of(&smooth);
+    let (a, b) = run_above(&smooth, peak, (floor * smooth[peak].max(floor)).sqrt());
+    let mut run = smooth[a..=b].to_vec();
+    let mid = run.len() / 2;
+    let level = *run.select_nth_unstable_by(mid, f64::total_cmp).1;
+    let half = 0.5 * (floor + level);
+    let first = (a..=b).find(|&c| smooth[c] >= half).unwrap_or(peak);
+    let last = (a..=b).rev().find(|&c| smooth[c] >= half).unwrap_or(peak);
+    (first, last)
+}
+
+/// The power averaged over ± [`EXTENT_SMOOTH_COLUMNS`].
+fn smoothed(energy: &[f64]) -> Vec<f64> {
     let n = energy.len();
-    let smooth: Vec<f64> = (0..n)
+    (0..n)
         .map(|i| {
             let (a, b) = (
                 i.saturating_sub(EXTENT_SMOOTH_COLUMNS),
@@ -91,21 +125,81 @@ pub fn extent_columns(energy: &[f64], peak: usize) -> (usize, usize) {
             );
             energy[a..=b].iter().sum::<f64>() / (b + 1 - a) as f64
         })
-        .collect();
-    let mut order = smooth.clone();
-    let floor = order
+        .collect()
+}
+
+/// A window's floor: its quietest fifth.
+fn floor_of(smooth: &[f64]) -> f64 {
+    let mut order = smooth.to_vec();
+    let n = order.len();
+    order
         .select_nth_unstable_by(n / 5, f64::total_cmp)
         .1
-        .max(f64::MIN_POSITIVE);
-    let threshold = (floor * smooth[peak].max(floor)).sqrt();
+        .max(f64::MIN_POSITIVE)
+}
+
+/// The run of columns around `peak` at or above `threshold`.
+fn run_above(smooth: &[f64], peak: usize, threshold: f64) -> (usize, usize) {
     let (mut first, mut last) = (peak, peak);
     while first > 0 && smooth[first - 1] >= threshold {
         first -= 1;
     }
-    while last + 1 < n && smooth[last + 1] >= threshold {
+    while last + 1 < smooth.len() && smooth[last + 1] >= threshold {
         last += 1;
     }
     (first, last)
+}
+
+/// Lowest frequency searched for a corrugation's passing frequency v / λ: long waves
+/// (160–240 mm) at 8 m/s pass at 33–50 Hz, short ones (24–36 mm) at 25 m/s near 1 kHz.
+pub const CORRUGATION_MIN_HZ: f64 = 30.0;
+
+/// Rows each side of a corrugation's row that are summed for its extent: a sixth of an
+/// octave, the spread of the passing frequency over a window's speed change.
+const CORRUGATION_HALF_ROWS: usize = 3;
+
+/// Length over which a corrugation's row must stand out, m: shorter than any graded
+/// corrugation (1 m), longer than an impact's ring in any row.
+const CORRUGATION_MIN_RUN_M: f64 = 0.5;
+
+/// The columns `[first, last]` where a corrugation lies in a window. Corrugation excites one
+/// frequency, its passing frequency, for as long as it lasts — below the impact band at low
+/// speed or long waves, where the impact band sees only its harmonics. So each row is taken
+/// against its own floor (the car's response and the track's roughness cancel), the row that
+/// stands out the longest ([`CORRUGATION_MIN_RUN_M`]) is the passing frequency, and the
+/// extent is where that row and its neighbours begin and end ([`edges_at_half_power`]).
+pub fn corrugation_extent_columns(features: &[f32], cfg: &FeatureConfig) -> (usize, usize) {
+    let n = cfg.columns;
+    let run = ((CORRUGATION_MIN_RUN_M / cfg.window_m * n as f64).round() as usize).clamp(1, n);
+    let mut contrast: Vec<Vec<f64>> = Vec::new();
+    for_band_rows(features, cfg, (CORRUGATION_MIN_HZ, f64::INFINITY), |row| {
+        let mut sorted = row.to_vec();
+        let floor = sorted
+            .select_nth_unstable_by(n / 5, f64::total_cmp)
+            .1
+            .max(f64::MIN_POSITIVE);
+        contrast.push(row.iter().map(|p| p / floor).collect());
+    });
+    // How long a row stands out: its `run`-th largest contrast.
+    let standing = |row: &[f64]| {
+        let mut v = row.to_vec();
+        *v.select_nth_unstable_by(n - run, f64::total_cmp).1
+    };
+    let best = (0..contrast.len())
+        .map(|r| (r, standing(&contrast[r])))
+        .fold((0, f64::MIN), |b, x| if x.1 > b.1 { x } else { b })
+        .0;
+    let (a, b) = (
+        best.saturating_sub(CORRUGATION_HALF_ROWS),
+        (best + CORRUGATION_HALF_ROWS).min(contrast.len().saturating_sub(1)),
+    );
+    let mut profile = vec![0f64; n];
+    for row in &contrast[a..=b] {
+        for (e, c) in profile.iter_mut().zip(row) {
+            *e += c;
+        }
+    }
+    edges_at_half_power(&profile, peak_of(&profile).0)
 }
 
 /// Power per column in the rows of `band_hz`.
@@ -204,6 +298,15 @@ impl Located {
         class_spot(k, self.impact, self.low)
     }
 
+    /// Where a corrugation lies in this window, chainage from and to, m
+    /// ([`corrugation_extent_columns`]). Asked only of the windows the model calls a defect.
+    pub fn corrugation_extent_m(&self, cfg: &FeatureConfig) -> (f64, f64) {
+        let w = &self.window.window;
+        let column_m = |c: usize| w.start_m + c as f64 * (w.end_m - w.start_m) / cfg.columns as f64;
+        let (first, last) = corrugation_extent_columns(&w.features, cfg);
+        (column_m(first), column_m(last + 1))
+    }
+
     /// The severity at the impact spot (rows from [`SEVERITY_IMPACT_MIN_HZ`] up) and at the
     /// low spot ([`LOCATE_LOW_HZ`]), dB ([`severity_db`]). Asked only of the windows the model
     /// calls a defect: it reads most of the window again.
@@ -230,7 +333,7 @@ pub fn locate(
 ) -> Located {
     let (start_m, span) = (w.window.start_m, w.window.end_m - w.window.start_m);
     let column_m = |c: f64| start_m + c * span / cfg.columns as f64;
-    let spot = |band_hz: (f64, f64)| {
+    let spot = |band_hz: (f64, f64), edges: fn(&[f64], usize) -> (usize, usize)| {
         if !w.window.flags.usable() {
             let at = Spot {
                 chainage_m: 0.5 * (w.window.start_m + w.window.end_m),
@@ -241,7 +344,7 @@ pub fn locate(
         }
         let energy = band_profile(&w.window.features, cfg, band_hz);
         let (col, power) = peak_of(&energy);
-        let (first, last) = extent_columns(&energy, col);
+        let (first, last) = edges(&energy, col);
         let chainage_m = column_m(col as f64 + 0.5);
         let (lat, lon) = ex.latlon_of(chainage_m);
         let at = Spot {
@@ -253,8 +356,10 @@ pub fn locate(
         (at, power, extent, col)
     };
     let (impact, impact_power, impact_extent_m, impact_col) =
-        spot((LOCATE_IMPACT_MIN_HZ, f64::INFINITY));
-    let (low, low_power, low_extent_m, low_col) = spot(LOCATE_LOW_HZ);
+        spot((LOCATE_IMPACT_MIN_HZ, f64::INFINITY), extent_columns);
+    // The low band's wavelets are a metre long at low speed: its stretches end where their
+    // power is half way up (fastener runs), not half way in decibels.
+    let (low, low_power, low_extent_m, low_col) = spot(LOCATE_LOW_HZ, edges_at_half_power);
 
     Located {
         impact,
@@ -308,6 +413,76 @@ mod tests {
         // A spike alone is its few smoothed columns.
         let (a, b) = extent_columns(&e, 20);
         assert!(a >= 18 && b <= 22, "{a} {b}");
+    }
+
+    #[test]
+    fn a_stretch_smeared_by_a_long_wavelet_ends_where_its_power_is_half_way() {
+        // Power 1000 over columns 100–159 on a floor of 1, smeared by a Gaussian of 12
+        // columns (a 30 Hz row at 15 m/s), with a louder part at 125–134.
+        let step: Vec<f64> = (0..256)
+            .map(|c| match c {
+                125..=134 => 4000.0,
+                100..=159 => 1000.0,
+                _ => 0.0,
+            })
+            .collect();
+        let e: Vec<f64> = (0..256)
+            .map(|c| {
+                let (mut sum, mut weight) = (0.0, 0.0);
+                for (k, v) in step.iter().enumerate() {
+                    let g = (-((c as f64 - k as f64) / 12.0).powi(2) / 2.0).exp();
+                    sum += g * v;
+                    weight += g;
+                }
+                1.0 + sum / weight
+            })
+            .collect();
+        let (a, b) = edges_at_half_power(&e, peak_of(&e).0);
+        assert!(
+            (95..=105).contains(&a) && (154..=164).contains(&b),
+            "{a} {b}"
+        );
+        // Half way in decibels lies far outside.
+        let (a, b) = extent_columns(&e, peak_of(&e).0);
+        assert!(a < 85 && b > 175, "{a} {b}");
+    }
+
+    #[test]
+    fn a_corrugation_is_where_its_passing_frequency_stands_out_whatever_the_impact_band_says() {
+        let cfg = FeatureConfig::default();
+        let feature = |power: f64| ((power.log10() - cfg.log_offset) / cfg.log_scale) as f32;
+        let row_of = |hz: f64| {
+            ((hz / cfg.f_min_hz).ln() / (cfg.f_max_hz / cfg.f_min_hz).ln()
+                * (cfg.scales - 1) as f64)
+                .round() as usize
+        };
+        // A rough floor; the car's response loud everywhere at 60 Hz; long-wave corrugation
+        // passing at 40 Hz over columns 100–159 (1.5 m); a squat's impact at column 30 in
+        // every row above 200 Hz, far louder than the corrugation.
+        let mut f: Vec<f32> = (0..cfg.scales * cfg.columns)
+            .map(|i| feature(1.0 + 0.5 * ((i * 7919) % 13) as f64 / 13.0))
+            .collect();
+        let mut set = |row: usize, cols: std::ops::RangeInclusive<usize>, power: f64| {
+            for c in cols {
+                f[row * cfg.columns + c] = feature(power);
+            }
+        };
+        set(row_of(60.0), 0..=cfg.columns - 1, 1e6);
+        for row in row_of(40.0) - 1..=row_of(40.0) + 1 {
+            set(row, 100..=159, 100.0);
+        }
+        for row in row_of(200.0)..cfg.scales {
+            set(row, 29..=31, 1e4);
+        }
+        let (a, b) = corrugation_extent_columns(&f, &cfg);
+        assert!(
+            (97..=100).contains(&a) && (159..=162).contains(&b),
+            "{a} {b}"
+        );
+        // The impact band alone would have put it at the squat.
+        let energy = band_profile(&f, &cfg, (LOCATE_IMPACT_MIN_HZ, f64::INFINITY));
+        let (a, b) = extent_columns(&energy, peak_of(&energy).0);
+        assert!(b < 40, "{a} {b}");
     }
 
     #[test]

@@ -335,7 +335,7 @@ fn classify_stage(
             Some(Ok(p)) => Some(crate::model::argmax(p)).filter(|(k, _)| *k != 0),
             _ => None,
         };
-        let (impact_contrast_db, low_contrast_db, evidence) = match called {
+        let (impact_contrast_db, low_contrast_db, corrugation_extent_m, evidence) = match called {
             Some((k, pk)) => {
                 let at = located.spot(k);
                 let (i, l) = located.severities_db(&plan.features);
@@ -347,9 +347,10 @@ fn classify_stage(
                     (k as u8 + 1, pk),
                     at.chainage_m,
                 );
-                (i, l, Some(std::sync::Arc::new(e)))
+                let corrugation = located.corrugation_extent_m(&plan.features);
+                (i, l, Some(corrugation), Some(std::sync::Arc::new(e)))
             }
-            None => (0.0, 0.0, None),
+            None => (0.0, 0.0, None, None),
         };
         let Located {
             window: mut lw,
@@ -389,6 +390,7 @@ fn classify_stage(
             low_m = low.chainage_m,
             low_power,
             low_extent_m = ?low_extent_m,
+            corrugation_extent_m = ?corrugation_extent_m,
             probabilities = ?p,
             "window classified"
         );
@@ -407,6 +409,7 @@ fn classify_stage(
                 low,
                 impact_extent_m,
                 low_extent_m,
+                corrugation_extent_m,
                 impact_contrast_db,
                 low_contrast_db,
                 evidence,

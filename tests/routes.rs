@@ -272,12 +272,25 @@ fn held_out_routes_place_alarms_with_an_honest_sigma() {
     assert!((0.2..=1.5).contains(&f("sigma_p50_m")), "{q:#}");
     assert!(f("placement_within_2_sigma") >= 0.5, "{q:#}");
     // Where a crew searches: the defect itself lies within 2σ of the alarm, as σ includes the
-    // detector's location of the class (94% of the 17 point defects here; 97% on the report
-    // routes).
+    // detector's location of the class (all 17 point defects here; 98% on the report routes).
     assert!(f("within_2_sigma") >= 0.85, "{q:#}");
     assert!(
         f("placement_error_max_m") <= 3.0 * f("sigma_p50_m"),
         "{q:#}"
+    );
+}
+
+/// Where corrugation starts and ends, on held-out routes: of the corrugation sites at least
+/// 1 m long that were found, nine in ten with both ends within 0.5 m (target ± 0.5 m).
+#[test]
+fn held_out_routes_give_where_corrugation_starts_and_ends() {
+    let (_, p) = ci_routes();
+    let e = &p["extent"];
+    assert!(e["sites"].as_u64().unwrap() >= 5, "{e:#}");
+    let share = e["within_half_metre"].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        share >= 0.9,
+        "both ends within 0.5 m at {share:.3} of the sites: {e:#}"
     );
 }
 

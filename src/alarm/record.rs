@@ -3,7 +3,7 @@
 //! contract with the journal, the log's readers and the iceoryx2 payload, so it lives apart
 //! from the logic that decides when one is raised.
 
-use crate::locate::{located_low, Spot};
+use crate::locate::{corrugated, located_low, Spot};
 use crate::model::CLASSES;
 use crate::protocol::Rail;
 use serde::{Deserialize, Serialize};
@@ -39,6 +39,9 @@ pub struct Verdict {
     pub impact_extent_m: (f64, f64),
     /// Where the low band's power stands out around `low`.
     pub low_extent_m: (f64, f64),
+    /// Where a corrugation's passing frequency stands out
+    /// ([`crate::locate::corrugation_extent_columns`]), for a window the model called a defect.
+    pub corrugation_extent_m: Option<(f64, f64)>,
     /// The severity of what stands out at `impact`, dB ([`crate::locate::severity_db`]).
     pub impact_contrast_db: f64,
     /// The same in the low band at `low`.
@@ -64,7 +67,9 @@ impl Verdict {
 
     /// Where a defect of class `k` (0-based) extends within this window.
     pub fn extent_m(&self, k: usize) -> (f64, f64) {
-        if located_low(k) {
+        if let Some(e) = self.corrugation_extent_m.filter(|_| corrugated(k)) {
+            e
+        } else if located_low(k) {
             self.low_extent_m
         } else {
             self.impact_extent_m
@@ -82,7 +87,8 @@ pub struct Alarm {
     /// The same, Unix seconds.
     pub time_s: f64,
     /// Where along the run the defect was located, m: the median over the axles that saw it
-    /// of where each axle's windows put it.
+    /// of where each axle's windows put it; of an extended defect, the middle of
+    /// `from_m`..`to_m`.
     pub chainage_m: f64,
     /// Latitude, degrees (WGS 84).
     pub lat: f64,
@@ -104,7 +110,7 @@ pub struct Alarm {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub route_rail: Option<Rail>,
     /// An extended defect (corrugation, a run of fastener defects: TSS3, TSS7, TSS8): where
-    /// it starts and ends along the run, m (median over the axles that saw it). Absent for
+    /// it starts and ends along the run, m (where the axles that saw it agree). Absent for
     /// point defects, whose place is `chainage_m`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub from_m: Option<f64>,

@@ -25,6 +25,7 @@ fn verdict(channel: u8, start_m: f64, peak_m: f64, tss: usize, p: f32, t: f64) -
         },
         impact_extent_m: (peak_m - 0.05, peak_m + 0.05),
         low_extent_m: (peak_m - 0.05, peak_m + 0.05),
+        corrugation_extent_m: None,
         impact_contrast_db: 20.0,
         low_contrast_db: 10.0,
         evidence: None,
@@ -463,14 +464,21 @@ fn welds_and_fasteners_are_located_in_their_band_impacts_in_theirs() {
 #[test]
 fn corrugation_carries_its_extent_over_an_axles_windows_and_the_axles() {
     // 3 m of corrugation from 100.0 m on the left rail: each window over it sees the part it
-    // holds (axle a's edges off by 0.1·a m); a squat elsewhere is a point.
+    // holds (axle a's edges off by 0.1·a m), and the bogie partner's pass 2.2 m away — the
+    // leading axles (1, 3) past the end, the trailing ones before the start; a squat
+    // elsewhere is a point.
     let (from, to) = (100.0, 103.0);
     let out = drive(&mut logic(2), |axle, ch, start, t| {
         let end = start + 6.4;
         let skew = 0.1 * axle as f64;
+        let (from, to) = if axle % 2 == 0 {
+            (from, to + 2.2)
+        } else {
+            (from - 2.2, to)
+        };
         if start < to && from < end {
             let mut v = verdict(ch, start, 101.5, 3, 0.9, t);
-            v.impact_extent_m = (from.max(start) + skew, to.min(end) + skew);
+            v.corrugation_extent_m = Some((from.max(start) + skew, to.min(end) + skew));
             v
         } else if start <= 150.0 && 150.0 < end {
             verdict(ch, start, 150.0, 2, 0.9, t)
@@ -481,11 +489,15 @@ fn corrugation_carries_its_extent_over_an_axles_windows_and_the_axles() {
     assert_eq!(out.len(), 2, "{out:#?}");
     let c = out.iter().find(|a| a.tss == 3).unwrap();
     let (f, e) = (c.from_m.unwrap(), c.to_m.unwrap());
-    // The median of the four axles' unions: skews 0, 0.1, 0.2, 0.3 → 0.15.
+    // Of the four axles' unions the starts 97.9, 98.1, 100.0, 100.2 and the ends 103.1,
+    // 103.3, 105.2, 105.4: where both halves agree, the upper median of the starts and the
+    // lower median of the ends (the plain medians would be 1.1 m long at each end).
     assert!(
-        (f - 100.15).abs() < 1e-9 && (e - 103.15).abs() < 1e-9,
+        (f - 100.0).abs() < 1e-9 && (e - 103.3).abs() < 1e-9,
         "{f} {e}"
     );
+    // Its place is the middle of that, not where its windows were loudest (101.5 m).
+    assert!((c.chainage_m - 101.65).abs() < 1e-9, "{}", c.chainage_m);
     let squat = out.iter().find(|a| a.tss == 2).unwrap();
     assert_eq!((squat.from_m, squat.to_m), (None, None));
 }
