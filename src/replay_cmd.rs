@@ -233,6 +233,16 @@ pub fn replay(
         )))
         .into());
     }
+    // Right after a crash, surprising after a change: say where the alarms went.
+    if summary.duplicate_alarms > 0 {
+        tracing::warn!(
+            journal = %settings.journal.path.display(),
+            "{} alarms of this run were in the journal already (a replay of it before): \
+             not journalled, logged or published again; give another --journal to replay \
+             it afresh",
+            summary.duplicate_alarms
+        );
+    }
     let records: Vec<Record> = collected.lock().map(|v| v.clone()).unwrap_or_default();
     let (mut alarms, mut vehicle_alarms, mut coverage) = (Vec::new(), Vec::new(), Vec::new());
     for r in records {

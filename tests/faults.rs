@@ -323,6 +323,27 @@ fn bad_fault_options_are_refused_naming_the_option() {
 /// mangled timestamp, garbage lines between the records, and the last line cut by a power
 /// loss. The replay skips and counts them, names the first ones, and finds what it finds on
 /// the clean recording; `--strict` refuses the file at its first damaged line.
+/// A run replayed again into the journal that holds it adds nothing twice, and says so.
+#[test]
+fn a_run_replayed_again_into_its_journal_adds_nothing_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let log = render_short(d);
+    let (first, said) = replay_logged(&log, d, "run");
+    let alarms = u(&first["summary"]["alarms"]);
+    assert!(alarms > 0, "{}", first["summary"]);
+    assert!(!said.contains("in the journal already"), "{said}");
+    let (again, said) = replay_logged(&log, d, "run");
+    assert_eq!(u(&again["summary"]["alarms"]), 0, "{}", again["summary"]);
+    assert_eq!(u(&again["summary"]["duplicate_alarms"]), alarms);
+    assert!(
+        said.contains(&format!(
+            "{alarms} alarms of this run were in the journal already"
+        )),
+        "{said}"
+    );
+}
+
 #[test]
 fn a_damaged_recording_replays_past_its_damaged_lines() {
     let dir = tempfile::tempdir().unwrap();
