@@ -128,9 +128,9 @@ fn smoothed(energy: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-/// A window's floor: its quietest fifth.
-fn floor_of(smooth: &[f64]) -> f64 {
-    let mut order = smooth.to_vec();
+/// The floor of a row or a window's profile: its quietest fifth, above zero.
+fn floor_of(power: &[f64]) -> f64 {
+    let mut order = power.to_vec();
     let n = order.len();
     order
         .select_nth_unstable_by(n / 5, f64::total_cmp)
@@ -173,11 +173,7 @@ pub fn corrugation_extent_columns(features: &[f32], cfg: &FeatureConfig) -> (usi
     let run = ((CORRUGATION_MIN_RUN_M / cfg.window_m * n as f64).round() as usize).clamp(1, n);
     let mut contrast: Vec<Vec<f64>> = Vec::new();
     for_band_rows(features, cfg, (CORRUGATION_MIN_HZ, f64::INFINITY), |row| {
-        let mut sorted = row.to_vec();
-        let floor = sorted
-            .select_nth_unstable_by(n / 5, f64::total_cmp)
-            .1
-            .max(f64::MIN_POSITIVE);
+        let floor = floor_of(row);
         contrast.push(row.iter().map(|p| p / floor).collect());
     });
     // How long a row stands out: its `run`-th largest contrast.
@@ -261,8 +257,7 @@ pub fn severity_db(features: &[f32], cfg: &FeatureConfig, band_hz: (f64, f64), c
     let mut best = 1.0f64;
     for_band_rows(features, cfg, band_hz, |row| {
         let at = row[lo..=hi].iter().sum::<f64>() / (hi + 1 - lo) as f64;
-        let floor = *row.select_nth_unstable_by(n / 5, f64::total_cmp).1;
-        best = best.max(at / floor.max(f64::MIN_POSITIVE));
+        best = best.max(at / floor_of(row));
     });
     10.0 * best.log10()
 }
