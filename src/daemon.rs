@@ -101,7 +101,12 @@ pub struct TruthDefect {
 
 /// Defects at most this long are points: an alarm's latitude/longitude error is measured
 /// against their centre (an extended defect's alarm may lie anywhere along it).
-pub const POINT_DEFECT_M: f64 = 2.0;
+const POINT_DEFECT_M: f64 = 2.0;
+
+/// Whether a defect from `start_m` to `end_m` is a point ([`POINT_DEFECT_M`]).
+pub fn is_point_defect(start_m: f64, end_m: f64) -> bool {
+    end_m - start_m <= POINT_DEFECT_M
+}
 
 /// A defective wheel of `RUN.truth.json`.
 #[derive(Debug, Clone, Deserialize)]
@@ -272,7 +277,7 @@ pub fn score(alarms: &[Alarm], truth: &Truth) -> Score {
         if let Some((i, _)) = best {
             used[i] = true;
         }
-        let point = d.end_m - d.start_m <= POINT_DEFECT_M;
+        let point = is_point_defect(d.start_m, d.end_m);
         let position_error_m = match (best, d.lat, d.lon) {
             (Some((_, a)), Some(lat), Some(lon)) if point => {
                 let (mlat, mlon) = axlewatch::route::metres_per_degree(lat);

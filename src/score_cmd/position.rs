@@ -1,7 +1,7 @@
 //! How far alarms' positions lie from the truth, and whether their own σ says so.
 
 use super::quantile;
-use crate::daemon::{Truth, POINT_DEFECT_M};
+use crate::daemon::{is_point_defect, Truth};
 use axlewatch::alarm::Alarm;
 use axlewatch::locate::location_sigma_m;
 use serde::Serialize;
@@ -96,7 +96,7 @@ pub fn position_score<'a>(
         .filter_map(|tss| {
             let e: Vec<f64> = findings
                 .iter()
-                .filter(|f| f.alarm_tss == Some(tss) && f.end_m - f.start_m <= POINT_DEFECT_M)
+                .filter(|f| f.alarm_tss == Some(tss) && is_point_defect(f.start_m, f.end_m))
                 .filter_map(|f| Some((f.alarm_chainage_m? - 0.5 * (f.start_m + f.end_m)).abs()))
                 .collect();
             (!e.is_empty()).then(|| ClassLocation {
