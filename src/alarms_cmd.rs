@@ -28,7 +28,8 @@ pub struct AlarmsArgs {
 /// Which journal.
 #[derive(Debug, Clone, clap::Args)]
 pub struct JournalArgs {
-    /// The journal; default: journal.path of --config (or of the defaults).
+    /// The journal; default: journal.path of --config, else of the installed service's
+    /// /etc/axlewatch/axlewatch.toml where there is one, else ./alarms.db.
     #[arg(long, global = true)]
     db: Option<PathBuf>,
     /// The configuration naming the journal.
@@ -39,14 +40,31 @@ pub struct JournalArgs {
 impl JournalArgs {
     /// The journal's path: `--db`, or the configuration's `journal.path`.
     pub fn path(&self) -> Result<PathBuf> {
-        Ok(match &self.db {
-            Some(d) => d.clone(),
-            None => {
-                crate::daemon::settings(self.config.as_deref())?
-                    .journal
-                    .path
-            }
-        })
+        self.path_beside(Path::new(axlewatch::config::SYSTEM_CONFIG_PATH))
+    }
+
+    /// [`Self::path`], refused unless a journal is there.
+    pub fn existing(&self) -> Result<PathBuf> {
+        let db = self.path()?;
+        if !db.exists() {
+            bail!(
+                "no journal at {} (name one with --db, or a configuration whose journal.path is it with --config)",
+                db.display()
+            );
+        }
+        Ok(db)
+    }
+
+    /// [`Self::path`] with the installed configuration at `system_config`.
+    fn path_beside(&self, system_config: &Path) -> Result<PathBuf> {
+        if let Some(d) = &self.db {
+            return Ok(d.clone());
+        }
+        let config = self
+            .config
+            .as_deref()
+            .or_else(|| system_config.exists().then_some(system_config));
+        Ok(crate::daemon::settings(config)?.journal.path)
     }
 }
 
@@ -118,10 +136,7 @@ pub fn parse_time(s: &str) -> Result<f64> {
 }
 
 pub fn run(args: AlarmsArgs) -> Result<()> {
-    let db = args.journal.path()?;
-    if !db.exists() {
-        bail!("no journal at {} (set --db or journal.path)", db.display());
-    }
+    let db = args.journal.existing()?;
     if let Some(Action::Ack {
         alarm_id,
         verdict,
@@ -362,10 +377,7 @@ fn wilson_95(k: usize, n: usize) -> Option<[f64; 2]> {
 /// `axlewatch eval-field`: precision by class of the alarms the crew acknowledged (the
 /// latest verdict on each), with the alarms not yet acknowledged counted apart.
 pub fn eval_field(args: EvalFieldArgs) -> Result<()> {
-    let db = args.journal.path()?;
-    if !db.exists() {
-        bail!("no journal at {} (set --db or journal.path)", db.display());
-    }
+    let db = args.journal.existing()?;
     let j = Journal::open_existing(&db)?;
     let read = |e| anyhow::Error::new(e).context(format!("cannot read {}", db.display()));
     let verdicts = j.latest_verdicts().map_err(read)?;
@@ -440,6 +452,34 @@ pub fn eval_field(args: EvalFieldArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_journal_is_the_one_named_else_the_installed_services_else_here() {
+        let dir = tempfile::tempdir().unwrap();
+        let system = dir.path().join("axlewatch.toml");
+        let args = |db: Option<&str>, config: Option<&Path>| JournalArgs {
+            db: db.map(PathBuf::from),
+            config: config.map(Path::to_path_buf),
+        };
+        let path = |a: JournalArgs| a.path_beside(&system).unwrap();
+        assert_eq!(path(args(None, None)), PathBuf::from("alarms.db"));
+        std::fs::write(
+            &system,
+            "[journal]\npath = \"/var/lib/axlewatch/alarms.db\"\n",
+        )
+        .unwrap();
+        assert_eq!(
+            path(args(None, None)),
+            PathBuf::from("/var/lib/axlewatch/alarms.db")
+        );
+        let other = dir.path().join("other.toml");
+        std::fs::write(&other, "[journal]\npath = \"j.db\"\n").unwrap();
+        assert_eq!(path(args(None, Some(&other))), dir.path().join("j.db"));
+        assert_eq!(
+            path(args(Some("x.db"), Some(&other))),
+            PathBuf::from("x.db")
+        );
+    }
 
     #[test]
     fn wilson_interval_brackets_the_share() {

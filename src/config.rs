@@ -287,6 +287,10 @@ pub struct Settings {
 /// Largest configuration file read.
 pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 
+/// Where the installed service's configuration lives (the Debian package's conffile): the
+/// default of `run` and `check`, and the journal's reader commands' when it exists.
+pub const SYSTEM_CONFIG_PATH: &str = "/etc/axlewatch/axlewatch.toml";
+
 impl Settings {
     /// Loads `file` (or the defaults when `None`) with the process environment's overrides.
     pub fn load(file: Option<&Path>) -> Result<Settings, SettingsError> {

@@ -89,7 +89,10 @@ pub fn run(out: &Path, scenario: &Path, shutdown: Shutdown) -> Result<()> {
     let svc = daemon::bus_settings(&settings);
 
     let done = Arc::new(AtomicBool::new(false));
+    // First publications and revisions (a better position for an alarm already published).
     let received = Arc::new(AtomicU64::new(0));
+    let revised = Arc::new(AtomicU64::new(0));
+    let revised2 = revised.clone();
     println!("== 2. replay the run through the pipeline; alarms as the iceoryx2 subscriber receives them:");
     let (done2, received2) = (done.clone(), received.clone());
     let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<()>>(1);
@@ -125,6 +128,19 @@ pub fn run(out: &Path, scenario: &Path, shutdown: Shutdown) -> Result<()> {
                 .map_err(|e| anyhow::anyhow!("iceoryx2 receive: {e}"))?
             {
                 let a = s.payload();
+                if a.revision > 0 {
+                    revised2.fetch_add(1, Ordering::Relaxed);
+                    println!(
+                        "  [iceoryx2]   revision {} of the {} alarm at {:.2} m: {:.6},{:.6} ± {:.2} m",
+                        a.revision,
+                        if a.rail == 0 { "left" } else { "right" },
+                        a.chainage_m,
+                        a.lat,
+                        a.lon,
+                        a.position_sigma_m,
+                    );
+                    continue;
+                }
                 received2.fetch_add(1, Ordering::Relaxed);
                 println!(
                     "  [iceoryx2] TSS{:<2} {:<36} {:>8.2} m {:<5} {:.6},{:.6} confidence {:.2} axles {}",
@@ -155,9 +171,10 @@ pub fn run(out: &Path, scenario: &Path, shutdown: Shutdown) -> Result<()> {
         alarms: None,
         journal: Some(journal.clone()),
         model: None,
-        // The track map the render wrote beside the log: alarms placed on the track.
+        // The track map the render wrote beside the log: alarms placed on the track, the
+        // run's start on it found from the GNSS fixes, as on a train.
         route: Some(out.join("run.route.geojson")),
-        route_start: "0".into(),
+        route_start: "gnss".into(),
         realtime: false,
         json: Some(out.join("replay.json")),
         quiet: false,
@@ -176,13 +193,15 @@ pub fn run(out: &Path, scenario: &Path, shutdown: Shutdown) -> Result<()> {
         .map_err(|_| anyhow::anyhow!("the subscriber thread panicked"))??;
     let s = &r.summary;
     println!(
-        "\n== 3. {} frames, {} windows ({} classified) in {:.1} s; {} alarms journalled, {} received over iceoryx2",
+        "\n== 3. {} frames, {} windows ({} classified) in {:.1} s; {} alarms journalled, {} received over iceoryx2 \
+         (and {} revisions of their positions as the run went on)",
         s.frames,
         s.windows,
         s.classified,
         s.seconds,
         s.alarms,
-        received.load(Ordering::Relaxed)
+        received.load(Ordering::Relaxed),
+        revised.load(Ordering::Relaxed)
     );
     let truth: daemon::Truth = serde_json::from_str(
         &std::fs::read_to_string(out.join("run.truth.json"))

@@ -153,5 +153,13 @@ mod tests {
         assert_eq!(c.len(), 1, "{c:?}");
         assert_eq!((c[0].input, c[0].silent), (Input::GnssFix, true));
         assert_eq!(c[0].last_heard_s, 14.0);
+        // A fix again: back, after the 6 s it was lost; not a silent channel meanwhile.
+        assert_eq!(w.silent_channels(), 0);
+        heard.gnss_fix = Some(20.0);
+        let c = w.check(20.0, &heard);
+        assert_eq!(c.len(), 1, "{c:?}");
+        assert_eq!((c[0].input, c[0].silent), (Input::GnssFix, false));
+        assert!((c[0].silent_s - 6.0).abs() < 1e-9);
+        assert!(w.check(20.1, &heard).is_empty(), "reported once");
     }
 }

@@ -87,7 +87,7 @@ enum Command {
     /// The service: CAN interfaces → windows → DCNN → alarms (journal, iceoryx2, JSON lines).
     Run {
         /// The configuration (deploy/axlewatch.toml documents every key).
-        #[arg(long, default_value = "/etc/axlewatch/axlewatch.toml")]
+        #[arg(long, default_value = axlewatch::config::SYSTEM_CONFIG_PATH)]
         config: PathBuf,
         /// Stop after this many seconds (tests); default: until SIGTERM or SIGINT.
         #[arg(long, hide = true)]
@@ -97,7 +97,7 @@ enum Command {
     /// its features) and the track map; exit 0 when `run` would start with it, 2 if not.
     Check {
         /// The configuration.
-        #[arg(long, default_value = "/etc/axlewatch/axlewatch.toml")]
+        #[arg(long, default_value = axlewatch::config::SYSTEM_CONFIG_PATH)]
         config: PathBuf,
     },
     /// A recorded run (candump log) through the same pipeline; with RUN.truth.json beside it,

@@ -30,10 +30,7 @@ pub struct ReportArgs {
 }
 
 pub fn run(a: ReportArgs) -> Result<()> {
-    let db = a.journal.path()?;
-    if !db.exists() {
-        bail!("no journal at {} (set --db or journal.path)", db.display());
-    }
+    let db = a.journal.existing()?;
     let since_s = a
         .since
         .as_deref()

@@ -200,6 +200,7 @@ fn every_log_reader_refuses_bad_logs_naming_file_and_line() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("the last line is cut short"), "{err}");
+    common::assert_journal_valid(&d.join("t.db"));
 }
 
 #[test]

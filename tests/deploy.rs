@@ -139,7 +139,7 @@ fn the_debian_package_holds_the_service_in_its_places() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(elsewhere.join("demo/alarms.db").exists());
+    assert!(!common::assert_journal_valid(&elsewhere.join("demo/alarms.db")).is_empty());
 }
 
 #[test]

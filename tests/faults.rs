@@ -413,6 +413,31 @@ fn a_damaged_recording_replays_past_its_damaged_lines() {
     assert!(stdout.contains("12 damaged lines skipped"), "{stdout}");
     assert_eq!(found(&r["score"]), found(&clean["score"]));
     assert_eq!(r["score"]["false_alarms"], clean["score"]["false_alarms"]);
+    // Alarm by alarm: the same rail, class and place as on the clean recording.
+    let alarms = |doc: &serde_json::Value| {
+        let mut v: Vec<(String, u64, f64)> = doc["alarms"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| {
+                (
+                    a["rail"].to_string(),
+                    u(&a["tss"]),
+                    a["chainage_m"].as_f64().unwrap(),
+                )
+            })
+            .collect();
+        v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        v
+    };
+    let (damaged_alarms, clean_alarms) = (alarms(&r), alarms(&clean));
+    assert_eq!(damaged_alarms.len(), clean_alarms.len());
+    for (a, b) in damaged_alarms.iter().zip(&clean_alarms) {
+        assert!(
+            a.0 == b.0 && a.1 == b.1 && (a.2 - b.2).abs() < 0.25,
+            "damaged {damaged_alarms:?}\nclean {clean_alarms:?}"
+        );
+    }
 
     let o = Command::new(bin("axlewatch"))
         .args(["replay", "--quiet", "--strict", "--journal"])

@@ -447,6 +447,18 @@ fn daemon_over_vcan(run: &Path) {
         .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
         .filter(|r| r["target"] == "track")
         .collect();
+    // Each alarm is in the daemon's log too, with what a crew reads first.
+    for a in &live {
+        let (id, class) = (a["id"].as_str().unwrap(), a["class"].as_str().unwrap());
+        assert!(
+            log.iter().any(|l| l.contains(&format!("id={id}"))
+                && l.contains(&format!("class={class}"))
+                && ["rail=", "chainage_m=", "confidence="]
+                    .iter()
+                    .all(|k| l.contains(k))),
+            "no log line of alarm {id} ({class}): {log:?}"
+        );
+    }
     let replayed = reference["alarms"].as_array().unwrap();
     assert!(
         !replayed.is_empty(),

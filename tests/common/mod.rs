@@ -131,6 +131,29 @@ pub fn assert_json_records_valid(records: &[serde_json::Value], origin: &str) ->
     targets
 }
 
+/// Every record of a journal (track alarms, vehicle alarms, coverage), exported as the
+/// JSON-lines log writes it, checked against the published schema; returns the track alarms.
+pub fn assert_journal_valid(db: &Path) -> Vec<axlewatch::alarm::Alarm> {
+    use axlewatch::export::{to_json, Exported, Identified};
+    fn records<A: Identified + serde::Serialize>(rows: &[A]) -> Vec<serde_json::Value> {
+        rows.iter()
+            .map(|alarm| {
+                serde_json::Value::Object(to_json(&Exported {
+                    alarm,
+                    verdict: None,
+                }))
+            })
+            .collect()
+    }
+    let journal = axlewatch::journal::Journal::open_existing(db).unwrap();
+    let alarms = journal.since(f64::MIN).unwrap();
+    let mut all = records(&alarms);
+    all.extend(records(&journal.vehicle_since(f64::MIN).unwrap()));
+    all.extend(records(&journal.coverage_since(f64::MIN).unwrap()));
+    assert_json_records_valid(&all, &db.display().to_string());
+    alarms
+}
+
 /// [`assert_json_records_valid`] on the record arrays of a `replay --json` document.
 pub fn assert_replay_records_valid(doc: &serde_json::Value, origin: &str) {
     for key in ["alarms", "vehicle_alarms", "coverage"] {

@@ -217,7 +217,19 @@ fn a_custom_iceoryx2_root_path_is_where_daemon_and_subscriber_meet() {
 #[test]
 fn status_is_published_with_the_runs_counts() {
     let dir = tempfile::tempdir().unwrap();
-    let log = rendered(dir.path(), "simulator/scenarios/short.toml");
+    let rendered_log = rendered(dir.path(), "simulator/scenarios/short.toml");
+    // Accelerometer channel 2 silent from 4 s for 3 s: the status names it while it is.
+    let log = dir.path().join("silent.log");
+    let st = Command::new(bin("axlewatch-sim"))
+        .arg("faults")
+        .arg(&rendered_log)
+        .arg("--out")
+        .arg(&log)
+        .args(["--silent", "2:4:3"])
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
     let svc = service("status");
     let ready = dir.path().join("status.ready");
     let out = dir.path().join("status.jsonl");
@@ -258,10 +270,20 @@ fn status_is_published_with_the_runs_counts() {
         "no healthy sample with the frame rate of a running train"
     );
     assert!(samples.iter().any(|s| s["position_valid"] == 1));
-    // Every channel of the car heard, none silent while the run goes on.
+    // Every channel of the car heard; channel 2 (bit 2) silent for a while and unhealthy
+    // then, and no other channel ever; none silent at the end.
     assert_eq!(last["channels_heard"], 0xff, "{last}");
+    assert_eq!(last["channels_silent"], 0, "{last}");
     assert!(
-        samples.iter().all(|s| s["channels_silent"] == 0),
+        samples
+            .iter()
+            .any(|s| s["channels_silent"] == 0b100 && s["healthy"] == 0),
+        "{samples:?}"
+    );
+    assert!(
+        samples
+            .iter()
+            .all(|s| s["channels_silent"] == 0 || s["channels_silent"] == 0b100),
         "{samples:?}"
     );
 }

@@ -256,6 +256,7 @@ fn log_lines_are_json_objects_when_asked() {
         lines.iter().any(|l| l.contains("\"defect closed\"")),
         "the alarm logic's events are there"
     );
+    assert!(!journal_ids(&dir.path().join("j.db")).is_empty());
     let o = replay(&log, &svc, &dir.path().join("k.db"), &[])
         .env("RUST_LOG", "axlewatch=debug")
         .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
@@ -389,6 +390,9 @@ fn sigterm_during_a_replay_drains_and_exits_cleanly() {
         read > 0 && read < frames_in_log,
         "stopped part way: {read} of {frames_in_log} frames"
     );
+    // What was drained is whole: the summary's records and the journal's.
+    common::assert_replay_records_valid(&doc, "replay --json after SIGTERM");
+    journal_ids(&db);
 }
 
 /// A USB-CAN adapter may appear after the service started: `run` names the missing interface

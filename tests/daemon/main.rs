@@ -13,7 +13,6 @@ mod demo;
 
 use common::{bin, repo, walk};
 
-use axlewatch::journal::Journal;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -28,11 +27,10 @@ fn service(test: &str) -> String {
     format!("axlewatch-test/{}/{test}", std::process::id())
 }
 
+/// The journal's track alarm ids in commit order, every record of it checked against the
+/// published schema on the way.
 fn journal_ids(db: &Path) -> Vec<String> {
-    Journal::open_existing(db)
-        .unwrap()
-        .since(f64::MIN)
-        .unwrap()
+    common::assert_journal_valid(db)
         .into_iter()
         .map(|a| a.id)
         .collect()

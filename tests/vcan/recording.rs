@@ -22,6 +22,8 @@ pub(super) fn replay_of_the_recording_is_the_live_run() {
     let replay: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("record-replay.json")).unwrap())
             .unwrap();
+    common::assert_replay_records_valid(&replay, "replay --json of the recording");
+    common::assert_journal_valid(&journal.path().join("replay.db"));
     let live_summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("live-summary.json")).unwrap())
             .unwrap();
