@@ -22,6 +22,16 @@ pub enum TrackRouteError {
     },
 }
 
+/// The route a run follows: its track's ([`route_of_track`]), turned round for a run in
+/// the decreasing direction (run chainage c is track chainage `length_m − c`).
+pub fn route_of_run(s: &crate::scenario::Scenario) -> Result<Route, TrackRouteError> {
+    let route = route_of_track(&s.track)?;
+    Ok(match s.direction {
+        crate::scenario::Direction::Increasing => route,
+        crate::scenario::Direction::Decreasing => route.reversed(s.track.length_m),
+    })
+}
+
 /// The route of a track spec: its GeoJSON path, or a straight line from the origin.
 pub fn route_of_track(track: &TrackSpec) -> Result<Route, TrackRouteError> {
     let mut route = match &track.path {

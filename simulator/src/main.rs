@@ -1,7 +1,7 @@
 //! `axlewatch-sim`: simulate runs, validate the physics, measure speed.
 
 use anyhow::{bail, Context, Result};
-use axlewatch_sim::geo::route_of_track;
+use axlewatch_sim::geo::{route_of_run, route_of_track};
 use axlewatch_sim::scenario::Scenario;
 use axlewatch_sim::sim::{SimOptions, Simulation, CHANNELS, CHANNEL_NAMES};
 use axlewatch_sim::truth::Truth;
@@ -274,7 +274,7 @@ fn main() -> ExitCode {
 
 fn signals(path: &Path, out: &Path, quiet: bool) -> Result<()> {
     let scenario = Scenario::from_file(path)?;
-    let route = route_of_track(&scenario.track)?;
+    let route = route_of_run(&scenario)?;
     std::fs::create_dir_all(out)
         .with_context(|| format!("cannot create output directory {}", out.display()))?;
     let mut sim = Simulation::new(&scenario, &SimOptions::default());
@@ -377,21 +377,30 @@ fn render(
 ) -> Result<()> {
     use axlewatch_sim::render::{Renderer, SensorErrors};
     let scenario = Scenario::from_file(path)?;
-    let route = route_of_track(&scenario.track)?;
+    let route = route_of_run(&scenario)?;
     let mut truth = Truth::of(&scenario, &route);
-    // The track map a train would carry (its infrastructure register's geometry): the route
-    // over the run, chainage 0 at the run's start.
-    let map = route.to_geojson(0.0, scenario.track.length_m);
+    // The track map a train would carry (its infrastructure register's geometry): the
+    // track's route, chainage 0 at its start — where a run in the increasing direction
+    // starts, and a run in the decreasing one ends.
+    let track_route = route_of_track(&scenario.track)?;
+    let length_m = scenario.track.length_m;
+    let map = track_route.to_geojson(0.0, length_m);
     let assets_map = register.map(|faults| {
-        let listed = axlewatch_sim::register::register(&truth.defects, faults, scenario.seed);
-        route.to_geojson_map(0.0, scenario.track.length_m, &listed)
+        let mut listed =
+            axlewatch_sim::register::register(&truth.defects, faults, scenario.track_seed());
+        if scenario.direction == axlewatch_sim::scenario::Direction::Decreasing {
+            for l in &mut listed {
+                l.route_chainage_m = (length_m - l.route_chainage_m).max(0.0);
+            }
+        }
+        track_route.to_geojson_map(0.0, length_m, &listed)
     });
     let mut r = Renderer::new(&scenario, route, SensorErrors::default(), iface);
     let mut w =
         AtomicFile::create(out).with_context(|| format!("cannot write {}", out.display()))?;
     let bar = track_progress(quiet, scenario.track.length_m, "rendering");
     let mut n = 0u64;
-    let t0 = axlewatch_sim::render::RUN_EPOCH_S as f64;
+    let t0 = scenario.start_unix_s() as f64;
     let speed0 = scenario.speed_at(0.0);
     while let Some(rec) = r.next_record() {
         axlewatch_wire::candump::write_record(&mut w, &rec)

@@ -2,7 +2,7 @@
 //! and `live` (a simulation rendered and sent in real time).
 
 use anyhow::{bail, Context, Result};
-use axlewatch_sim::geo::route_of_track;
+use axlewatch_sim::geo::route_of_run;
 use axlewatch_sim::render::{Renderer, SensorErrors};
 use axlewatch_sim::scenario::Scenario;
 use axlewatch_wire::candump::{LogReader, LogRecord};
@@ -185,7 +185,7 @@ pub fn play(log: &Path, first: Option<&str>, pairs: &[String], rate: f64) -> Res
 /// Simulates and sends in real time.
 pub fn live(scenario: &Path, iface: &str) -> Result<()> {
     let sc = Scenario::from_file(scenario)?;
-    let route = route_of_track(&sc.track)?;
+    let route = route_of_run(&sc)?;
     let mut r = Renderer::new(&sc, route, SensorErrors::default(), iface);
     let ifaces: Vec<String> = r.ifaces().to_vec();
     let mut sender = Sender::new(ifaces.iter().map(|i| (i.clone(), i.clone())).collect());

@@ -141,6 +141,43 @@ impl RandomIrregularity {
     }
 }
 
+/// The random part of a rail's profile as a run meets it: generated in the track's direction
+/// as it goes, or — for a run the other way — all of it generated first (4 bytes a grid point:
+/// 8 MB a kilometre) and read from the far end back, so both directions cross the same rail.
+#[derive(Debug)]
+pub enum Irregularity {
+    /// In the track's direction.
+    Forward(Box<RandomIrregularity>),
+    /// Against it: the heights of grid points 0..=n in the track's direction, read from n down.
+    Backward {
+        /// The heights in the track's direction.
+        heights: Vec<f32>,
+        /// The next one to give.
+        next: usize,
+    },
+}
+
+impl Irregularity {
+    /// `gen`'s first `n + 1` heights, to be given last to first (past the first, the first
+    /// is held: a run the other way ends beyond where the track's run began).
+    pub fn backward(mut gen: RandomIrregularity, n: usize) -> Irregularity {
+        let heights = (0..=n).map(|_| gen.next_height() as f32).collect();
+        Irregularity::Backward { heights, next: n }
+    }
+
+    /// The next height the run meets, one grid step further.
+    pub fn next_height(&mut self) -> f64 {
+        match self {
+            Irregularity::Forward(g) => g.next_height(),
+            Irregularity::Backward { heights, next } => {
+                let h = heights[*next];
+                *next = next.saturating_sub(1);
+                f64::from(h)
+            }
+        }
+    }
+}
+
 /// Height of a geometric defect at distance `u_m` from its centre (0 outside it).
 pub fn defect_height_m(d: &DefectSpec, u_m: f64) -> f64 {
     match *d {
@@ -277,7 +314,7 @@ pub struct RailProfile {
     defects: Vec<(f64, f64, f64, DefectSpec)>,
     next_defect: usize,
     active: Vec<usize>,
-    random: Option<RandomIrregularity>,
+    random: Option<Irregularity>,
     /// Random part ramps in from 0 over [ramp_start, ramp_end] so the run starts at rest.
     ramp: (f64, f64),
     /// Raw heights from grid index `base` on.
@@ -298,7 +335,7 @@ impl RailProfile {
     /// A profile starting at `origin_m`, keeping at least `history_m` behind the newest point.
     pub fn new(
         defects: Vec<DefectSpec>,
-        random: Option<RandomIrregularity>,
+        random: Option<Irregularity>,
         wheel_radius_m: f64,
         origin_m: f64,
         history_m: f64,
@@ -485,6 +522,29 @@ mod tests {
         };
         let mut p = RailProfile::new(vec![j], None, 0.42, 0.0, 2.0, (0.0, 1.0));
         assert!((p.wheel_height_m(3.0) + 1.0e-3).abs() < 2e-5);
+    }
+
+    #[test]
+    fn a_run_the_other_way_meets_the_same_rail_from_its_far_end() {
+        let (g, r) = class_spectra(IrregularityClass::Poor).expect("poor track is irregular");
+        let (length_m, origin_m) = (20.0, -5.0);
+        let n = ((length_m - 2.0 * origin_m) / PROFILE_STEP_M).round() as usize;
+        let heights = |random: Irregularity| {
+            let mut p = RailProfile::new(vec![], Some(random), 0.42, origin_m, 2.0, (-9.0, -8.0));
+            (0..=2000)
+                .map(|k| p.wheel_height_m(k as f64 * 0.01))
+                .collect::<Vec<f64>>()
+        };
+        let fwd = heights(Irregularity::Forward(Box::new(RandomIrregularity::new(
+            g, r, 11,
+        ))));
+        let back = heights(Irregularity::backward(RandomIrregularity::new(g, r, 11), n));
+        // At run chainage x the run the other way is at track chainage 20 m − x.
+        for k in 0..=2000 {
+            let (f, b) = (fwd[k], back[2000 - k]);
+            assert!((f - b).abs() < 1e-9 + 1e-6 * f.abs(), "{k}: {f} {b}");
+        }
+        assert!(fwd.iter().any(|h| h.abs() > 1e-4), "an irregular rail");
     }
 
     #[test]

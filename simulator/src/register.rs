@@ -77,6 +77,7 @@ mod tests {
             end_m: at_m + 0.2,
             lat: 0.0,
             lon: 0.0,
+            depth_mm: None,
         }
     }
 

@@ -16,7 +16,7 @@ use rand_distr::{Distribution, Normal, StandardNormal};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-/// Wall-clock (UTC) time of the start of every rendered run: 2026-01-01T00:00:00Z.
+/// Wall-clock (UTC) time of the start of a rendered run without a `date`: 2026-01-01T00:00:00Z.
 pub const RUN_EPOCH_S: u64 = 1_767_225_600;
 
 /// Error models of the non-accelerometer sensors. Defaults are realistic; tests may zero them.
@@ -75,6 +75,8 @@ impl Clock {
 
 /// Renders a scenario into candump records, in time order.
 pub struct Renderer {
+    /// Unix seconds of the run's start.
+    epoch_s: u64,
     sim: Simulation,
     route: Route,
     errs: SensorErrors,
@@ -185,6 +187,7 @@ impl Renderer {
             next_odo_s: 0.0,
             next_gnss_s: 0.0,
             next_status_s: 0.0,
+            epoch_s: scenario.start_unix_s(),
             odo_scale,
             odo_distance_m: 0.0,
             last_chainage: 0.0,
@@ -210,7 +213,7 @@ impl Renderer {
     fn emit(&mut self, t_s: f64, iface: usize, frame: &Frame) {
         let t_us = (t_s * 1e6).round().max(0.0) as u64;
         let rec = LogRecord {
-            sec: RUN_EPOCH_S + t_us / 1_000_000,
+            sec: self.epoch_s + t_us / 1_000_000,
             usec: (t_us % 1_000_000) as u32,
             iface: self.ifaces[iface].clone(),
             frame: encode(frame),
@@ -333,7 +336,7 @@ impl Renderer {
                 } else {
                     ((p.lon + self.gnss_err.1 / mlon) * 1e7).round() as i32
                 },
-                utc_ms: RUN_EPOCH_S * 1000 + (time_s * 1000.0).round() as u64,
+                utc_ms: self.epoch_s * 1000 + (time_s * 1000.0).round() as u64,
                 fix: if outage { 0 } else { 1 },
                 hdop_e1: if outage {
                     255
@@ -372,7 +375,7 @@ impl Renderer {
             self.next_traj_s += 0.1;
             let p = self.route.position(chainage_m);
             self.trajectory
-                .push([RUN_EPOCH_S as f64 + time_s, chainage_m, p.lat, p.lon]);
+                .push([self.epoch_s as f64 + time_s, chainage_m, p.lat, p.lon]);
         }
         self.t_s = time_s;
     }

@@ -8,7 +8,9 @@ use serde::Deserialize;
 use std::path::Path;
 
 mod defect;
+mod history;
 pub use defect::{DefectKind, DefectSpec};
+pub use history::{GrowthSpec, RepairSpec};
 
 /// Why a scenario could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -39,12 +41,30 @@ pub enum ScenarioError {
     },
 }
 
-/// A whole simulated run.
+/// A whole simulated run: a pass of a vehicle over a track. The track (`[track]`,
+/// `[[defect]]`, `[[growth]]`, `[[repair]]`) may live in a file of its own, named by
+/// `track_file`, so that many passes run over one track.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
-    /// Seed of every random choice (irregularity, noise, speed jitter).
+    /// Seed of the run's random choices (sensor noise, speed jitter, GNSS errors), and of the
+    /// track's irregularity unless `track.seed` is given.
     pub seed: u64,
+    /// When the run starts: RFC 3339 (`2027-03-01T08:30:00Z`) or a day (`2027-03-01`, its
+    /// midnight UTC); the defects' growth and repairs are taken at this date. Default:
+    /// 2026-01-01T00:00:00Z, with the sizes as written.
+    #[serde(default)]
+    pub date: Option<String>,
+    /// The track file (`[track]`, `[[defect]]`, `[[growth]]`, `[[repair]]`), relative to
+    /// this file; only [`Scenario::from_file`] reads it.
+    #[serde(default)]
+    pub track_file: Option<String>,
+    /// Which way the run goes along the track: `increasing` chainage (the default) or
+    /// `decreasing`, from the track's far end back to its start over the same rails. The
+    /// run's own chainage (`[[speed]]`, the truth, the odometer) always counts from where it
+    /// starts; the track map written is the track's, so the run goes against its direction.
+    #[serde(default)]
+    pub direction: Direction,
     /// Output sample rate of the accelerometers.
     #[serde(default = "default_sample_rate_hz")]
     pub sample_rate_hz: f64,
@@ -66,6 +86,13 @@ pub struct Scenario {
     /// Wheel defects (flats, out-of-roundness).
     #[serde(default)]
     pub wheel: Vec<WheelDefectSpec>,
+    /// How defects grow from `track.surveyed` on (applied to `defect` when the scenario is
+    /// read: what is simulated and written to the truth is the defect at `date`).
+    #[serde(default)]
+    pub growth: Vec<GrowthSpec>,
+    /// Defects removed from a date on (applied likewise).
+    #[serde(default)]
+    pub repair: Vec<RepairSpec>,
 }
 
 fn default_sample_rate_hz() -> f64 {
@@ -89,6 +116,19 @@ pub struct VehicleSpec {
     /// `[[wheel]]` entries name the car's own axles and sides (left facing the A end).
     #[serde(default)]
     pub leading_end: LeadingEnd,
+}
+
+/// Which way a run goes along its track.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum Direction {
+    /// From chainage 0 on.
+    #[default]
+    Increasing,
+    /// From the far end back to chainage 0.
+    Decreasing,
 }
 
 /// The end of the car that runs first.
@@ -178,6 +218,14 @@ pub struct TrackSpec {
     /// the rendered track map; replaces what a `path` map says.
     #[serde(default)]
     pub location: Option<axlewatch_position::route::LineLocation>,
+    /// The track's own seed (its random irregularity and asset register), so that passes
+    /// with different run seeds run over the same rails. Default: the scenario's `seed`.
+    #[serde(default)]
+    pub seed: Option<u64>,
+    /// The day the defects have the sizes written (RFC 3339 or `YYYY-MM-DD`): where a
+    /// `[[growth]]` is given, a later pass sees them grown by then.
+    #[serde(default)]
+    pub surveyed: Option<String>,
 }
 
 fn default_fastener_spacing_m() -> f64 {
@@ -332,26 +380,80 @@ fn default_oor_order() -> u32 {
 }
 
 impl Scenario {
-    /// Parses and validates a scenario file.
+    /// Parses and validates a scenario file (with the track file it names, relative to it).
     pub fn from_file(path: &Path) -> Result<Scenario, ScenarioError> {
         // Refused unread when huge: a scenario is a few kB, a mistaken path may name a disk image.
         let text = axlewatch_wire::input::read_text(path, MAX_SCENARIO_BYTES)?;
-        let mut s = Self::from_toml_str(&text, &path.display().to_string())?;
+        let origin = path.display().to_string();
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let (mut s, track_dir) = match history::track_file_of(&text, &origin)? {
+            None => (Self::from_toml_str(&text, &origin)?, dir.to_path_buf()),
+            Some(track) => {
+                let track_path = dir.join(track);
+                let track_text = axlewatch_wire::input::read_text(&track_path, MAX_SCENARIO_BYTES)?;
+                let track_origin = track_path.display().to_string();
+                let table = history::with_track(&text, &origin, &track_text, &track_origin)?;
+                let origin = format!("{origin} (track {track_origin})");
+                let s: Scenario =
+                    table
+                        .try_into()
+                        .map_err(|e: toml::de::Error| ScenarioError::Parse {
+                            origin: origin.clone(),
+                            message: e.to_string().trim_end().to_string(),
+                        })?;
+                let track_dir = track_path.parent().unwrap_or(Path::new(".")).to_path_buf();
+                (s.checked(&origin)?, track_dir)
+            }
+        };
         if let Some(p) = &s.track.path {
-            let full = path.parent().unwrap_or(Path::new(".")).join(p);
+            let full = track_dir.join(p);
             s.track.path = Some(full.display().to_string());
         }
         Ok(s)
     }
 
-    /// Parses and validates scenario text; `origin` names it in errors.
+    /// Parses and validates scenario text; `origin` names it in errors. A `track_file` needs
+    /// [`Scenario::from_file`], which knows where to look for it.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
         let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
             origin: origin.to_string(),
             message: e.to_string().trim_end().to_string(),
         })?;
-        s.validate(origin)?;
-        Ok(s)
+        s.checked(origin)
+    }
+
+    /// The defects' growth and repairs applied at the run's date, then every value checked.
+    fn checked(mut self, origin: &str) -> Result<Scenario, ScenarioError> {
+        if let Some(t) = &self.track_file {
+            return Err(ScenarioError::Invalid {
+                origin: origin.to_string(),
+                field: "track_file".into(),
+                value: format!("{t:?}"),
+                reason: "a track file is read only with a scenario read from its file".into(),
+            });
+        }
+        history::apply(&mut self, origin)?;
+        if self.direction == Direction::Decreasing {
+            // Defects where the run meets them; the geometry turns in `geo::route_of_run`,
+            // the irregularity in the simulation.
+            let l = self.track.length_m;
+            self.defect = self.defect.iter().rev().map(|d| d.mirrored(l)).collect();
+        }
+        self.validate(origin)?;
+        Ok(self)
+    }
+
+    /// The seed of the track's irregularity and register.
+    pub fn track_seed(&self) -> u64 {
+        self.track.seed.unwrap_or(self.seed)
+    }
+
+    /// Unix seconds of the run's start (`date`, default 2026-01-01T00:00:00Z).
+    pub fn start_unix_s(&self) -> u64 {
+        self.date
+            .as_deref()
+            .and_then(axlewatch_wire::utc::unix_s)
+            .map_or(crate::render::RUN_EPOCH_S, |s| s.max(0.0) as u64)
     }
 
     /// Checks every value; the first problem is returned.

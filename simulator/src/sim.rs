@@ -1,8 +1,10 @@
 //! The coupled vehicle–track simulation: one car on two rails, stepped in time.
 
-use crate::profile::{class_spectra, RailProfile, RandomIrregularity};
+use crate::profile::{
+    class_spectra, Irregularity, RailProfile, RandomIrregularity, PROFILE_STEP_M,
+};
 use crate::rail::{Fastener, FastenerField, RailParams, RailSegment};
-use crate::scenario::{DefectSpec, Scenario, WheelDefectSpec};
+use crate::scenario::{DefectSpec, Direction, Scenario, WheelDefectSpec};
 use crate::sensor::SensorChain;
 use crate::vehicle::{VehicleParams, VehicleState, AXLES};
 use rand::SeedableRng;
@@ -220,18 +222,35 @@ impl Simulation {
                 .filter(|d| d.rail().covers(r))
                 .cloned()
                 .collect();
+            // Each rail's irregularity is its track rail's: a run the other way has the
+            // track's right rail on its left and meets the profile from the far end.
+            let origin_m = rear_start - 2.0;
+            let backward = scenario.direction == Direction::Decreasing;
+            let track_rail = if backward { 1 - r } else { r };
             let random = spectra.map(|(g, rough)| {
-                RandomIrregularity::new(
+                let gen = RandomIrregularity::new(
                     g,
                     rough,
-                    scenario.seed.wrapping_mul(31).wrapping_add(r as u64 + 1),
-                )
+                    scenario
+                        .track_seed()
+                        .wrapping_mul(31)
+                        .wrapping_add(track_rail as u64 + 1),
+                );
+                if backward {
+                    // Run chainage x is track chainage L − x; the track's own run generated
+                    // its grid from `origin_m` on.
+                    let n = ((scenario.track.length_m - 2.0 * origin_m) / PROFILE_STEP_M).round()
+                        as usize;
+                    Irregularity::backward(gen, n)
+                } else {
+                    Irregularity::Forward(Box::new(gen))
+                }
             });
             RailProfile::new(
                 defects,
                 random,
                 veh.wheel_radius_m,
-                rear_start - 2.0,
+                origin_m,
                 history_m,
                 ramp,
             )

@@ -21,6 +21,10 @@ pub struct TruthDefect {
     pub lat: f64,
     /// Longitude of the centre.
     pub lon: f64,
+    /// The depth that a `[[growth]]` changes, as simulated (squats, corrugation, joint dips,
+    /// a joint squat's squat).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub depth_mm: Option<f64>,
 }
 
 /// A defective wheel as written to `truth.json`.
@@ -48,6 +52,10 @@ pub struct TruthWheel {
 pub struct Truth {
     /// Scenario seed.
     pub seed: u64,
+    /// The track's seed (the scenario's unless `track.seed` is given).
+    pub track_seed: u64,
+    /// Unix seconds of the run's start (`date`).
+    pub start_unix_s: u64,
     /// Track length.
     pub length_m: f64,
     /// Fastener spacing.
@@ -58,6 +66,9 @@ pub struct Truth {
     pub wheels: Vec<TruthWheel>,
     /// The end of the car that led (`b`: the car's left ran on the right rail).
     pub leading_end: crate::scenario::LeadingEnd,
+    /// Which way the run went along its track (`decreasing`: the defects' chainages here are
+    /// the run's, `track.length_m` minus the track's).
+    pub direction: crate::scenario::Direction,
     /// Rendered runs only: the true motion of the leading axle every 0.1 s as
     /// `[unix time s, chainage m, lat, lon]`, in the log's clock.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -138,6 +149,7 @@ impl Truth {
                     end_m: b,
                     lat: c.lat,
                     lon: c.lon,
+                    depth_mm: d.growing_depth(),
                 }
             })
             .collect();
@@ -167,11 +179,14 @@ impl Truth {
         }
         Truth {
             seed: s.seed,
+            track_seed: s.track_seed(),
+            start_unix_s: s.start_unix_s(),
             length_m: s.track.length_m,
             fastener_spacing_m: sp,
             defects,
             wheels,
             leading_end: s.vehicle.leading_end,
+            direction: s.direction,
             trajectory: None,
         }
     }

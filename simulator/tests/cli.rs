@@ -240,6 +240,123 @@ fn render_writes_a_candump_log_and_its_truth() {
     assert_no_partial_files(dir.path());
 }
 
+/// A pass over a track file, dated: its log's clock starts at the date and its truth holds
+/// the squat as grown by then.
+#[test]
+fn a_dated_pass_over_a_track_file_renders_at_its_date_with_its_defects_grown() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(
+        d.join("line.toml"),
+        "[track]\nlength_m = 60.0\nseed = 5\nsurveyed = \"2027-01-01\"\n\
+         [[defect]]\nkind = \"squat\"\nat_m = 30.0\nrail = \"left\"\ndepth_mm = 0.2\n\
+         [[growth]]\nat_m = 30.0\nrail = \"left\"\ndepth_mm_per_month = 0.1\n",
+    )
+    .unwrap();
+    std::fs::write(
+        d.join("pass.toml"),
+        "track_file = \"line.toml\"\nseed = 9\ndate = \"2027-03-02T08:00:00Z\"\n\
+         [vehicle]\npreset = \"metro-b\"\n[[speed]]\nat_m = 0.0\nmps = 15.0\n",
+    )
+    .unwrap();
+    let o = sim()
+        .args(["render", "--quiet", "--out"])
+        .arg(d.join("p.log"))
+        .arg(d.join("pass.toml"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let start = 1_803_974_400; // 2027-03-02T08:00:00Z
+    let text = std::fs::read_to_string(d.join("p.log")).unwrap();
+    let first = text.lines().next().unwrap();
+    assert!(first.starts_with(&format!("({start}.")), "{first}");
+    let truth: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.join("p.truth.json")).unwrap()).unwrap();
+    assert_eq!(truth["start_unix_s"], start);
+    assert_eq!(
+        (truth["seed"].as_u64(), truth["track_seed"].as_u64()),
+        (Some(9), Some(5))
+    );
+    // 60⅓ days of 0.1 mm a (mean Gregorian) month.
+    let depth = truth["defects"][0]["depth_mm"].as_f64().unwrap();
+    let months = (60.0 + 8.0 / 24.0) / 30.436875;
+    assert!((depth - (0.2 + 0.1 * months)).abs() < 1e-9, "{depth}");
+}
+
+/// Out and back over one track file: both renders write the track's map; the way back
+/// starts at the track's far end and meets each defect at the mirrored chainage on the other
+/// rail (as the run sees its sides).
+#[test]
+fn a_pass_the_other_way_runs_the_same_track_from_its_far_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(
+        d.join("line.toml"),
+        "[track]\nlength_m = 200.0\nseed = 5\nheading_deg = 30.0\n\
+         [[defect]]\nkind = \"squat\"\nat_m = 50.0\nrail = \"left\"\n\
+         [[defect]]\nkind = \"joint\"\nat_m = 120.0\nrail = \"right\"\nstep_mm = 0.4\n",
+    )
+    .unwrap();
+    let truth_of = |name: &str, direction: &str| -> serde_json::Value {
+        std::fs::write(
+            d.join(format!("{name}.toml")),
+            format!(
+                "track_file = \"line.toml\"\nseed = 9\ndirection = \"{direction}\"\n\
+                 [vehicle]\npreset = \"metro-b\"\n[[speed]]\nat_m = 0.0\nmps = 15.0\n"
+            ),
+        )
+        .unwrap();
+        let o = sim()
+            .args(["render", "--quiet", "--out"])
+            .arg(d.join(format!("{name}.log")))
+            .arg(d.join(format!("{name}.toml")))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&std::fs::read(d.join(format!("{name}.truth.json"))).unwrap())
+            .unwrap()
+    };
+    let (out, back) = (
+        truth_of("out", "increasing"),
+        truth_of("back", "decreasing"),
+    );
+    assert_eq!(
+        std::fs::read(d.join("out.route.geojson")).unwrap(),
+        std::fs::read(d.join("back.route.geojson")).unwrap(),
+        "one track, one map"
+    );
+    assert_eq!(back["direction"], "decreasing");
+    let site = |t: &serde_json::Value, k: usize| {
+        let x = &t["defects"][k];
+        (
+            x["kind"].as_str().unwrap().to_string(),
+            x["rail"].as_str().unwrap().to_string(),
+            0.5 * (x["start_m"].as_f64().unwrap() + x["end_m"].as_f64().unwrap()),
+            (x["lat"].as_f64().unwrap(), x["lon"].as_f64().unwrap()),
+        )
+    };
+    // The way back meets the joint first, at 200 − 120 m, on its left.
+    let (joint, squat) = (site(&back, 0), site(&back, 1));
+    assert_eq!((joint.0.as_str(), joint.1.as_str()), ("joint", "left"));
+    assert!((joint.2 - 80.0).abs() < 1e-9 && (squat.2 - 150.0).abs() < 1e-9);
+    assert_eq!((squat.0.as_str(), squat.1.as_str()), ("squat", "right"));
+    // … where the way out has them on the ground.
+    let near = |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).abs() < 1e-7 && (a.1 - b.1).abs() < 1e-7;
+    assert!(near(joint.3, site(&out, 1).3) && near(squat.3, site(&out, 0).3));
+    let start = &back["trajectory"][0];
+    let last = out["trajectory"]
+        .as_array()
+        .unwrap()
+        .last()
+        .unwrap()
+        .clone();
+    assert!(
+        (start[2].as_f64().unwrap() - last[2].as_f64().unwrap()).abs() < 2e-5
+            && (start[3].as_f64().unwrap() - last[3].as_f64().unwrap()).abs() < 2e-5,
+        "the way back starts where the way out ended: {start} {last}"
+    );
+}
+
 #[test]
 fn render_with_assets_writes_a_map_listing_the_welds_and_joints() {
     let dir = tempfile::tempdir().unwrap();

@@ -308,6 +308,26 @@ impl Route {
         })
     }
 
+    /// The route's first `length_m` run the other way: chainage 0 of the result is chainage
+    /// `length_m` here, and chainage c of the result is `length_m − c` here (the landmarks
+    /// and the railway location are left behind: kilometres would count down).
+    pub fn reversed(&self, length_m: f64) -> Route {
+        let mut points = vec![self.position(length_m)];
+        let mut chainage_m = vec![0.0];
+        for (p, c) in self.points.iter().zip(&self.chainage_m).rev() {
+            if *c < length_m {
+                points.push(*p);
+                chainage_m.push(length_m - c);
+            }
+        }
+        Route {
+            points,
+            chainage_m,
+            landmarks: Vec::new(),
+            location: LineLocation::default(),
+        }
+    }
+
     /// Length along the route.
     pub fn length_m(&self) -> f64 {
         *self.chainage_m.last().expect("at least two points")
@@ -481,6 +501,23 @@ mod tests {
         lat: 31.2,
         lon: 121.4,
     };
+
+    #[test]
+    fn a_route_reversed_places_every_chainage_at_its_mirror() {
+        let (_dir, p) = l_route_file();
+        let fwd = Route::from_geojson(&p).unwrap();
+        // The first 1500 m (the corner at ~952 m inside), run back from 1500 m.
+        let back = fwd.reversed(1500.0);
+        assert!(
+            (back.length_m() - 1500.0).abs() < 1e-6,
+            "{}",
+            back.length_m()
+        );
+        for c in [0.0, 100.0, 547.0, 548.5, 900.0, 1499.0, 1500.0] {
+            let d = metres(back.position(c), fwd.position(1500.0 - c));
+            assert!(d < 0.01, "{c} m: {d} m apart");
+        }
+    }
 
     #[test]
     fn straight_route_east_moves_longitude_only() {

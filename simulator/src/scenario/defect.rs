@@ -186,6 +186,62 @@ impl DefectSpec {
         }
     }
 
+    /// The defect as a run the other way along the track sees it: at the mirrored chainage
+    /// of a track `length_m` long, on the other rail (left and right swap), a joint's
+    /// running-on end the running-off one (the step's sign flips). A corrugation's waves
+    /// keep their phase about the centre, so their crests move by half a wavelength at most.
+    pub fn mirrored(&self, length_m: f64) -> DefectSpec {
+        let mut d = self.clone();
+        let other = |r: RailSide| match r {
+            RailSide::Left => RailSide::Right,
+            RailSide::Right => RailSide::Left,
+            RailSide::Both => RailSide::Both,
+        };
+        match &mut d {
+            DefectSpec::Squat { at_m, rail, .. }
+            | DefectSpec::Corrugation { at_m, rail, .. }
+            | DefectSpec::Weld { at_m, rail, .. }
+            | DefectSpec::Fastener { at_m, rail, .. } => {
+                *at_m = length_m - *at_m;
+                *rail = other(*rail);
+            }
+            DefectSpec::Joint {
+                at_m,
+                rail,
+                step_mm,
+                ..
+            }
+            | DefectSpec::JointSquat {
+                at_m,
+                rail,
+                step_mm,
+                ..
+            } => {
+                *at_m = length_m - *at_m;
+                *rail = other(*rail);
+                *step_mm = -*step_mm;
+            }
+        }
+        d
+    }
+
+    /// The depth a `[[growth]]` changes: a squat's, corrugation's or joint dip's
+    /// `depth_mm`, a joint squat's `squat_depth_mm`; none for welds and fasteners.
+    pub fn growing_depth(&self) -> Option<f64> {
+        self.clone().growing_depth_mut().copied()
+    }
+
+    /// The depth a `[[growth]]` changes, to change it.
+    pub fn growing_depth_mut(&mut self) -> Option<&mut f64> {
+        match self {
+            DefectSpec::Squat { depth_mm, .. }
+            | DefectSpec::Corrugation { depth_mm, .. }
+            | DefectSpec::Joint { depth_mm, .. } => Some(depth_mm),
+            DefectSpec::JointSquat { squat_depth_mm, .. } => Some(squat_depth_mm),
+            DefectSpec::Weld { .. } | DefectSpec::Fastener { .. } => None,
+        }
+    }
+
     /// Rail side.
     pub fn rail(&self) -> RailSide {
         match *self {
