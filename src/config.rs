@@ -282,6 +282,69 @@ pub struct Settings {
     pub route: RouteSettings,
     /// The GNSS receiver's error.
     pub gnss: GnssSettings,
+    /// Records to a back office over MQTT.
+    pub uplink: UplinkSettings,
+}
+
+/// `[uplink]`: every journalled record to a back office's MQTT broker (`src/uplink.rs`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UplinkSettings {
+    /// The broker, `mqtt://HOST[:PORT]` (port 1883 by default); empty: no uplink.
+    pub url: String,
+    /// This train's name: the second level of the topics (`axlewatch/v1/TRAIN/track`) and
+    /// of the MQTT client id (`axlewatch-TRAIN`). Needed with `url`.
+    pub train: String,
+    /// The topics' first levels, with the version of their payloads.
+    pub topic_prefix: String,
+    /// Seconds between attempts to reach the broker while it cannot be reached.
+    pub retry_s: f64,
+}
+
+impl UplinkSettings {
+    /// The first value that cannot be used, as (key, value, why).
+    pub fn check(&self) -> Result<(), (&'static str, String, String)> {
+        if !self.url.is_empty() {
+            if let Err(crate::uplink::UplinkError::Url { reason, .. }) =
+                crate::uplink::broker_of(&self.url)
+            {
+                return Err(("uplink.url", format!("{:?}", self.url), reason));
+            }
+            if self.train.is_empty() || self.train.contains(['/', '+', '#']) {
+                return Err((
+                    "uplink.train",
+                    format!("{:?}", self.train),
+                    "the train's name is needed with uplink.url, without '/', '+' or '#'".into(),
+                ));
+            }
+        }
+        if !(self.retry_s.is_finite() && (0.1..=3600.0).contains(&self.retry_s)) {
+            return Err((
+                "uplink.retry_s",
+                self.retry_s.to_string(),
+                "must be 0.1 to 3600 s".into(),
+            ));
+        }
+        if self.topic_prefix.is_empty() || self.topic_prefix.contains(['+', '#']) {
+            return Err((
+                "uplink.topic_prefix",
+                format!("{:?}", self.topic_prefix),
+                "must be a topic without wildcards".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Default for UplinkSettings {
+    fn default() -> Self {
+        UplinkSettings {
+            url: String::new(),
+            train: String::new(),
+            topic_prefix: "axlewatch/v1".into(),
+            retry_s: 5.0,
+        }
+    }
 }
 
 /// Largest configuration file read.
@@ -399,6 +462,9 @@ impl Settings {
                 self.can.record_max_gb.to_string(),
                 "must hold at least one file of can.record_file_mb",
             );
+        }
+        if let Err((key, value, reason)) = self.uplink.check() {
+            return bad(key, value, &reason);
         }
         if self.can.queue_frames == 0 {
             return bad("can.queue_frames", "0".into(), "must be at least 1");

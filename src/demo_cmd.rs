@@ -179,6 +179,9 @@ pub fn run(out: &Path, scenario: &Path, shutdown: Shutdown) -> Result<()> {
         json: Some(out.join("replay.json")),
         quiet: false,
         strict: true,
+        uplink: None,
+        train: None,
+        uplink_wait_s: 0.0,
     };
     let r = replay(
         &args,

@@ -121,7 +121,7 @@ pub struct Ack {
 /// crew's verdicts and the runs' coverage, 3 with the alarms' evidence images, the runs'
 /// counters and the records' fields as columns. An older
 /// journal is brought up to it when opened for writing.
-pub const SCHEMA_VERSION: i64 = 3;
+pub const SCHEMA_VERSION: i64 = 4;
 
 const SCHEMA: &str = "
 CREATE TABLE IF NOT EXISTS alarms (
@@ -221,8 +221,52 @@ const RECORD_COLUMNS: [(&str, &[(&str, &str)]); 3] = [
     ),
 ];
 
-/// Adds the [`RECORD_COLUMNS`] a table lacks (all of them in a journal older than them).
+/// What the uplink has had acknowledged (version 4): the revision of each track alarm, and
+/// whether each vehicle alarm and coverage stretch was.
+const UPLINK_COLUMNS: [(&str, &str); 3] = [
+    ("alarms", "uplinked_revision INTEGER"),
+    ("vehicle_alarms", "uplinked INTEGER NOT NULL DEFAULT 0"),
+    ("coverage", "uplinked INTEGER NOT NULL DEFAULT 0"),
+];
+
+/// The records the uplink has still to send, oldest first: a track alarm whose revision the
+/// broker has not acknowledged, vehicle alarms and coverage it has not.
+const TO_UPLINK: &str = "
+    SELECT 'track', seq, coalesce(revision, 0), time_s, record, 0 FROM alarms
+        WHERE uplinked_revision IS NULL OR uplinked_revision < coalesce(revision, 0)
+    UNION ALL SELECT 'vehicle', seq, 0, time_s, record, 1 FROM vehicle_alarms WHERE uplinked = 0
+    UNION ALL SELECT 'coverage', seq, 0, time_s, record, 2 FROM coverage WHERE uplinked = 0";
+
+/// A record the uplink sends: its table, row and revision.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UplinkKey {
+    /// `track`, `vehicle` or `coverage`: the record's `target`.
+    target: &'static str,
+    seq: i64,
+    revision: i64,
+}
+
+impl UplinkKey {
+    /// The record's `target` (and the last level of its topic).
+    pub fn target(&self) -> &'static str {
+        self.target
+    }
+}
+
+/// Adds the [`RECORD_COLUMNS`] a table lacks (all of them in a journal older than them), and
+/// the [`UPLINK_COLUMNS`].
 fn add_record_columns(conn: &Connection) -> rusqlite::Result<()> {
+    for (table, column) in UPLINK_COLUMNS {
+        let name = column.split(' ').next().expect("a name");
+        let have: bool = conn.query_row(
+            &format!("SELECT count(*) FROM pragma_table_xinfo('{table}') WHERE name = ?1"),
+            params![name],
+            |r| r.get::<_, i64>(0).map(|n| n > 0),
+        )?;
+        if !have {
+            conn.execute_batch(&format!("ALTER TABLE {table} ADD COLUMN {column}"))?;
+        }
+    }
     for (table, columns) in RECORD_COLUMNS {
         // table_xinfo, unlike table_info, lists generated columns.
         let have: Vec<String> = conn
@@ -664,6 +708,72 @@ impl Journal {
         Ok(out)
     }
 
+    /// The oldest record the uplink has still to send, as the JSON-lines log has it (with its
+    /// `target`), or `None` when the broker has acknowledged them all.
+    pub fn next_to_uplink(&self) -> Result<Option<(UplinkKey, Vec<u8>)>, JournalError> {
+        let row = self
+            .conn
+            .query_row(&format!("{TO_UPLINK} ORDER BY 4, 6, 2 LIMIT 1"), [], |r| {
+                Ok((
+                    r.get::<_, String>(0)?,
+                    r.get::<_, i64>(1)?,
+                    r.get::<_, i64>(2)?,
+                    r.get::<_, String>(4)?,
+                ))
+            })
+            .optional()
+            .map_err(|e| self.err(e))?;
+        let Some((target, seq, revision, text)) = row else {
+            return Ok(None);
+        };
+        let target = match target.as_str() {
+            "track" => "track",
+            "vehicle" => "vehicle",
+            _ => "coverage",
+        };
+        let mut record: serde_json::Value =
+            serde_json::from_str(&text).map_err(|cause| JournalError::Record {
+                path: self.path.clone(),
+                seq,
+                cause,
+            })?;
+        record["target"] = target.into();
+        Ok(Some((
+            UplinkKey {
+                target,
+                seq,
+                revision,
+            },
+            serde_json::to_vec(&record).expect("JSON serialises"),
+        )))
+    }
+
+    /// Records the broker's acknowledgement of `key`.
+    pub fn mark_uplinked(&mut self, key: &UplinkKey) -> Result<(), JournalError> {
+        let sql = match key.target {
+            "track" => {
+                "UPDATE alarms SET uplinked_revision = max(coalesce(uplinked_revision, -1), ?2)
+                 WHERE seq = ?1"
+            }
+            "vehicle" => "UPDATE vehicle_alarms SET uplinked = 1 WHERE seq = ?1 AND ?2 >= 0",
+            _ => "UPDATE coverage SET uplinked = 1 WHERE seq = ?1 AND ?2 >= 0",
+        };
+        self.conn
+            .execute(sql, params![key.seq, key.revision])
+            .map_err(|e| self.err(e))?;
+        Ok(())
+    }
+
+    /// How many records the uplink has still to send.
+    pub fn waiting_to_uplink(&self) -> Result<u64, JournalError> {
+        self.conn
+            .query_row(&format!("SELECT count(*) FROM ({TO_UPLINK})"), [], |r| {
+                r.get::<_, i64>(0)
+            })
+            .map(|n| n as u64)
+            .map_err(|e| self.err(e))
+    }
+
     /// Marks `id` published.
     pub fn mark_published(&mut self, id: &str) -> Result<(), JournalError> {
         self.conn
@@ -788,6 +898,50 @@ mod tests {
         assert!(!j.commit(&first).unwrap());
         assert!(!j.commit(&revised).unwrap());
         assert_eq!(j.since(0.0).unwrap(), vec![revised]);
+    }
+
+    #[test]
+    fn the_uplink_gets_each_record_oldest_first_and_a_revision_again_until_acknowledged() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut j = Journal::open(&dir.path().join("j.db")).unwrap();
+        let (a, b) = (alarm("a", 10.0), alarm("b", 5.0));
+        j.commit(&a).unwrap();
+        j.commit(&b).unwrap();
+        assert_eq!(j.waiting_to_uplink().unwrap(), 2);
+        let next = |j: &Journal| {
+            j.next_to_uplink().unwrap().map(|(k, p)| {
+                let v: serde_json::Value = serde_json::from_slice(&p).unwrap();
+                (
+                    k,
+                    v["id"].as_str().unwrap().to_string(),
+                    v["target"].clone(),
+                )
+            })
+        };
+        // Oldest first (b was raised earlier), as the JSON-lines record with its target.
+        let (key, id, target) = next(&j).unwrap();
+        assert_eq!(
+            (id.as_str(), key.target(), target),
+            ("b", "track", "track".into())
+        );
+        // Not acknowledged: the same again.
+        assert_eq!(next(&j).unwrap().0, key);
+        j.mark_uplinked(&key).unwrap();
+        let (key, id, _) = next(&j).unwrap();
+        assert_eq!(id, "a");
+        j.mark_uplinked(&key).unwrap();
+        assert!(next(&j).is_none());
+        // A better position for a: sent again, at its new revision, once.
+        j.commit(&Alarm {
+            revision: 1,
+            ..a.clone()
+        })
+        .unwrap();
+        let (key, id, _) = next(&j).unwrap();
+        assert_eq!((id.as_str(), j.waiting_to_uplink().unwrap()), ("a", 1));
+        j.mark_uplinked(&key).unwrap();
+        assert!(next(&j).is_none());
+        assert_eq!(j.waiting_to_uplink().unwrap(), 0);
     }
 
     #[test]

@@ -34,6 +34,7 @@ pub mod recording;
 pub mod report;
 pub mod shutdown;
 pub mod sink;
+pub mod uplink;
 
 // The stages below the detector live in their own crates (the simulator builds on them
 // without the detector's machinery); they are re-exported so that `axlewatch::wps` and the

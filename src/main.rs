@@ -34,6 +34,7 @@ mod replay_cmd;
 mod report_cmd;
 mod run_cmd;
 mod score_cmd;
+mod uplink_cmd;
 
 /// A progress bar for a long command (`{bar}`-style `template`), hidden with `--quiet`.
 fn progress_bar(quiet: bool, len: u64, template: &str) -> indicatif::ProgressBar {
@@ -122,6 +123,9 @@ enum Command {
     /// A journal's alarms, coverage and verdicts as one HTML file that opens offline: the
     /// route, a strip chart per rail, the alarms' table, the vehicle alarms.
     Report(report_cmd::ReportArgs),
+    /// Send the journal's records that the back office's MQTT broker has not acknowledged
+    /// yet (track alarms, vehicle alarms, coverage), oldest first; exit 3 when some are left.
+    Uplink(uplink_cmd::UplinkArgs),
     /// Receive axlewatch frames on CAN interfaces and account for every one of them.
     Listen {
         /// Interfaces (e.g. can0 can1).
@@ -227,6 +231,7 @@ fn main() -> ExitCode {
         Command::Alarms(a) => alarms_cmd::run(a),
         Command::EvalField(a) => alarms_cmd::eval_field(a),
         Command::Report(a) => report_cmd::run(a),
+        Command::Uplink(a) => uplink_cmd::run(a),
         Command::Listen {
             ifaces,
             blocks,

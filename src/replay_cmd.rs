@@ -53,6 +53,27 @@ pub struct ReplayArgs {
     /// included).
     #[arg(long)]
     pub strict: bool,
+    /// After the run, send the journal's records not yet uplinked to this MQTT broker,
+    /// `mqtt://HOST[:PORT]` (as `[uplink] url`; with --train).
+    #[arg(long, value_name = "URL")]
+    pub uplink: Option<String>,
+    /// The train's name in the uplink's topics (as `[uplink] train`).
+    #[arg(long, value_name = "ID")]
+    pub train: Option<String>,
+    /// How long to keep trying the broker after the run, seconds; what is not acknowledged
+    /// by then waits in the journal (`axlewatch uplink` sends it later).
+    #[arg(long, default_value_t = 30.0, value_name = "S")]
+    pub uplink_wait_s: f64,
+}
+
+/// The journal a replay writes: `--journal`, else `journal.path` of `--config`, else beside
+/// the recording (`RUN.journal.db`).
+fn journal_path(a: &ReplayArgs, settings: &Settings) -> PathBuf {
+    match &a.journal {
+        Some(j) => j.clone(),
+        None if a.config.is_none() => a.log.with_extension("journal.db"),
+        None => settings.journal.path.clone(),
+    }
 }
 
 /// What a replay found.
@@ -113,11 +134,7 @@ pub fn replay(
     mut on_alarm: Box<dyn FnMut(&Record) + Send>,
     shutdown: &Shutdown,
 ) -> Result<Replayed> {
-    if let Some(j) = &a.journal {
-        settings.journal.path = j.clone();
-    } else if a.config.is_none() {
-        settings.journal.path = a.log.with_extension("journal.db");
-    }
+    settings.journal.path = journal_path(a, &settings);
     if let Some(p) = &a.alarms {
         settings.output.alarms_jsonl = p.clone();
     }
@@ -305,7 +322,24 @@ fn warn_damage(log: &Path, damage: &Damage) {
 }
 
 pub fn run(a: ReplayArgs, shutdown: Shutdown) -> Result<()> {
-    let settings = daemon::settings(a.config.as_deref())?;
+    let mut settings = daemon::settings(a.config.as_deref())?;
+    if let Some(url) = &a.uplink {
+        settings.uplink.url = url.clone();
+    }
+    if let Some(train) = &a.train {
+        settings.uplink.train = train.clone();
+    }
+    if let Err((key, value, reason)) = settings.uplink.check() {
+        bail!("{key} = {value} (--uplink, --train or the configuration): {reason}");
+    }
+    if !(a.uplink_wait_s.is_finite() && a.uplink_wait_s >= 0.0) {
+        bail!(
+            "--uplink-wait-s {}: must be 0 or more seconds",
+            a.uplink_wait_s
+        );
+    }
+    let uplink = settings.uplink.clone();
+    let journal = journal_path(&a, &settings);
     let quiet = a.quiet;
     let r = replay(
         &a,
@@ -380,6 +414,12 @@ pub fn run(a: ReplayArgs, shutdown: Shutdown) -> Result<()> {
     }
     if let Some(p) = &a.json {
         write_json(p, &r).map_err(RunFailed)?;
+    }
+    if !uplink.url.is_empty() {
+        let deadline =
+            std::time::Instant::now() + std::time::Duration::from_secs_f64(a.uplink_wait_s);
+        let report = crate::uplink_cmd::send_waiting(&uplink, &journal, deadline)?;
+        println!("{report}");
     }
     // The run went on without the log; the user asked for it, so the command has failed.
     if s.unlogged_alarms > 0 {

@@ -14,7 +14,7 @@ use std::io::Write;
 use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
-use std::time::UNIX_EPOCH;
+use std::time::{Duration, UNIX_EPOCH};
 use tokio::runtime::Handle;
 use tokio::sync::mpsc;
 
@@ -146,6 +146,24 @@ pub fn run(config: &Path, rt: &Handle, shutdown: Shutdown) -> Result<()> {
             .map(|d| d.as_millis())
             .unwrap_or_default()
     );
+    // Records go to the back office as they are journalled; the uplink stops with the run.
+    let uplink = (!settings.uplink.url.is_empty()).then(|| {
+        let (uplink, db, until) = (
+            settings.uplink.clone(),
+            settings.journal.path.clone(),
+            axlewatch::uplink::Until::Shutdown(shutdown.clone()),
+        );
+        rt.spawn(async move {
+            match axlewatch::uplink::forward(&uplink, &db, until).await {
+                Ok(r) => tracing::info!(
+                    acknowledged = r.acknowledged,
+                    waiting = r.waiting,
+                    "uplink stopped"
+                ),
+                Err(e) => tracing::error!("uplink stopped: {e}"),
+            }
+        })
+    });
     let mut recorder = recorder(&settings.can, &source)?;
     tracing::info!(
         model = %model,
@@ -200,6 +218,9 @@ pub fn run(config: &Path, rt: &Handle, shutdown: Shutdown) -> Result<()> {
     let summary = detector
         .run(&source, frames, 1, sinks, counters)
         .map_err(|e| daemon::RunFailed(e.into()))?;
+    if let Some(task) = uplink {
+        let _ = rt.block_on(async { tokio::time::timeout(Duration::from_secs(2), task).await });
+    }
     tracing::info!(?summary, "axlewatch stopped");
     // The summary is in the log too: a closed stdout (journald restarted) is no failure of
     // the run, and `run` keeps SIGPIPE ignored so that it comes back here as an error.

@@ -1,0 +1,345 @@
+//! The uplink to a back office's MQTT broker, against a real Mosquitto (Debian's package;
+//! scripts/test.sh installs it): every journalled record arrives, oldest first, as the
+//! record's schema has it, and is marked once the broker acknowledged it; a broker out of
+//! reach loses nothing, and what waited goes later.
+
+mod common;
+use common::bin;
+
+use rumqttc::{Client, Event, MqttOptions, Packet, QoS};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+fn mosquitto() -> PathBuf {
+    std::env::var_os("PATH")
+        .into_iter()
+        .flat_map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
+        .chain([PathBuf::from("/usr/sbin")])
+        .map(|d| d.join("mosquitto"))
+        .find(|p| p.exists())
+        .expect("mosquitto (Debian package mosquitto; scripts/test.sh installs it)")
+}
+
+/// A port nothing listens on (yet).
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A Mosquitto on 127.0.0.1:`port`, killed when dropped.
+struct Broker {
+    child: Child,
+    _dir: tempfile::TempDir,
+}
+
+impl Broker {
+    fn start(port: u16) -> Broker {
+        let dir = tempfile::tempdir().unwrap();
+        let conf = dir.path().join("mosquitto.conf");
+        std::fs::write(
+            &conf,
+            format!("listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n"),
+        )
+        .unwrap();
+        let child = Command::new(mosquitto())
+            .arg("-c")
+            .arg(&conf)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start mosquitto");
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(
+                Instant::now() < deadline,
+                "mosquitto not listening on {port}"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        Broker { child, _dir: dir }
+    }
+}
+
+impl Drop for Broker {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// What a back office's subscriber to `axlewatch/v1/#` receives: (topic, payload).
+type Received = Arc<Mutex<Vec<(String, serde_json::Value)>>>;
+
+fn subscribe(port: u16) -> Received {
+    let got: Received = Arc::default();
+    let (client, mut connection) = Client::new(
+        MqttOptions::new(format!("office-{port}"), "127.0.0.1", port),
+        64,
+    );
+    client
+        .subscribe("axlewatch/v1/#", QoS::AtLeastOnce)
+        .unwrap();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let sink = got.clone();
+    std::thread::spawn(move || {
+        let _client = client;
+        for event in connection.iter() {
+            match event {
+                Ok(Event::Incoming(Packet::SubAck(_))) => {
+                    let _ = ready_tx.send(());
+                }
+                Ok(Event::Incoming(Packet::Publish(p))) => sink.lock().unwrap().push((
+                    p.topic.clone(),
+                    serde_json::from_slice(&p.payload).expect("a JSON payload"),
+                )),
+                Ok(_) => {}
+                Err(_) => return,
+            }
+        }
+    });
+    ready_rx
+        .recv_timeout(Duration::from_secs(20))
+        .expect("the subscription acknowledged");
+    got
+}
+
+fn wait_for(got: &Received, n: usize) -> Vec<(String, serde_json::Value)> {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while got.lock().unwrap().len() < n && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // Anything more would come right after.
+    std::thread::sleep(Duration::from_millis(300));
+    got.lock().unwrap().clone()
+}
+
+/// The journal's records as the uplink must have sent them: (target, id) in journal order.
+fn journalled(db: &Path) -> Vec<(String, String)> {
+    let j = axlewatch::journal::Journal::open_existing(db).unwrap();
+    // Oldest first; at one time, track alarms, then vehicle alarms, then coverage, each in
+    // commit order (the sort is stable).
+    let mut v: Vec<(f64, u8, String, String)> = Vec::new();
+    for a in j.since(f64::MIN).unwrap() {
+        v.push((a.time_s, 0, "track".into(), a.id));
+    }
+    for a in j.vehicle_since(f64::MIN).unwrap() {
+        v.push((a.time_s, 1, "vehicle".into(), a.id));
+    }
+    for s in j.coverage_since(f64::MIN).unwrap() {
+        v.push((s.time_s, 2, "coverage".into(), s.id));
+    }
+    v.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    v.into_iter().map(|(_, _, t, id)| (t, id)).collect()
+}
+
+fn replay(log: &Path, db: &Path, extra: &[&str]) -> std::process::Output {
+    Command::new(bin("axlewatch"))
+        .arg("replay")
+        .arg(log)
+        .arg("--journal")
+        .arg(db)
+        .args(["--quiet", "--train", "T7"])
+        .args(extra)
+        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .output()
+        .unwrap()
+}
+
+fn check_sent(got: &[(String, serde_json::Value)], db: &Path) {
+    let want = journalled(db);
+    assert!(want.len() > 5, "a run with alarms and coverage: {want:?}");
+    let sent: Vec<(String, String)> = got
+        .iter()
+        .map(|(topic, p)| {
+            let target = p["target"].as_str().unwrap().to_string();
+            assert_eq!(topic, &format!("axlewatch/v1/T7/{target}"));
+            (target, p["id"].as_str().unwrap().to_string())
+        })
+        .collect();
+    // Each once, oldest first.
+    assert_eq!(sent, want);
+    let payloads: Vec<serde_json::Value> = got.iter().map(|(_, p)| p.clone()).collect();
+    let targets = common::assert_json_records_valid(&payloads, "the uplink's payloads");
+    assert!(targets.contains(&"track".to_string()) && targets.contains(&"coverage".to_string()));
+}
+
+#[test]
+fn every_journalled_record_reaches_the_broker_once_acknowledged() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.log");
+    common::render("simulator/scenarios/short.toml", &log);
+    let port = free_port();
+    let _broker = Broker::start(port);
+    let got = subscribe(port);
+    let url = format!("mqtt://127.0.0.1:{port}");
+    let db = dir.path().join("j.db");
+    let o = replay(&log, &db, &["--uplink", &url]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let n = journalled(&db).len();
+    assert!(
+        out.contains(&format!(
+            "uplink to {url}: {n} records acknowledged, 0 waiting"
+        )),
+        "{out}"
+    );
+    check_sent(&wait_for(&got, n), &db);
+    // Acknowledged is marked: nothing goes twice.
+    let o = Command::new(bin("axlewatch"))
+        .args(["uplink", "--db"])
+        .arg(&db)
+        .args(["--url", &url, "--train", "T7"])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{out}");
+    assert!(out.contains("0 records acknowledged, 0 waiting"), "{out}");
+    assert_eq!(wait_for(&got, n + 1).len(), n, "nothing sent twice");
+}
+
+#[test]
+fn a_broker_out_of_reach_loses_nothing_and_what_waited_goes_later() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.log");
+    common::render("simulator/scenarios/short.toml", &log);
+    let port = free_port();
+    let url = format!("mqtt://127.0.0.1:{port}");
+    let db = dir.path().join("j.db");
+    // The link is down for the whole run: the replay still succeeds, its records wait.
+    let o = replay(&log, &db, &["--uplink", &url, "--uplink-wait-s", "2"]);
+    let (out, err) = (
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr),
+    );
+    assert!(o.status.success(), "{out}\n{err}");
+    let n = journalled(&db).len();
+    assert!(
+        out.contains(&format!("0 records acknowledged, {n} waiting")),
+        "{out}"
+    );
+    assert_eq!(
+        err.matches("the records wait in the journal").count(),
+        1,
+        "said once per outage: {err}"
+    );
+    // Without a broker `axlewatch uplink` fails, naming what is left.
+    let uplink = || {
+        Command::new(bin("axlewatch"))
+            .args(["uplink", "--wait-s", "2", "--db"])
+            .arg(&db)
+            .args(["--url", &url, "--train", "T7"])
+            .output()
+            .unwrap()
+    };
+    let o = uplink();
+    assert_eq!(o.status.code(), Some(3), "a run that failed: the link");
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains(&format!("{n} records could not be sent")),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // The broker back: everything, in order.
+    let _broker = Broker::start(port);
+    let got = subscribe(port);
+    let o = uplink();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    check_sent(&wait_for(&got, n), &db);
+}
+
+#[test]
+fn bad_uplink_settings_are_refused_naming_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.log");
+    std::fs::write(&log, "").unwrap();
+    for (args, needle) in [
+        (&["--uplink", "http://office:1883"][..], "uplink.url"),
+        (
+            &["--uplink", "mqtt://office:1883", "--train", ""][..],
+            "uplink.train",
+        ),
+    ] {
+        let o = Command::new(bin("axlewatch"))
+            .arg("replay")
+            .arg(&log)
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains(needle), "{needle}: {err}");
+    }
+}
+
+/// The daemon forwards as it goes: records waiting in its journal (here from an earlier
+/// replay while the link was down) reach a broker that comes up while it runs — it keeps
+/// trying every `retry_s`, says when the link is back, and stops with the run.
+#[test]
+fn the_daemon_sends_what_waits_once_the_broker_can_be_reached() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.log");
+    common::render("simulator/scenarios/short.toml", &log);
+    let db = dir.path().join("j.db");
+    let o = replay(&log, &db, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let port = free_port();
+    let cfg = dir.path().join("train.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[model]\npath = \"{}\"\n[journal]\npath = \"j.db\"\n[iceoryx2]\nenabled = false\n\
+             [can]\ninterfaces = [\"axw-up0\"]\n\
+             [uplink]\nurl = \"mqtt://127.0.0.1:{port}\"\ntrain = \"T7\"\nretry_s = 0.5\n",
+            common::repo()
+                .join("models/axlewatch-compact.onnx")
+                .display()
+        ),
+    )
+    .unwrap();
+    let daemon = Command::new(bin("axlewatch"))
+        .args(["run", "--config", cfg.to_str().unwrap(), "--max-s", "12"])
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    let _broker = Broker::start(port);
+    let got = subscribe(port);
+    let want = journalled(&db);
+    let n = want.len();
+    let out = daemon.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    // The daemon may reach the broker before this subscriber has subscribed: what it saw is
+    // the journal's last records, in order; that the broker acknowledged them all is the log's.
+    let sent: Vec<(String, String)> = got
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(_, p)| {
+            (
+                p["target"].as_str().unwrap().to_string(),
+                p["id"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    assert!(
+        !sent.is_empty() && want.ends_with(&sent),
+        "{sent:?}\n{want:?}"
+    );
+    assert!(err.contains("uplink connected again after"), "{err}");
+    assert!(
+        err.contains(&format!("acknowledged={n} waiting=0")) && err.contains("uplink stopped"),
+        "{err}"
+    );
+}
