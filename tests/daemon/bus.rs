@@ -55,6 +55,7 @@ fn stale_iceoryx2_resources_of_a_killed_daemon_are_removed_at_start() {
     );
     // The dead node is gone, and the restarted daemon removed its own node on exit.
     assert!(node_states(&node).is_empty(), "{:?}", node_states(&node));
+    assert!(!journal_ids(&db).is_empty());
 }
 
 /// States of every node under `root_path`: alive, dead or other.
@@ -163,6 +164,7 @@ fn a_dead_node_tagging_a_removed_service_is_removed_at_start() {
         "{:?}: {left:?}\n{err}",
         node_states_under(&root)
     );
+    assert!(!journal_ids(&db).is_empty());
 }
 
 /// Names of the iceoryx2 services under `root_path` ("": the default root).
@@ -250,6 +252,7 @@ fn status_is_published_with_the_runs_counts() {
         .status()
         .unwrap();
     assert!(st.success());
+    assert!(!journal_ids(&dir.path().join("j.db")).is_empty());
     let _ = sub.kill();
     sub.wait().unwrap();
     let samples: Vec<serde_json::Value> = std::fs::read_to_string(&out)
