@@ -311,13 +311,11 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let d = dir.path();
         let run = "seed = 1\n[vehicle]\npreset = \"metro-b\"\n[[speed]]\nat_m = 0.0\nmps = 15.0\n";
-        let refused = |track: &str, pass_extra: &str, needles: &[&str]| {
+        // A pass: top-level keys before the run's tables, tables after them.
+        let pass = |top: &str, tables: &str| format!("track_file = \"t.toml\"\n{top}{run}{tables}");
+        let refused = |track: &str, pass: String, needles: &[&str]| {
             std::fs::write(d.join("t.toml"), track).unwrap();
-            std::fs::write(
-                d.join("p.toml"),
-                format!("track_file = \"t.toml\"\n{pass_extra}{run}"),
-            )
-            .unwrap();
+            std::fs::write(d.join("p.toml"), pass).unwrap();
             let e = Scenario::from_file(&d.join("p.toml"))
                 .unwrap_err()
                 .to_string();
@@ -331,22 +329,22 @@ mod tests {
         );
         refused(
             &grow,
-            "",
+            pass("", ""),
             &["growth[0].at_m", "101", "no [[defect]]", "t.toml"],
         );
         refused(
             &TRACK.replace("surveyed = \"2027-01-01\"\n", ""),
-            "date = \"2027-02-01\"\n",
+            pass("date = \"2027-02-01\"\n", ""),
             &["track.surveyed", "needs the day"],
         );
         refused(
             TRACK,
-            "date = \"yesterday\"\n",
+            pass("date = \"yesterday\"\n", ""),
             &["date", "yesterday", "RFC 3339"],
         );
         refused(
             &format!("{TRACK}[vehicle]\npreset = \"metro-b\"\n"),
-            "",
+            pass("", ""),
             &["vehicle", "a track file holds only"],
         );
         refused(
@@ -354,18 +352,16 @@ mod tests {
                 "[[growth]]\nat_m = 100.0\nrail = \"left\"",
                 "[[growth]]\nat_m = 300.0\nrail = \"left\"",
             ),
-            "",
+            pass("", ""),
             &["growth[0].at_m", "a weld does not grow"],
         );
-        std::fs::write(d.join("t.toml"), TRACK).unwrap();
-        std::fs::write(
-            d.join("p.toml"),
-            format!("track_file = \"t.toml\"\n{run}[[defect]]\nkind = \"squat\"\nat_m = 5.0\nrail = \"left\"\n"),
-        )
-        .unwrap();
-        let e = Scenario::from_file(&d.join("p.toml"))
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("a pass holds only the run"), "{e}");
+        refused(
+            TRACK,
+            pass(
+                "",
+                "[[defect]]\nkind = \"squat\"\nat_m = 5.0\nrail = \"left\"\n",
+            ),
+            &["defect", "a pass holds only the run"],
+        );
     }
 }
