@@ -55,16 +55,25 @@ impl JournalArgs {
         Ok(db)
     }
 
+    /// The configuration these commands read: `--config`, else the installed service's
+    /// where there is one.
+    pub fn config_path(&self) -> Option<PathBuf> {
+        self.config_beside(Path::new(axlewatch::config::SYSTEM_CONFIG_PATH))
+    }
+
+    fn config_beside(&self, system_config: &Path) -> Option<PathBuf> {
+        self.config
+            .clone()
+            .or_else(|| system_config.exists().then(|| system_config.to_path_buf()))
+    }
+
     /// [`Self::path`] with the installed configuration at `system_config`.
     fn path_beside(&self, system_config: &Path) -> Result<PathBuf> {
         if let Some(d) = &self.db {
             return Ok(d.clone());
         }
-        let config = self
-            .config
-            .as_deref()
-            .or_else(|| system_config.exists().then_some(system_config));
-        Ok(crate::daemon::settings(config)?.journal.path)
+        let config = self.config_beside(system_config);
+        Ok(crate::daemon::settings(config.as_deref())?.journal.path)
     }
 }
 

@@ -302,6 +302,23 @@ pub struct UplinkSettings {
 }
 
 impl UplinkSettings {
+    /// These settings with a command line's `--url`/`--uplink` and `--train`, checked.
+    pub fn overridden(
+        mut self,
+        url: Option<&str>,
+        train: Option<&str>,
+    ) -> Result<UplinkSettings, String> {
+        if let Some(u) = url {
+            self.url = u.to_string();
+        }
+        if let Some(t) = train {
+            self.train = t.to_string();
+        }
+        self.check()
+            .map_err(|(key, value, reason)| format!("{key} = {value}: {reason}"))?;
+        Ok(self)
+    }
+
     /// The first value that cannot be used, as (key, value, why).
     pub fn check(&self) -> Result<(), (&'static str, String, String)> {
         if !self.url.is_empty() {

@@ -737,7 +737,14 @@ impl Journal {
                 seq,
                 cause,
             })?;
-        record["target"] = target.into();
+        let Some(fields) = record.as_object_mut() else {
+            return Err(JournalError::Record {
+                path: self.path.clone(),
+                seq,
+                cause: serde::de::Error::custom("the record is not a JSON object"),
+            });
+        };
+        fields.insert("target".into(), target.into());
         Ok(Some((
             UplinkKey {
                 target,

@@ -231,7 +231,7 @@ fn main() -> ExitCode {
         Command::Alarms(a) => alarms_cmd::run(a),
         Command::EvalField(a) => alarms_cmd::eval_field(a),
         Command::Report(a) => report_cmd::run(a),
-        Command::Uplink(a) => uplink_cmd::run(a),
+        Command::Uplink(a) => shutdown(None).and_then(|s| uplink_cmd::run(a, s)),
         Command::Listen {
             ifaces,
             blocks,

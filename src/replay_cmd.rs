@@ -54,11 +54,12 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub strict: bool,
     /// After the run, send the journal's records not yet uplinked to this MQTT broker,
-    /// `mqtt://HOST[:PORT]` (as `[uplink] url`; with --train).
+    /// `mqtt://HOST[:PORT]`, as `[uplink] url` (a replay sends only when asked: not because
+    /// its --config names a broker).
     #[arg(long, value_name = "URL")]
     pub uplink: Option<String>,
-    /// The train's name in the uplink's topics (as `[uplink] train`).
-    #[arg(long, value_name = "ID")]
+    /// The train's name in the uplink's topics (default: `[uplink] train`).
+    #[arg(long, value_name = "ID", requires = "uplink")]
     pub train: Option<String>,
     /// How long to keep trying the broker after the run, seconds; what is not acknowledged
     /// by then waits in the journal (`axlewatch uplink` sends it later).
@@ -322,23 +323,19 @@ fn warn_damage(log: &Path, damage: &Damage) {
 }
 
 pub fn run(a: ReplayArgs, shutdown: Shutdown) -> Result<()> {
-    let mut settings = daemon::settings(a.config.as_deref())?;
-    if let Some(url) = &a.uplink {
-        settings.uplink.url = url.clone();
-    }
-    if let Some(train) = &a.train {
-        settings.uplink.train = train.clone();
-    }
-    if let Err((key, value, reason)) = settings.uplink.check() {
-        bail!("{key} = {value} (--uplink, --train or the configuration): {reason}");
-    }
-    if !(a.uplink_wait_s.is_finite() && a.uplink_wait_s >= 0.0) {
-        bail!(
-            "--uplink-wait-s {}: must be 0 or more seconds",
-            a.uplink_wait_s
-        );
-    }
-    let uplink = settings.uplink.clone();
+    let settings = daemon::settings(a.config.as_deref())?;
+    // A replay sends only when asked, never because its configuration names a broker.
+    let uplink = match &a.uplink {
+        Some(url) => Some(
+            settings
+                .uplink
+                .clone()
+                .overridden(Some(url), a.train.as_deref())
+                .map_err(|e| anyhow::anyhow!("{e} (--uplink, --train or the configuration)"))?,
+        ),
+        None => None,
+    };
+    let wait = crate::uplink_cmd::wait_of(a.uplink_wait_s, "--uplink-wait-s")?;
     let journal = journal_path(&a, &settings);
     let quiet = a.quiet;
     let r = replay(
@@ -415,11 +412,11 @@ pub fn run(a: ReplayArgs, shutdown: Shutdown) -> Result<()> {
     if let Some(p) = &a.json {
         write_json(p, &r).map_err(RunFailed)?;
     }
-    if !uplink.url.is_empty() {
-        let deadline =
-            std::time::Instant::now() + std::time::Duration::from_secs_f64(a.uplink_wait_s);
-        let report = crate::uplink_cmd::send_waiting(&uplink, &journal, deadline)?;
-        println!("{report}");
+    if let Some(u) = &uplink {
+        println!(
+            "{}",
+            crate::uplink_cmd::send_waiting(u, &journal, wait, &shutdown)?
+        );
     }
     // The run went on without the log; the user asked for it, so the command has failed.
     if s.unlogged_alarms > 0 {

@@ -154,11 +154,12 @@ pub fn run(config: &Path, rt: &Handle, shutdown: Shutdown) -> Result<()> {
             axlewatch::uplink::Until::Shutdown(shutdown.clone()),
         );
         rt.spawn(async move {
-            match axlewatch::uplink::forward(&uplink, &db, until).await {
-                Ok(r) => tracing::info!(
+            let id = axlewatch::uplink::client_id(&uplink, true);
+            match axlewatch::uplink::forward(&uplink, &db, &id, until).await {
+                Ok(r) => tracing::debug!(
                     acknowledged = r.acknowledged,
                     waiting = r.waiting,
-                    "uplink stopped"
+                    "uplink: the run is stopping"
                 ),
                 Err(e) => tracing::error!("uplink stopped: {e}"),
             }
@@ -219,7 +220,28 @@ pub fn run(config: &Path, rt: &Handle, shutdown: Shutdown) -> Result<()> {
         .run(&source, frames, 1, sinks, counters)
         .map_err(|e| daemon::RunFailed(e.into()))?;
     if let Some(task) = uplink {
+        // The uplink stopped with the shutdown; what the pipeline journalled while it drained
+        // (a run's last coverage, late alarms) gets a few seconds to go too.
         let _ = rt.block_on(async { tokio::time::timeout(Duration::from_secs(2), task).await });
+        let u = &settings.uplink;
+        let until = axlewatch::uplink::Until::Drained(
+            std::time::Instant::now() + Duration::from_secs(3),
+            None,
+        );
+        let id = axlewatch::uplink::client_id(u, true);
+        match rt.block_on(axlewatch::uplink::forward(
+            u,
+            &settings.journal.path,
+            &id,
+            until,
+        )) {
+            Ok(r) => tracing::info!(
+                acknowledged = r.acknowledged,
+                waiting = r.waiting,
+                "uplink stopped"
+            ),
+            Err(e) => tracing::error!("uplink stopped: {e}"),
+        }
     }
     tracing::info!(?summary, "axlewatch stopped");
     // The summary is in the log too: a closed stdout (journald restarted) is no failure of

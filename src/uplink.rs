@@ -65,8 +65,9 @@ pub fn topic(s: &UplinkSettings, key: &UplinkKey) -> String {
 
 /// When [`forward`] stops.
 pub enum Until {
-    /// Once nothing is left to send, or at this instant, whichever comes first (a replay).
-    Drained(Instant),
+    /// Once nothing is left to send, at this instant, or when the shutdown is asked for,
+    /// whichever comes first (a replay, `axlewatch uplink`, the daemon's last records).
+    Drained(Instant, Option<crate::shutdown::Shutdown>),
     /// When the shutdown is asked for (the daemon: records are sent as they are journalled).
     Shutdown(crate::shutdown::Shutdown),
 }
@@ -74,8 +75,24 @@ pub enum Until {
 impl Until {
     fn now(&self) -> bool {
         match self {
-            Until::Drained(at) => Instant::now() >= *at,
+            Until::Drained(at, stop) => {
+                Instant::now() >= *at || stop.as_ref().is_some_and(|s| s.is_requested())
+            }
             Until::Shutdown(s) => s.is_requested(),
+        }
+    }
+
+    /// Completes when it is time to stop (never, for a drain, before its deadline).
+    async fn reached(&mut self) {
+        match self {
+            Until::Drained(at, stop) => {
+                let deadline = tokio::time::sleep_until((*at).into());
+                match stop {
+                    Some(s) => tokio::select! { () = deadline => {}, () = s.requested() => {} },
+                    None => deadline.await,
+                }
+            }
+            Until::Shutdown(s) => s.requested().await,
         }
     }
 }
@@ -97,23 +114,75 @@ struct InFlight {
     pkid: Option<u16>,
 }
 
-/// Publishes the journal's records not yet uplinked, one at a time, until `until`.
+/// The MQTT client id of the train's daemon; `axlewatch uplink` and `replay --uplink` add
+/// their process id, so that they never take the daemon's session over (a broker drops the
+/// older of two connections with one id).
+pub fn client_id(s: &UplinkSettings, daemon: bool) -> String {
+    if daemon {
+        format!("axlewatch-{}", s.train)
+    } else {
+        format!("axlewatch-{}-{}", s.train, std::process::id())
+    }
+}
+
+/// Publishes the journal's records not yet uplinked, one at a time, until `until`, as MQTT
+/// client `client_id`. For the daemon (`Until::Shutdown`) a journal that cannot be read for
+/// a moment is tried again after `retry_s`; a drain stops with the error.
 pub async fn forward(
     s: &UplinkSettings,
     db: &Path,
-    until: Until,
+    client_id: &str,
+    mut until: Until,
 ) -> Result<UplinkReport, UplinkError> {
-    let mut until = until;
     let (host, port) = broker_of(&s.url)?;
     let mut journal = Journal::open(db)?;
     let mut report = UplinkReport::default();
+    loop {
+        match connections(
+            s,
+            &host,
+            port,
+            client_id,
+            &mut journal,
+            &mut until,
+            &mut report,
+        )
+        .await
+        {
+            Ok(()) => break,
+            Err(e) if matches!(until, Until::Shutdown(_)) => {
+                tracing::error!("uplink: {e}; trying again in {} s", s.retry_s);
+                tokio::select! {
+                    () = tokio::time::sleep(Duration::from_secs_f64(s.retry_s)) => {}
+                    () = until.reached() => break,
+                }
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    report.waiting = journal.waiting_to_uplink()?;
+    Ok(report)
+}
+
+/// Connects, sends, reconnects while the link comes and goes, until `until`.
+async fn connections(
+    s: &UplinkSettings,
+    host: &str,
+    port: u16,
+    client_id: &str,
+    journal: &mut Journal,
+    until: &mut Until,
+    report: &mut UplinkReport,
+) -> Result<(), UplinkError> {
     let mut down_since: Option<Instant> = None;
     'connection: loop {
-        let mut options = MqttOptions::new(format!("axlewatch-{}", s.train), &host, port);
-        // A persistent session: the broker keeps what it acknowledged across reconnections.
+        let mut options = MqttOptions::new(client_id, host, port);
+        // The daemon's session persists at the broker (its id is the train's); a one-off
+        // sender's is clean. What was not acknowledged is sent again from the journal either
+        // way: each connection starts afresh.
         options
             .set_keep_alive(Duration::from_secs(5))
-            .set_clean_session(false);
+            .set_clean_session(matches!(until, Until::Drained(..)));
         let (client, mut events) = AsyncClient::new(options, 8);
         let mut in_flight: Option<InFlight> = None;
         loop {
@@ -130,7 +199,7 @@ pub async fn forward(
                         }
                         in_flight = Some(InFlight { key, pkid: None });
                     }
-                    None if matches!(until, Until::Drained(_)) => break 'connection,
+                    None if matches!(until, Until::Drained(..)) => break 'connection,
                     None => {}
                 }
             }
@@ -139,12 +208,9 @@ pub async fn forward(
             }
             // Returns at least every keep-alive (a ping), so the journal is looked at again;
             // a shutdown drops the connection wherever it is (what is in flight goes again).
-            let event = match &mut until {
-                Until::Shutdown(stop) => tokio::select! {
-                    e = events.poll() => e,
-                    () = stop.requested() => break 'connection,
-                },
-                Until::Drained(_) => events.poll().await,
+            let event = tokio::select! {
+                e = events.poll() => e,
+                () = until.reached() => break 'connection,
             };
             match event {
                 Ok(Event::Incoming(Packet::ConnAck(_))) => {
@@ -183,17 +249,12 @@ pub async fn forward(
         }
         // Anything in flight was not acknowledged: it is still waiting in the journal and goes
         // again on the next connection, which starts afresh.
-        let retry = Duration::from_secs_f64(s.retry_s);
-        let until_retry = Instant::now() + retry;
-        while Instant::now() < until_retry {
-            if until.now() {
-                break 'connection;
-            }
-            tokio::time::sleep(Duration::from_millis(100)).await;
+        tokio::select! {
+            () = tokio::time::sleep(Duration::from_secs_f64(s.retry_s)) => {}
+            () = until.reached() => break 'connection,
         }
     }
-    report.waiting = journal.waiting_to_uplink()?;
-    Ok(report)
+    Ok(())
 }
 
 #[cfg(test)]

@@ -5,7 +5,8 @@
 use crate::alarms_cmd::JournalArgs;
 use anyhow::{bail, Context, Result};
 use axlewatch::config::UplinkSettings;
-use axlewatch::uplink::{forward, Until, UplinkReport};
+use axlewatch::shutdown::Shutdown;
+use axlewatch::uplink::{client_id, forward, Until, UplinkReport};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -57,14 +58,29 @@ impl std::fmt::Display for Sent {
     }
 }
 
-/// Sends what waits in `journal` until it is all acknowledged or `deadline` has passed.
-pub fn send_waiting(s: &UplinkSettings, journal: &Path, deadline: Instant) -> Result<Sent> {
+/// A `--wait-s`-like value (`flag` names it), as a duration.
+pub fn wait_of(wait_s: f64, flag: &str) -> Result<Duration> {
+    if !(wait_s.is_finite() && wait_s >= 0.0) {
+        bail!("{flag} {wait_s}: must be 0 or more seconds");
+    }
+    Ok(Duration::from_secs_f64(wait_s))
+}
+
+/// Sends what waits in `journal` until it is all acknowledged, `wait` has passed or the
+/// shutdown is asked for (Ctrl-C).
+pub fn send_waiting(
+    s: &UplinkSettings,
+    journal: &Path,
+    wait: Duration,
+    shutdown: &Shutdown,
+) -> Result<Sent> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("cannot start the uplink's runtime")?;
+    let until = Until::Drained(Instant::now() + wait, Some(shutdown.clone()));
     let report = rt
-        .block_on(forward(s, journal, Until::Drained(deadline)))
+        .block_on(forward(s, journal, &client_id(s, false), until))
         .with_context(|| format!("uplink of {}", journal.display()))?;
     Ok(Sent {
         url: s.url.clone(),
@@ -73,25 +89,19 @@ pub fn send_waiting(s: &UplinkSettings, journal: &Path, deadline: Instant) -> Re
     })
 }
 
-pub fn run(a: UplinkArgs) -> Result<()> {
+pub fn run(a: UplinkArgs, shutdown: Shutdown) -> Result<()> {
     let db = a.journal.existing()?;
-    let mut s = crate::daemon::settings(a.journal.config.as_deref())?.uplink;
-    if let Some(url) = a.url {
-        s.url = url;
-    }
-    if let Some(train) = a.train {
-        s.train = train;
-    }
+    let s = crate::daemon::settings(a.journal.config_path().as_deref())?
+        .uplink
+        .overridden(a.url.as_deref(), a.train.as_deref())
+        .map_err(|e| anyhow::anyhow!(e))?;
     if s.url.is_empty() {
-        bail!("no broker: give --url mqtt://HOST[:PORT], or [uplink] url in --config");
+        bail!(
+            "no broker: give --url mqtt://HOST[:PORT], or a configuration with [uplink] url (--config, else {})",
+            axlewatch::config::SYSTEM_CONFIG_PATH
+        );
     }
-    if let Err((key, value, reason)) = s.check() {
-        bail!("{key} = {value}: {reason}");
-    }
-    if !(a.wait_s.is_finite() && a.wait_s >= 0.0) {
-        bail!("--wait-s {}: must be 0 or more seconds", a.wait_s);
-    }
-    let sent = send_waiting(&s, &db, Instant::now() + Duration::from_secs_f64(a.wait_s))?;
+    let sent = send_waiting(&s, &db, wait_of(a.wait_s, "--wait-s")?, &shutdown)?;
     println!("{sent}");
     if sent.report.waiting > 0 {
         return Err(crate::daemon::RunFailed(anyhow::anyhow!(

@@ -144,7 +144,7 @@ fn replay(log: &Path, db: &Path, extra: &[&str]) -> std::process::Output {
         .arg(log)
         .arg("--journal")
         .arg(db)
-        .args(["--quiet", "--train", "T7"])
+        .arg("--quiet")
         .args(extra)
         .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
         .output()
@@ -179,7 +179,7 @@ fn every_journalled_record_reaches_the_broker_once_acknowledged() {
     let got = subscribe(port);
     let url = format!("mqtt://127.0.0.1:{port}");
     let db = dir.path().join("j.db");
-    let o = replay(&log, &db, &["--uplink", &url]);
+    let o = replay(&log, &db, &["--uplink", &url, "--train", "T7"]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(
         o.status.success(),
@@ -216,7 +216,11 @@ fn a_broker_out_of_reach_loses_nothing_and_what_waited_goes_later() {
     let url = format!("mqtt://127.0.0.1:{port}");
     let db = dir.path().join("j.db");
     // The link is down for the whole run: the replay still succeeds, its records wait.
-    let o = replay(&log, &db, &["--uplink", &url, "--uplink-wait-s", "2"]);
+    let o = replay(
+        &log,
+        &db,
+        &["--uplink", &url, "--train", "T7", "--uplink-wait-s", "2"],
+    );
     let (out, err) = (
         String::from_utf8_lossy(&o.stdout),
         String::from_utf8_lossy(&o.stderr),
@@ -298,7 +302,7 @@ fn the_daemon_sends_what_waits_once_the_broker_can_be_reached() {
         format!(
             "[model]\npath = \"{}\"\n[journal]\npath = \"j.db\"\n[iceoryx2]\nenabled = false\n\
              [can]\ninterfaces = [\"axw-up0\"]\n\
-             [uplink]\nurl = \"mqtt://127.0.0.1:{port}\"\ntrain = \"T7\"\nretry_s = 0.5\n",
+             [uplink]\nurl = \"mqtt://127.0.0.1:{port}\"\ntrain = \"T7\"\nretry_s = 3.0\n",
             common::repo()
                 .join("models/axlewatch-compact.onnx")
                 .display()
@@ -312,34 +316,21 @@ fn the_daemon_sends_what_waits_once_the_broker_can_be_reached() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_secs(2));
+    // Its first try fails at once; the next comes 3 s later, once the broker is up and the
+    // back office has subscribed.
+    std::thread::sleep(Duration::from_secs(1));
     let _broker = Broker::start(port);
     let got = subscribe(port);
-    let want = journalled(&db);
-    let n = want.len();
+    let n = journalled(&db).len();
     let out = daemon.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(0), "{err}");
-    // The daemon may reach the broker before this subscriber has subscribed: what it saw is
-    // the journal's last records, in order; that the broker acknowledged them all is the log's.
-    let sent: Vec<(String, String)> = got
-        .lock()
-        .unwrap()
-        .iter()
-        .map(|(_, p)| {
-            (
-                p["target"].as_str().unwrap().to_string(),
-                p["id"].as_str().unwrap().to_string(),
-            )
-        })
-        .collect();
-    assert!(
-        !sent.is_empty() && want.ends_with(&sent),
-        "{sent:?}\n{want:?}"
-    );
+    check_sent(&wait_for(&got, n), &db);
     assert!(err.contains("uplink connected again after"), "{err}");
+    // Stopped with nothing left waiting (its last pass found everything acknowledged).
     assert!(
-        err.contains(&format!("acknowledged={n} waiting=0")) && err.contains("uplink stopped"),
+        err.lines()
+            .any(|l| l.contains("uplink stopped") && l.contains("waiting=0")),
         "{err}"
     );
 }
