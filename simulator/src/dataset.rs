@@ -22,8 +22,11 @@ use serde::Serialize;
 /// What to generate.
 #[derive(Debug, Clone)]
 pub struct DatasetSpec {
-    /// Windows wanted (balanced over the ten classes).
+    /// Windows wanted (balanced over `classes`).
     pub n: usize,
+    /// The track service states (1..=10) the sites cycle through: all ten for a balanced
+    /// set, a few to add examples of the classes a model misses.
+    pub classes: Vec<u8>,
     /// Seed of everything.
     pub seed: u64,
     /// Speed range.
@@ -162,10 +165,10 @@ pub fn defects_for(tss: u8, at: f64, rail: &str, rng: &mut ChaCha8Rng) -> String
     }
 }
 
-/// The class of site `k` of run `i`: consecutive sites cycle through TSS1..TSS10, so any
-/// whole number of runs' sites is balanced.
-pub fn site_tss(i: u64, k: u64) -> u8 {
-    ((i * SITES_PER_RUN + k) % 10) as u8 + 1
+/// The class of site `k` of run `i`: consecutive sites cycle through `classes`, so any
+/// whole number of rounds is balanced.
+pub fn site_tss(classes: &[u8], i: u64, k: u64) -> u8 {
+    classes[((i * SITES_PER_RUN + k) % classes.len() as u64) as usize]
 }
 
 /// One defect site of a run.
@@ -194,7 +197,7 @@ pub fn scenario_windows(
     let irregularity = spec.irregularity[rng.random_range(0..spec.irregularity.len())];
     let sites: Vec<Site> = (0..SITES_PER_RUN)
         .map(|k| {
-            let tss = site_tss(i, k);
+            let tss = site_tss(&spec.classes, i, k);
             let rail = if rng.random_bool(0.5) {
                 "left"
             } else {
@@ -282,6 +285,7 @@ mod tests {
     fn spec(windows_per_site: usize) -> DatasetSpec {
         DatasetSpec {
             n: 10,
+            classes: (1..=10).collect(),
             seed: 5,
             speed_mps: (15.0, 20.0),
             payloads: vec![Payload::Aw2],
@@ -304,7 +308,7 @@ mod tests {
                     "run {i} site {k}: {} windows",
                     site.len()
                 );
-                let tss = site_tss(i, k);
+                let tss = site_tss(&spec.classes, i, k);
                 let axles: std::collections::BTreeSet<u8> =
                     site.iter().map(|(_, m)| m.axle).collect();
                 assert_eq!(axles.len(), 4, "run {i} site {k}: axles {axles:?}");
@@ -335,10 +339,18 @@ mod tests {
         let mut counts = [0; 10];
         for i in 0..2 {
             for k in 0..SITES_PER_RUN {
-                counts[site_tss(i, k) as usize - 1] += 1;
+                counts[site_tss(&spec(1).classes, i, k) as usize - 1] += 1;
             }
         }
         assert_eq!(counts, [1; 10]);
+        // A subset cycles through its own classes only.
+        let mut some = [0; 10];
+        for i in 0..3 {
+            for k in 0..SITES_PER_RUN {
+                some[site_tss(&[2, 7, 9], i, k) as usize - 1] += 1;
+            }
+        }
+        assert_eq!(some, [0, 5, 0, 0, 0, 0, 5, 0, 5, 0]);
         let w = scenario_windows(&spec(2), 4, &FeatureConfig::default());
         for k in 0..SITES_PER_RUN as u8 {
             assert_eq!(w.iter().filter(|(_, m)| m.site == k).count(), 2, "site {k}");

@@ -32,12 +32,32 @@ pub fn run(
     speed: &str,
     payload: &str,
     irr: &str,
+    classes: &[u8],
     windows_per_site: usize,
     threads: Option<usize>,
     quiet: bool,
 ) -> Result<()> {
-    if n < 10 {
-        bail!("--n {n}: at least 10 windows (one per class)");
+    let classes: Vec<u8> = if classes.is_empty() {
+        (1..=10).collect()
+    } else {
+        classes.to_vec()
+    };
+    if let Some(c) = classes.iter().find(|c| !(1..=10).contains(*c)) {
+        bail!("--classes: {c} is no track service state (1..10)");
+    }
+    if classes
+        .iter()
+        .collect::<std::collections::BTreeSet<_>>()
+        .len()
+        != classes.len()
+    {
+        bail!("--classes {classes:?}: a class named twice");
+    }
+    if n < classes.len() {
+        bail!(
+            "--n {n}: at least {} windows (one per class)",
+            classes.len()
+        );
     }
     if windows_per_site == 0 {
         bail!("--windows-per-site 0: at least 1");
@@ -51,6 +71,7 @@ pub fn run(
     }
     let spec = DatasetSpec {
         n,
+        classes: classes.clone(),
         seed,
         speed_mps: (lo, hi),
         payloads: parse_list::<Payload>("payload", payload)?,
@@ -59,7 +80,11 @@ pub fn run(
     };
     let cfg = FeatureConfig::default();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let quota: Vec<usize> = (0..10).map(|c| n / 10 + usize::from(c < n % 10)).collect();
+    let k = classes.len();
+    let mut quota = vec![0usize; 10];
+    for (j, c) in classes.iter().enumerate() {
+        quota[*c as usize - 1] = n / k + usize::from(j < n % k);
+    }
     let threads = threads
         .unwrap_or_else(|| {
             std::thread::available_parallelism()
@@ -164,7 +189,7 @@ pub fn run(
     let doc = serde_json::json!({
         "format": "features_NNN.npy: float32 [window, scale, column] (axlewatch feature windows); labels_NNN.npy: uint8 TSS 1..10; meta.jsonl: one line per window in the same order",
         "feature_config": cfg, "feature_hash": cfg.hash(),
-        "seed": seed, "n": written, "per_class": counts,
+        "seed": seed, "n": written, "per_class": counts, "classes": classes,
         "speed_mps": [lo, hi], "payloads": spec.payloads, "irregularity": spec.irregularity,
         "shard_size": SHARD,
         "sites_per_run": SITES_PER_RUN, "windows_per_site": windows_per_site,

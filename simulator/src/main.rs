@@ -123,6 +123,10 @@ enum Command {
         /// Irregularity classes, comma-separated.
         #[arg(long, default_value = "good,fair")]
         irregularity: String,
+        /// Track service states the sites cycle through, comma-separated numbers 1..10
+        /// (default: all ten, a balanced set); e.g. `2,7,9` adds examples of those classes.
+        #[arg(long, value_delimiter = ',', num_args = 1..)]
+        classes: Vec<u8>,
         /// Windows kept per defect site (of the four axles' one or two each): the windows of
         /// one site are near copies, so more sites with fewer windows each teach more.
         #[arg(long, default_value_t = 2)]
@@ -224,6 +228,7 @@ fn main() -> ExitCode {
             speed_mps,
             payload,
             irregularity,
+            classes,
             windows_per_site,
             threads,
             quiet,
@@ -234,6 +239,7 @@ fn main() -> ExitCode {
             &speed_mps,
             &payload,
             &irregularity,
+            &classes,
             windows_per_site,
             threads,
             quiet,
