@@ -1,15 +1,18 @@
 //! The uplink to a back office's MQTT broker, against a real Mosquitto (Debian's package;
 //! scripts/test.sh installs it): every journalled record arrives, oldest first, as the
 //! record's schema has it, and is marked once the broker acknowledged it; a broker out of
-//! reach loses nothing, and what waited goes later.
+//! reach loses nothing, and what waited goes later; a broker killed while a record is in
+//! flight costs nothing but that record sent twice, under the same id.
 
 mod common;
 use common::bin;
 
 use rumqttc::{Client, Event, MqttOptions, Packet, QoS};
+use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -107,6 +110,139 @@ fn subscribe(port: u16) -> Received {
         .recv_timeout(Duration::from_secs(20))
         .expect("the subscription acknowledged");
     got
+}
+
+/// A subscriber that stays subscribed across broker restarts: it reconnects and subscribes
+/// again on every connection; `subscribed` counts the broker's acknowledgements.
+fn subscribe_again_and_again(port: u16) -> (Received, Arc<AtomicUsize>) {
+    let got: Received = Arc::default();
+    let subscribed = Arc::new(AtomicUsize::new(0));
+    let (client, mut connection) = Client::new(
+        MqttOptions::new(format!("office-{port}"), "127.0.0.1", port),
+        64,
+    );
+    let (sink, acks) = (got.clone(), subscribed.clone());
+    std::thread::spawn(move || loop {
+        for event in connection.iter() {
+            match event {
+                Ok(Event::Incoming(Packet::ConnAck(_))) => client
+                    .try_subscribe("axlewatch/v1/#", QoS::AtLeastOnce)
+                    .unwrap(),
+                Ok(Event::Incoming(Packet::SubAck(_))) => {
+                    acks.fetch_add(1, Ordering::SeqCst);
+                }
+                Ok(Event::Incoming(Packet::Publish(p))) => sink.lock().unwrap().push((
+                    p.topic.clone(),
+                    serde_json::from_slice(&p.payload).expect("a JSON payload"),
+                )),
+                Ok(_) => {}
+                // The broker is gone: the next iteration connects again.
+                Err(_) => std::thread::sleep(Duration::from_millis(100)),
+            }
+        }
+    });
+    (got, subscribed)
+}
+
+fn until(what: &str, done: impl Fn() -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !done() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A TCP relay between the uplink and the broker that plays a link which dies at the worst
+/// moment: after it has passed the `cut_after`-th PUBLISH on, it passes nothing back (the
+/// broker's acknowledgement is lost), and while `open` is false it drops every connection.
+struct Relay {
+    port: u16,
+    open: Arc<AtomicBool>,
+    cut_after: Arc<AtomicUsize>,
+    publishes: Arc<AtomicUsize>,
+}
+
+impl Relay {
+    fn start(broker: u16, cut_after: usize) -> Relay {
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        let relay = Relay {
+            port: listener.local_addr().unwrap().port(),
+            open: Arc::new(AtomicBool::new(true)),
+            cut_after: Arc::new(AtomicUsize::new(cut_after)),
+            publishes: Arc::new(AtomicUsize::new(0)),
+        };
+        let (open, cut, publishes) = (
+            relay.open.clone(),
+            relay.cut_after.clone(),
+            relay.publishes.clone(),
+        );
+        std::thread::spawn(move || {
+            for client in listener.incoming() {
+                let Ok(client) = client else { continue };
+                if !open.load(Ordering::SeqCst) {
+                    continue; // dropped: the uplink sees the connection fail
+                }
+                let Ok(upstream) = TcpStream::connect(("127.0.0.1", broker)) else {
+                    continue;
+                };
+                let held = Arc::new(AtomicBool::new(false));
+                // Broker to uplink: everything, until the cut.
+                let (mut from, mut to, h) = (
+                    upstream.try_clone().unwrap(),
+                    client.try_clone().unwrap(),
+                    held.clone(),
+                );
+                std::thread::spawn(move || {
+                    let mut buf = [0u8; 4096];
+                    while let Ok(n @ 1..) = from.read(&mut buf) {
+                        if !h.load(Ordering::SeqCst) && to.write_all(&buf[..n]).is_err() {
+                            break;
+                        }
+                    }
+                    let _ = to.shutdown(std::net::Shutdown::Both);
+                });
+                // Uplink to broker, packet by packet (MQTT's fixed header: a type byte and
+                // the remaining length, seven bits a byte).
+                let (mut from, mut to, cut, publishes) =
+                    (client, upstream, cut.clone(), publishes.clone());
+                std::thread::spawn(move || {
+                    let mut packet = || -> std::io::Result<Vec<u8>> {
+                        let mut p = vec![0u8; 1];
+                        from.read_exact(&mut p)?;
+                        let (mut len, mut shift) = (0usize, 0);
+                        loop {
+                            let mut b = [0u8; 1];
+                            from.read_exact(&mut b)?;
+                            p.push(b[0]);
+                            len |= usize::from(b[0] & 0x7f) << shift;
+                            shift += 7;
+                            if b[0] & 0x80 == 0 {
+                                break;
+                            }
+                        }
+                        let start = p.len();
+                        p.resize(start + len, 0);
+                        from.read_exact(&mut p[start..])?;
+                        Ok(p)
+                    };
+                    while let Ok(p) = packet() {
+                        if p[0] >> 4 == 3
+                            && publishes.fetch_add(1, Ordering::SeqCst) + 1
+                                == cut.load(Ordering::SeqCst)
+                        {
+                            // Held before it goes, so its acknowledgement cannot slip back.
+                            held.store(true, Ordering::SeqCst);
+                        }
+                        if to.write_all(&p).is_err() {
+                            break;
+                        }
+                    }
+                    let _ = to.shutdown(std::net::Shutdown::Both);
+                });
+            }
+        });
+        relay
+    }
 }
 
 fn wait_for(got: &Received, n: usize) -> Vec<(String, serde_json::Value)> {
@@ -333,4 +469,74 @@ fn the_daemon_sends_what_waits_once_the_broker_can_be_reached() {
             .any(|l| l.contains("uplink stopped") && l.contains("waiting=0")),
         "{err}"
     );
+}
+
+/// The worst moment for the link: the broker has a record (the back office has it too) but
+/// its acknowledgement never reaches the train, and then the broker is killed (-9) and
+/// restarted. The record stays waiting in the journal and goes again under the same id, so
+/// the back office receives it twice, byte for byte the same, and counts it once; every
+/// other record goes once, in order; the journal ends with nothing waiting.
+#[test]
+fn a_broker_killed_with_a_record_in_flight_loses_nothing_and_repeats_only_that_record() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.log");
+    common::render("simulator/scenarios/short.toml", &log);
+    let db = dir.path().join("j.db");
+    let o = replay(&log, &db, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let n = journalled(&db).len();
+    let port = free_port();
+    let mut broker = Broker::start(port);
+    let (got, subscribed) = subscribe_again_and_again(port);
+    until("the subscription", || {
+        subscribed.load(Ordering::SeqCst) >= 1
+    });
+    let relay = Relay::start(port, 4);
+    let uplink = Command::new(bin("axlewatch"))
+        .args(["uplink", "--wait-s", "60", "--db"])
+        .arg(&db)
+        .args(["--url", &format!("mqtt://127.0.0.1:{}", relay.port)])
+        .args(["--train", "T7"])
+        .env("AXLEWATCH__UPLINK__RETRY_S", "0.2")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The fourth record reached the back office; its acknowledgement is held back.
+    until("the fourth record at the back office", || {
+        got.lock().unwrap().len() >= 4
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(
+        got.lock().unwrap().len(),
+        4,
+        "nothing after an unacknowledged record"
+    );
+    relay.open.store(false, Ordering::SeqCst);
+    drop(broker); // kill -9
+    broker = Broker::start(port);
+    until("the subscription again", || {
+        subscribed.load(Ordering::SeqCst) >= 2
+    });
+    relay.cut_after.store(usize::MAX, Ordering::SeqCst);
+    relay.open.store(true, Ordering::SeqCst);
+    let out = uplink.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains(&format!("{n} records acknowledged, 0 waiting"))
+            && stdout.contains("failed connections"),
+        "{stdout}"
+    );
+    let all = wait_for(&got, n + 1);
+    assert_eq!(all.len(), n + 1, "the one in flight twice, the others once");
+    assert_eq!(all[3], all[4], "the record in flight again, the same bytes");
+    let mut once = all.clone();
+    once.remove(4);
+    check_sent(&once, &db);
+    drop(broker);
 }

@@ -81,7 +81,7 @@ pub fn run(
     let cfg = FeatureConfig::default();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let k = classes.len();
-    let mut quota = vec![0usize; 10];
+    let mut quota = [0usize; 10];
     for (j, c) in classes.iter().enumerate() {
         quota[*c as usize - 1] = n / k + usize::from(j < n % k);
     }
