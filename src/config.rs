@@ -290,8 +290,17 @@ pub struct Settings {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct UplinkSettings {
-    /// The broker, `mqtt://HOST[:PORT]` (port 1883 by default); empty: no uplink.
+    /// The broker, `mqtt://HOST[:PORT]` (port 1883 by default) or over TLS
+    /// `mqtts://HOST[:PORT]` (8883); empty: no uplink.
     pub url: String,
+    /// With `mqtts://`: the certificate authority (PEM) the broker's certificate must be
+    /// signed by; relative to the configuration file when relative.
+    pub ca_file: PathBuf,
+    /// With `mqtts://`, optional: this train's client certificate (PEM), for a broker that
+    /// asks for one; with `key_file`.
+    pub cert_file: PathBuf,
+    /// The client certificate's private key (PEM: PKCS#8, PKCS#1 or SEC1).
+    pub key_file: PathBuf,
     /// This train's name: the second level of the topics (`axlewatch/v1/TRAIN/track`) and
     /// of the MQTT client id (`axlewatch-TRAIN`). Needed with `url`.
     pub train: String,
@@ -321,11 +330,44 @@ impl UplinkSettings {
 
     /// The first value that cannot be used, as (key, value, why).
     pub fn check(&self) -> Result<(), (&'static str, String, String)> {
+        let tls_file = [
+            ("uplink.ca_file", &self.ca_file),
+            ("uplink.cert_file", &self.cert_file),
+            ("uplink.key_file", &self.key_file),
+        ]
+        .into_iter()
+        .find(|(_, p)| !p.as_os_str().is_empty());
         if !self.url.is_empty() {
-            if let Err(crate::uplink::UplinkError::Url { reason, .. }) =
-                crate::uplink::broker_of(&self.url)
-            {
-                return Err(("uplink.url", format!("{:?}", self.url), reason));
+            let tls = match crate::uplink::broker_of(&self.url) {
+                Err(crate::uplink::UplinkError::Url { reason, .. }) => {
+                    return Err(("uplink.url", format!("{:?}", self.url), reason))
+                }
+                Err(e) => return Err(("uplink.url", format!("{:?}", self.url), e.to_string())),
+                Ok(b) => b.tls,
+            };
+            if tls && self.ca_file.as_os_str().is_empty() {
+                return Err((
+                    "uplink.ca_file",
+                    "\"\"".into(),
+                    format!(
+                        "{} is TLS: name the certificate authority the broker's certificate is signed by",
+                        self.url
+                    ),
+                ));
+            }
+            if let (false, Some((key, path))) = (tls, tls_file) {
+                return Err((
+                    key,
+                    format!("{:?}", path.display().to_string()),
+                    format!("a TLS file for {}: use mqtts:// for TLS", self.url),
+                ));
+            }
+            if self.cert_file.as_os_str().is_empty() != self.key_file.as_os_str().is_empty() {
+                return Err((
+                    "uplink.cert_file",
+                    format!("{:?}", self.cert_file.display().to_string()),
+                    "a client certificate needs its key_file, and a key_file its cert_file".into(),
+                ));
             }
             if self.train.is_empty() || self.train.contains(['/', '+', '#']) {
                 return Err((
@@ -357,6 +399,9 @@ impl Default for UplinkSettings {
     fn default() -> Self {
         UplinkSettings {
             url: String::new(),
+            ca_file: PathBuf::new(),
+            cert_file: PathBuf::new(),
+            key_file: PathBuf::new(),
             train: String::new(),
             topic_prefix: "axlewatch/v1".into(),
             retry_s: 5.0,
@@ -447,6 +492,9 @@ impl Settings {
             &mut s.output.alarms_jsonl,
             &mut s.route.geojson,
             &mut s.can.record_dir,
+            &mut s.uplink.ca_file,
+            &mut s.uplink.cert_file,
+            &mut s.uplink.key_file,
         ] {
             if !p.as_os_str().is_empty() && p.is_relative() {
                 *p = base.join(&*p);

@@ -54,7 +54,7 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub strict: bool,
     /// After the run, send the journal's records not yet uplinked to this MQTT broker,
-    /// `mqtt://HOST[:PORT]`, as `[uplink] url` (a replay sends only when asked: not because
+    /// `mqtt://HOST[:PORT]` or `mqtts://` (TLS, with `[uplink] ca_file`), as `[uplink] url` (a replay sends only when asked: not because
     /// its --config names a broker).
     #[arg(long, value_name = "URL")]
     pub uplink: Option<String>,

@@ -11,19 +11,31 @@
 
 use crate::config::UplinkSettings;
 use crate::journal::{Journal, JournalError, UplinkKey};
-use rumqttc::{AsyncClient, Event, MqttOptions, Outgoing, Packet, QoS};
-use std::path::Path;
+use rumqttc::{
+    AsyncClient, Event, MqttOptions, Outgoing, Packet, QoS, TlsConfiguration, Transport,
+};
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// Why the uplink stopped.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum UplinkError {
-    /// `uplink.url` is not `mqtt://HOST[:PORT]`.
+    /// `uplink.url` is not `mqtt://HOST[:PORT]` or `mqtts://HOST[:PORT]`.
     #[error("uplink.url {url:?}: {reason}")]
     Url {
         /// As given.
         url: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A TLS file could not be read, or holds no PEM.
+    #[error("{key} {path:?}: {reason}")]
+    TlsFile {
+        /// Its setting.
+        key: &'static str,
+        /// As given.
+        path: PathBuf,
         /// What is wrong.
         reason: String,
     },
@@ -32,15 +44,33 @@ pub enum UplinkError {
     Journal(#[from] JournalError),
 }
 
-/// The broker named by an `mqtt://HOST[:PORT]` URL (port 1883 when none is given).
-pub fn broker_of(url: &str) -> Result<(String, u16), UplinkError> {
+/// Where a broker is.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Broker {
+    /// Host name or address.
+    pub host: String,
+    /// TCP port.
+    pub port: u16,
+    /// `mqtts://`: TLS.
+    pub tls: bool,
+}
+
+/// The broker named by an `mqtt://HOST[:PORT]` URL (port 1883 when none is given) or an
+/// `mqtts://HOST[:PORT]` one (TLS, 8883).
+pub fn broker_of(url: &str) -> Result<Broker, UplinkError> {
     let bad = |reason: &str| UplinkError::Url {
         url: url.to_string(),
         reason: reason.to_string(),
     };
-    let rest = url
-        .strip_prefix("mqtt://")
-        .ok_or_else(|| bad("expected mqtt://HOST[:PORT] (TLS, mqtts://, is not supported yet)"))?;
+    let (rest, tls) = match (url.strip_prefix("mqtt://"), url.strip_prefix("mqtts://")) {
+        (Some(r), _) => (r, false),
+        (_, Some(r)) => (r, true),
+        _ => {
+            return Err(bad(
+                "expected mqtt://HOST[:PORT], or mqtts://HOST[:PORT] for TLS",
+            ))
+        }
+    };
     let rest = rest.strip_suffix('/').unwrap_or(rest);
     let (host, port) = match rest.rsplit_once(':') {
         Some((h, p)) => (
@@ -50,12 +80,47 @@ pub fn broker_of(url: &str) -> Result<(String, u16), UplinkError> {
                 .filter(|p| *p > 0)
                 .ok_or_else(|| bad("the port must be a number from 1 to 65535"))?,
         ),
-        None => (rest, 1883),
+        None => (rest, if tls { 8883 } else { 1883 }),
     };
     if host.is_empty() || host.contains('/') {
         return Err(bad("no host"));
     }
-    Ok((host.to_string(), port))
+    Ok(Broker {
+        host: host.to_string(),
+        port,
+        tls,
+    })
+}
+
+/// The TLS settings of an `mqtts://` broker, its files read now so that a missing one is
+/// named at the start rather than as a failed connection every `retry_s`.
+fn tls_of(s: &UplinkSettings) -> Result<TlsConfiguration, UplinkError> {
+    let read = |key: &'static str, path: &Path| {
+        let bad = |reason: String| UplinkError::TlsFile {
+            key,
+            path: path.to_path_buf(),
+            reason,
+        };
+        let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read it: {e}")))?;
+        if !bytes.windows(11).any(|w| w == b"-----BEGIN ") {
+            return Err(bad("no PEM in it (-----BEGIN …)".into()));
+        }
+        Ok(bytes)
+    };
+    let ca = read("uplink.ca_file", &s.ca_file)?;
+    let client_auth = if s.cert_file.as_os_str().is_empty() {
+        None
+    } else {
+        Some((
+            read("uplink.cert_file", &s.cert_file)?,
+            read("uplink.key_file", &s.key_file)?,
+        ))
+    };
+    Ok(TlsConfiguration::Simple {
+        ca,
+        alpn: None,
+        client_auth,
+    })
 }
 
 /// The topic of a record: `{prefix}/{train}/track`, `/vehicle` or `/coverage`.
@@ -134,14 +199,15 @@ pub async fn forward(
     client_id: &str,
     mut until: Until,
 ) -> Result<UplinkReport, UplinkError> {
-    let (host, port) = broker_of(&s.url)?;
+    let broker = broker_of(&s.url)?;
+    let tls = broker.tls.then(|| tls_of(s)).transpose()?;
     let mut journal = Journal::open(db)?;
     let mut report = UplinkReport::default();
     loop {
         match connections(
             s,
-            &host,
-            port,
+            &broker,
+            tls.as_ref(),
             client_id,
             &mut journal,
             &mut until,
@@ -167,8 +233,8 @@ pub async fn forward(
 /// Connects, sends, reconnects while the link comes and goes, until `until`.
 async fn connections(
     s: &UplinkSettings,
-    host: &str,
-    port: u16,
+    broker: &Broker,
+    tls: Option<&TlsConfiguration>,
     client_id: &str,
     journal: &mut Journal,
     until: &mut Until,
@@ -176,7 +242,10 @@ async fn connections(
 ) -> Result<(), UplinkError> {
     let mut down_since: Option<Instant> = None;
     'connection: loop {
-        let mut options = MqttOptions::new(client_id, host, port);
+        let mut options = MqttOptions::new(client_id, broker.host.as_str(), broker.port);
+        if let Some(t) = tls {
+            options.set_transport(Transport::tls_with_config(t.clone()));
+        }
         // The daemon's session persists at the broker (its id is the train's); a one-off
         // sender's is clean. What was not acknowledged is sent again from the journal either
         // way: each connection starts afresh.
@@ -263,17 +332,26 @@ mod tests {
 
     #[test]
     fn broker_urls_are_read_or_refused_naming_what_is_wrong() {
+        let at = |host: &str, port, tls| Broker {
+            host: host.into(),
+            port,
+            tls,
+        };
         assert_eq!(
             broker_of("mqtt://office.example:8883").unwrap(),
-            ("office.example".into(), 8883)
+            at("office.example", 8883, false)
         );
         assert_eq!(
             broker_of("mqtt://10.0.0.2").unwrap(),
-            ("10.0.0.2".into(), 1883)
+            at("10.0.0.2", 1883, false)
+        );
+        assert_eq!(
+            broker_of("mqtts://office.example").unwrap(),
+            at("office.example", 8883, true)
         );
         for (url, needle) in [
             ("http://x:1", "expected mqtt://"),
-            ("mqtts://x:8883", "TLS"),
+            ("mqtts:/x:8883", "mqtts://HOST"),
             ("mqtt://x:0", "port"),
             ("mqtt://x:port", "port"),
             ("mqtt://", "no host"),

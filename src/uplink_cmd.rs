@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 pub struct UplinkArgs {
     #[command(flatten)]
     journal: JournalArgs,
-    /// The broker, `mqtt://HOST[:PORT]`; default: `[uplink] url` of the configuration.
+    /// The broker, `mqtt://HOST[:PORT]` or `mqtts://HOST[:PORT]` (TLS: `[uplink] ca_file`); default: `[uplink] url` of the configuration.
     #[arg(long, value_name = "URL")]
     url: Option<String>,
     /// The train's name in the topics; default: `[uplink] train`.

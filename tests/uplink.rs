@@ -43,11 +43,18 @@ struct Broker {
 
 impl Broker {
     fn start(port: u16) -> Broker {
+        Broker::start_with(port, "")
+    }
+
+    /// With more lines for the listener (TLS).
+    fn start_with(port: u16, listener: &str) -> Broker {
         let dir = tempfile::tempdir().unwrap();
         let conf = dir.path().join("mosquitto.conf");
         std::fs::write(
             &conf,
-            format!("listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n"),
+            format!(
+                "listener {port} 127.0.0.1\n{listener}allow_anonymous true\npersistence false\n"
+            ),
         )
         .unwrap();
         let child = Command::new(mosquitto())
@@ -401,22 +408,41 @@ fn bad_uplink_settings_are_refused_naming_them() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("run.log");
     std::fs::write(&log, "").unwrap();
-    for (args, needle) in [
-        (&["--uplink", "http://office:1883"][..], "uplink.url"),
+    let tls = ["--uplink", "mqtts://office", "--train", "T7"];
+    for (args, env, needles) in [
+        (
+            &["--uplink", "http://office:1883"][..],
+            &[][..],
+            &["uplink.url"][..],
+        ),
         (
             &["--uplink", "mqtt://office:1883", "--train", ""][..],
-            "uplink.train",
+            &[],
+            &["uplink.train"],
+        ),
+        (&tls[..], &[], &["uplink.ca_file", "mqtts://office is TLS"]),
+        (
+            &["--uplink", "mqtt://office", "--train", "T7"][..],
+            &[("CA_FILE", "ca.pem")][..],
+            &["uplink.ca_file", "ca.pem", "use mqtts://"],
+        ),
+        (
+            &tls[..],
+            &[("CA_FILE", "ca.pem"), ("CERT_FILE", "train.pem")],
+            &["uplink.cert_file", "train.pem", "key_file"],
         ),
     ] {
-        let o = Command::new(bin("axlewatch"))
-            .arg("replay")
-            .arg(&log)
-            .args(args)
-            .output()
-            .unwrap();
+        let mut c = Command::new(bin("axlewatch"));
+        c.arg("replay").arg(&log).args(args);
+        for (key, value) in env {
+            c.env(format!("AXLEWATCH__UPLINK__{key}"), value);
+        }
+        let o = c.output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{err}");
-        assert!(err.contains(needle), "{needle}: {err}");
+        for needle in needles {
+            assert!(err.contains(needle), "{needle}: {err}");
+        }
     }
 }
 
@@ -539,4 +565,175 @@ fn a_broker_killed_with_a_record_in_flight_loses_nothing_and_repeats_only_that_r
     once.remove(4);
     check_sent(&once, &db);
     drop(broker);
+}
+
+/// `openssl ARGS` in `dir`.
+fn openssl(dir: &Path, args: &[&str]) {
+    let o = Command::new("openssl")
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("openssl (Debian package openssl)");
+    assert!(
+        o.status.success(),
+        "openssl {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// A certificate authority, and certificates it signed (ECDSA P-256): `NAME.pem` and
+/// `NAME.key` for each (name, subject, subjectAltName or "").
+fn certificates(dir: &Path, ca: &str, leaves: &[(&str, &str, &str)]) {
+    let ec = [
+        "-newkey",
+        "ec",
+        "-pkeyopt",
+        "ec_paramgen_curve:prime256v1",
+        "-nodes",
+    ];
+    let (ca_key, ca_pem, ca_subj) = (
+        format!("{ca}.key"),
+        format!("{ca}.pem"),
+        format!("/CN={ca}"),
+    );
+    let mut args = vec!["req", "-x509", "-days", "2", "-subj", &ca_subj];
+    args.extend(ec);
+    args.extend(["-keyout", &ca_key, "-out", &ca_pem]);
+    openssl(dir, &args);
+    for (name, subject, san) in leaves {
+        let (key, csr, pem, ext) = (
+            format!("{name}.key"),
+            format!("{name}.csr"),
+            format!("{name}.pem"),
+            format!("{name}.ext"),
+        );
+        let mut args = vec!["req", "-subj", subject, "-keyout", &key, "-out", &csr];
+        args.extend(ec);
+        openssl(dir, &args);
+        std::fs::write(
+            dir.join(&ext),
+            if san.is_empty() {
+                "basicConstraints=CA:FALSE\n".to_string()
+            } else {
+                format!("basicConstraints=CA:FALSE\nsubjectAltName={san}\n")
+            },
+        )
+        .unwrap();
+        openssl(
+            dir,
+            &[
+                "x509",
+                "-req",
+                "-days",
+                "2",
+                "-in",
+                &csr,
+                "-CA",
+                &ca_pem,
+                "-CAkey",
+                &ca_key,
+                "-CAcreateserial",
+                "-extfile",
+                &ext,
+                "-out",
+                &pem,
+            ],
+        );
+    }
+}
+
+/// Over TLS to a broker that asks for a client certificate: with the train's certificate
+/// every record goes; without it, or trusting another authority than the broker's, the
+/// connection is refused and everything keeps waiting; a missing file is named at once.
+#[test]
+fn over_tls_a_broker_takes_the_records_of_a_train_with_its_certificate_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    certificates(
+        d,
+        "office-ca",
+        &[
+            ("broker", "/CN=localhost", "DNS:localhost,IP:127.0.0.1"),
+            ("train", "/CN=T7", ""),
+        ],
+    );
+    certificates(d, "other-ca", &[]);
+    // Mosquitto started as root reads its files as the user `mosquitto`.
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(d, std::fs::Permissions::from_mode(0o755)).unwrap();
+    for e in std::fs::read_dir(d).unwrap() {
+        std::fs::set_permissions(e.unwrap().path(), std::fs::Permissions::from_mode(0o644))
+            .unwrap();
+    }
+    let log = d.join("run.log");
+    common::render("simulator/scenarios/short.toml", &log);
+    let db = d.join("j.db");
+    let o = replay(&log, &db, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let n = journalled(&db).len();
+    let (port, office) = (free_port(), free_port());
+    let p = |f: &str| d.join(f).display().to_string();
+    // The back office's own subscriber comes in over plain MQTT, on a second listener.
+    let _broker = Broker::start_with(
+        port,
+        &format!(
+            "cafile {}\ncertfile {}\nkeyfile {}\nrequire_certificate true\nlistener {office} 127.0.0.1\n",
+            p("office-ca.pem"),
+            p("broker.pem"),
+            p("broker.key")
+        ),
+    );
+    let got = subscribe(office);
+    let uplink = |tls: &[(&str, String)]| {
+        let mut c = Command::new(bin("axlewatch"));
+        c.args(["uplink", "--wait-s", "3", "--db"])
+            .arg(&db)
+            .args([
+                "--url",
+                &format!("mqtts://localhost:{port}"),
+                "--train",
+                "T7",
+            ])
+            .env("AXLEWATCH__UPLINK__RETRY_S", "0.5");
+        for (key, value) in tls {
+            c.env(format!("AXLEWATCH__UPLINK__{key}"), value);
+        }
+        c.output().unwrap()
+    };
+    let ca = ("CA_FILE", p("office-ca.pem"));
+    let cert = ("CERT_FILE", p("train.pem"));
+    let key = ("KEY_FILE", p("train.key"));
+    for (tls, why) in [
+        (vec![ca.clone()], "no client certificate"),
+        (
+            vec![("CA_FILE", p("other-ca.pem")), cert.clone(), key.clone()],
+            "another authority",
+        ),
+    ] {
+        let o = uplink(&tls);
+        assert_eq!(o.status.code(), Some(3), "{why}: {o:?}");
+        assert!(
+            String::from_utf8_lossy(&o.stdout)
+                .contains(&format!("0 records acknowledged, {n} waiting")),
+            "{why}: {o:?}"
+        );
+    }
+    let o = uplink(&[ca.clone(), cert.clone(), ("KEY_FILE", p("nothing.key"))]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("uplink.key_file") && err.contains("nothing.key"),
+        "{err}"
+    );
+    let o = uplink(&[ca, cert, key]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        out.contains(&format!("{n} records acknowledged, 0 waiting")),
+        "{out}"
+    );
+    check_sent(&wait_for(&got, n), &db);
 }
