@@ -294,6 +294,17 @@ fn replay(log: &Path, db: &Path, extra: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
+/// A directory with the journal (`j.db`) of a replay of the short run, with no uplink.
+fn journal_of_a_short_run() -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.log");
+    common::render("simulator/scenarios/short.toml", &log);
+    let db = dir.path().join("j.db");
+    let o = replay(&log, &db, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    (dir, db)
+}
+
 fn check_sent(got: &[(String, serde_json::Value)], db: &Path) {
     let want = journalled(db);
     assert!(want.len() > 5, "a run with alarms and coverage: {want:?}");
@@ -451,12 +462,7 @@ fn bad_uplink_settings_are_refused_naming_them() {
 /// trying every `retry_s`, says when the link is back, and stops with the run.
 #[test]
 fn the_daemon_sends_what_waits_once_the_broker_can_be_reached() {
-    let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("run.log");
-    common::render("simulator/scenarios/short.toml", &log);
-    let db = dir.path().join("j.db");
-    let o = replay(&log, &db, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (dir, db) = journal_of_a_short_run();
     let port = free_port();
     let cfg = dir.path().join("train.toml");
     std::fs::write(
@@ -504,12 +510,7 @@ fn the_daemon_sends_what_waits_once_the_broker_can_be_reached() {
 /// other record goes once, in order; the journal ends with nothing waiting.
 #[test]
 fn a_broker_killed_with_a_record_in_flight_loses_nothing_and_repeats_only_that_record() {
-    let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("run.log");
-    common::render("simulator/scenarios/short.toml", &log);
-    let db = dir.path().join("j.db");
-    let o = replay(&log, &db, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (_dir, db) = journal_of_a_short_run();
     let n = journalled(&db).len();
     let port = free_port();
     let mut broker = Broker::start(port);
@@ -647,7 +648,7 @@ fn certificates(dir: &Path, ca: &str, leaves: &[(&str, &str, &str)]) {
 /// connection is refused and everything keeps waiting; a missing file is named at once.
 #[test]
 fn over_tls_a_broker_takes_the_records_of_a_train_with_its_certificate_only() {
-    let dir = tempfile::tempdir().unwrap();
+    let (dir, db) = journal_of_a_short_run();
     let d = dir.path();
     certificates(
         d,
@@ -665,11 +666,6 @@ fn over_tls_a_broker_takes_the_records_of_a_train_with_its_certificate_only() {
         std::fs::set_permissions(e.unwrap().path(), std::fs::Permissions::from_mode(0o644))
             .unwrap();
     }
-    let log = d.join("run.log");
-    common::render("simulator/scenarios/short.toml", &log);
-    let db = d.join("j.db");
-    let o = replay(&log, &db, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let n = journalled(&db).len();
     let (port, office) = (free_port(), free_port());
     let p = |f: &str| d.join(f).display().to_string();
