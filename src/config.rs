@@ -416,6 +416,50 @@ pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 /// default of `run` and `check`, and the journal's reader commands' when it exists.
 pub const SYSTEM_CONFIG_PATH: &str = "/etc/axlewatch/axlewatch.toml";
 
+/// `text` (TOML, called `origin` in errors) with the overrides of `env`
+/// (`AXLEWATCH__SECTION__KEY=value`; `lists` are the keys whose value is a comma-separated
+/// list), as `T`.
+pub fn layered<T: serde::de::DeserializeOwned>(
+    text: &str,
+    origin: &str,
+    env: impl IntoIterator<Item = (String, String)>,
+    lists: &[&str],
+) -> Result<T, SettingsError> {
+    let load = |message: String| SettingsError::Load {
+        origin: origin.to_string(),
+        message,
+    };
+    let b = config::Config::builder()
+        .add_source(config::File::from_str(text, config::FileFormat::Toml));
+    let overrides: std::collections::HashMap<String, String> = env
+        .into_iter()
+        .filter(|(k, _)| k.starts_with("AXLEWATCH__"))
+        .collect();
+    // The config crate reads `.` and `[N]` in a key as a path: `AXLEWATCH__X[99999999999]`
+    // would make it allocate an array of that length and abort (found by fuzzing).
+    if let Some(k) = overrides
+        .keys()
+        .find(|k| !k.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_'))
+    {
+        return Err(load(format!(
+            "environment variable {k:?} is not a setting (AXLEWATCH__SECTION__KEY: letters, digits and '_' only)"
+        )));
+    }
+    let mut env_source = config::Environment::with_prefix("AXLEWATCH")
+        .prefix_separator("__")
+        .separator("__")
+        .try_parsing(true)
+        .list_separator(",");
+    for k in lists {
+        env_source = env_source.with_list_parse_key(k);
+    }
+    let c = b
+        .add_source(env_source.source(Some(overrides)))
+        .build()
+        .map_err(|e| load(e.to_string()))?;
+    c.try_deserialize().map_err(|e| load(e.to_string()))
+}
+
 impl Settings {
     /// Loads `file` (or the defaults when `None`) with the process environment's overrides.
     pub fn load(file: Option<&Path>) -> Result<Settings, SettingsError> {
@@ -451,41 +495,21 @@ impl Settings {
         base: &Path,
         env: impl IntoIterator<Item = (String, String)>,
     ) -> Result<Settings, SettingsError> {
-        let load = |message: String| SettingsError::Load {
-            origin: origin.to_string(),
-            message,
-        };
-        let b = config::Config::builder()
-            .add_source(config::File::from_str(text, config::FileFormat::Toml));
-        let overrides: std::collections::HashMap<String, String> = env
+        // The back office's settings (`axlewatch office`) are not the train's.
+        let env = env
             .into_iter()
-            .filter(|(k, _)| k.starts_with("AXLEWATCH__"))
-            .collect();
-        // The config crate reads `.` and `[N]` in a key as a path: `AXLEWATCH__X[99999999999]`
-        // would make it allocate an array of that length and abort (found by fuzzing).
-        if let Some(k) = overrides
-            .keys()
-            .find(|k| !k.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_'))
-        {
-            return Err(load(format!(
-                "environment variable {k:?} is not a setting (AXLEWATCH__SECTION__KEY: letters, digits and '_' only)"
-            )));
-        }
-        let env_source = config::Environment::with_prefix("AXLEWATCH")
-            .prefix_separator("__")
-            .separator("__")
-            .try_parsing(true)
-            .list_separator(",")
-            .with_list_parse_key("can.interfaces")
-            .with_list_parse_key("vehicle.axle_offsets_m")
-            .with_list_parse_key("alarms.min_confidence")
-            .with_list_parse_key("alarms.min_alarm_confidence")
-            .source(Some(overrides));
-        let c = b
-            .add_source(env_source)
-            .build()
-            .map_err(|e| load(e.to_string()))?;
-        let mut s: Settings = c.try_deserialize().map_err(|e| load(e.to_string()))?;
+            .filter(|(k, _)| !k.starts_with("AXLEWATCH__OFFICE__"));
+        let mut s: Settings = layered(
+            text,
+            origin,
+            env,
+            &[
+                "can.interfaces",
+                "vehicle.axle_offsets_m",
+                "alarms.min_confidence",
+                "alarms.min_alarm_confidence",
+            ],
+        )?;
         for p in [
             &mut s.model.path,
             &mut s.journal.path,

@@ -98,6 +98,12 @@ pub struct Stretch {
     /// See `km_from`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub km_to: Option<f64>,
+    /// With a map that names it: the railway line (as a track alarm's `line`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub line: Option<String>,
+    /// With a map that names it: the track of that line.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track: Option<String>,
 }
 
 impl Stretch {
@@ -248,6 +254,8 @@ impl Coverage {
                     route_rail: None,
                     km_from: None,
                     km_to: None,
+                    line: None,
+                    track: None,
                 }
             })
             .collect()

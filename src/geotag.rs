@@ -194,8 +194,11 @@ impl AlarmPlacer {
             } else {
                 s.rail
             });
-            s.km_from = route.location().km(from);
-            s.km_to = route.location().km(to);
+            let l = route.location();
+            s.km_from = l.km(from);
+            s.km_to = l.km(to);
+            s.line.clone_from(&l.line);
+            s.track.clone_from(&l.track);
         }
     }
 

@@ -8,7 +8,7 @@
 //! placement improves), [`sink`] (journal, publication, log, status), [`counters`] (what a
 //! run counts), [`coverage`] (what it inspected), [`export`] (alarms as CSV, GeoJSON, KML), [`image`] (a window as a picture), [`journal`] (the SQLite alarm journal),
 //! [`bus`] (iceoryx2 publication), [`config`] (the daemon's settings), [`shutdown`] (one for
-//! the process, seen by every loop) and [`pipeline`] (the stages wired in a row) and [`report`] (a run's HTML report).
+//! the process, seen by every loop) and [`pipeline`] (the stages wired in a row) and [`report`] (a run's HTML report); [`office`] is the back office (many trains' records merged into the track's defects).
 //!
 //! Below it, in crates of their own: `axlewatch-wire` ([`protocol`], [`candump`], [`npy`],
 //! [`atomic_file`], [`input`]), `axlewatch-position` ([`position`], [`axle_lag`], [`route`],
@@ -29,6 +29,7 @@ pub mod input_watch;
 pub mod journal;
 pub mod locate;
 pub mod model;
+pub mod office;
 pub mod pipeline;
 pub mod recording;
 pub mod report;

@@ -30,6 +30,7 @@ mod daemon;
 mod demo_cmd;
 mod eval_cmd;
 mod features_cmd;
+mod office_cmd;
 mod replay_cmd;
 mod report_cmd;
 mod run_cmd;
@@ -126,6 +127,10 @@ enum Command {
     /// Send the journal's records that the back office's MQTT broker has not acknowledged
     /// yet (track alarms, vehicle alarms, coverage), oldest first; exit 3 when some are left.
     Uplink(uplink_cmd::UplinkArgs),
+    /// The back office: every train's records from the MQTT broker into a database, merged
+    /// into the track's defects over many passes (`office serve`, `office defects`).
+    #[command(subcommand)]
+    Office(office_cmd::OfficeCommand),
     /// Receive axlewatch frames on CAN interfaces and account for every one of them.
     Listen {
         /// Interfaces (e.g. can0 can1).
@@ -232,6 +237,7 @@ fn main() -> ExitCode {
         Command::EvalField(a) => alarms_cmd::eval_field(a),
         Command::Report(a) => report_cmd::run(a),
         Command::Uplink(a) => shutdown(None).and_then(|s| uplink_cmd::run(a, s)),
+        Command::Office(c) => shutdown(None).and_then(|s| office_cmd::run(c, s)),
         Command::Listen {
             ifaces,
             blocks,

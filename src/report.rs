@@ -139,13 +139,6 @@ impl Axis {
     }
 }
 
-fn rail_name(r: Rail) -> &'static str {
-    match r {
-        Rail::Left => "left",
-        Rail::Right => "right",
-    }
-}
-
 /// The report as one HTML document.
 pub fn html(r: &ReportInput) -> String {
     let axis = Axis::of(r.alarms, r.coverage);
@@ -307,7 +300,7 @@ fn route_svg(r: &ReportInput) -> String {
                 "<polyline points=\"{}\" fill=\"none\" stroke=\"{}\" stroke-width=\"7\" opacity=\"0.9\"><title>{} rail {:.1}–{:.1} m: {}</title></polyline>",
                 path(&part),
                 state_colour(st.state),
-                rail_name(st.route_rail.unwrap_or(st.rail)),
+                st.route_rail.unwrap_or(st.rail).name(),
                 a,
                 b,
                 st.state.name().replace('_', " ")
@@ -369,7 +362,7 @@ fn strip_svg(r: &ReportInput, axis: Axis) -> String {
             s,
             "<text x=\"4\" y=\"{:.0}\" font-size=\"12\">{}</text><rect x=\"{left}\" y=\"{y}\" width=\"{:.1}\" height=\"{lane_h}\" fill=\"none\" stroke=\"#999\"/>",
             y + lane_h / 2.0 + 4.0,
-            rail_name(rail),
+            rail.name(),
             span * px_per_km
         );
     }
@@ -480,7 +473,7 @@ fn alarm_table(r: &ReportInput, axis: Axis) -> String {
             escape(&a.class),
             if k.is_finite() { format!("{k:.4}") } else { String::new() },
             escape(&place),
-            rail_name(axis.alarm_rail(a)),
+            axis.alarm_rail(a).name(),
             a.from_m
                 .zip(a.to_m)
                 .map_or(String::new(), |(f, t)| format!("{:.1}", t - f)),
@@ -551,7 +544,7 @@ fn vehicle_table(r: &ReportInput) -> String {
             h,
             "<tr><td class=\"n\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"n\">{:.2}</td><td>{}</td><td>{}</td></tr>",
             v.axle,
-            rail_name(v.rail),
+            v.rail.name(),
             v.defect.name(),
             escape(&estimate),
             escape(axlewatch_wire::utc::rfc3339(v.first_seen_s)),
@@ -577,7 +570,7 @@ fn health_table(r: &ReportInput, axis: Axis) -> String {
         let _ = writeln!(
             h,
             "<tr><td>{} rail inspected</td><td class=\"n\">{inspected:.2} of {all:.2} km</td></tr>",
-            rail_name(rail)
+            rail.name()
         );
     }
     h.push_str("</tbody></table>\n");

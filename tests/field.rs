@@ -206,6 +206,8 @@ fn alarms_export_every_format_and_the_crews_verdicts_grade_them() {
                 route_rail: Some(Rail::Left),
                 km_from: Some(13.5 + from_m / 1000.0),
                 km_to: Some(13.5 + to_m / 1000.0),
+                line: None,
+                track: None,
             })
             .unwrap();
         }

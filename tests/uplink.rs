@@ -5,83 +5,16 @@
 //! flight costs nothing but that record sent twice, under the same id.
 
 mod common;
-use common::bin;
+use common::{bin, free_port, Broker};
 
 use rumqttc::{Client, Event, MqttOptions, Packet, QoS};
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-
-fn mosquitto() -> PathBuf {
-    std::env::var_os("PATH")
-        .into_iter()
-        .flat_map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
-        .chain([PathBuf::from("/usr/sbin")])
-        .map(|d| d.join("mosquitto"))
-        .find(|p| p.exists())
-        .expect("mosquitto (Debian package mosquitto; scripts/test.sh installs it)")
-}
-
-/// A port nothing listens on (yet).
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// A Mosquitto on 127.0.0.1:`port`, killed when dropped.
-struct Broker {
-    child: Child,
-    _dir: tempfile::TempDir,
-}
-
-impl Broker {
-    fn start(port: u16) -> Broker {
-        Broker::start_with(port, "")
-    }
-
-    /// With more lines for the listener (TLS).
-    fn start_with(port: u16, listener: &str) -> Broker {
-        let dir = tempfile::tempdir().unwrap();
-        let conf = dir.path().join("mosquitto.conf");
-        std::fs::write(
-            &conf,
-            format!(
-                "listener {port} 127.0.0.1\n{listener}allow_anonymous true\npersistence false\n"
-            ),
-        )
-        .unwrap();
-        let child = Command::new(mosquitto())
-            .arg("-c")
-            .arg(&conf)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start mosquitto");
-        let deadline = Instant::now() + Duration::from_secs(20);
-        while TcpStream::connect(("127.0.0.1", port)).is_err() {
-            assert!(
-                Instant::now() < deadline,
-                "mosquitto not listening on {port}"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        Broker { child, _dir: dir }
-    }
-}
-
-impl Drop for Broker {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 /// What a back office's subscriber to `axlewatch/v1/#` receives: (topic, payload).
 type Received = Arc<Mutex<Vec<(String, serde_json::Value)>>>;

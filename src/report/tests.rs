@@ -32,6 +32,8 @@ fn stretch(from_m: f64, to_m: f64, state: Inspection) -> Stretch {
         route_rail: Some(Rail::Right),
         km_from: Some(12.6 + from_m / 1000.0),
         km_to: Some(12.6 + to_m / 1000.0),
+        line: None,
+        track: None,
     }
 }
 

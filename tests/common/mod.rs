@@ -163,3 +163,73 @@ pub fn assert_replay_records_valid(doc: &serde_json::Value, origin: &str) {
         assert_json_records_valid(records, &format!("{origin} {key}"));
     }
 }
+
+// A Mosquitto broker for the uplink and back-office tests (Debian's package; scripts/test.sh
+// installs it).
+
+pub fn mosquitto() -> PathBuf {
+    std::env::var_os("PATH")
+        .into_iter()
+        .flat_map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
+        .chain([PathBuf::from("/usr/sbin")])
+        .map(|d| d.join("mosquitto"))
+        .find(|p| p.exists())
+        .expect("mosquitto (Debian package mosquitto; scripts/test.sh installs it)")
+}
+
+/// A port nothing listens on (yet).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A Mosquitto on 127.0.0.1:`port`, killed when dropped.
+pub struct Broker {
+    child: std::process::Child,
+    _dir: tempfile::TempDir,
+}
+
+impl Broker {
+    pub fn start(port: u16) -> Broker {
+        Broker::start_with(port, "")
+    }
+
+    /// With more lines for the listener (TLS).
+    pub fn start_with(port: u16, listener: &str) -> Broker {
+        let dir = tempfile::tempdir().unwrap();
+        let conf = dir.path().join("mosquitto.conf");
+        std::fs::write(
+            &conf,
+            format!(
+                "listener {port} 127.0.0.1\n{listener}allow_anonymous true\npersistence false\n"
+            ),
+        )
+        .unwrap();
+        let child = std::process::Command::new(mosquitto())
+            .arg("-c")
+            .arg(&conf)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("start mosquitto");
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "mosquitto not listening on {port}"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        Broker { child, _dir: dir }
+    }
+}
+
+impl Drop for Broker {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}

@@ -20,7 +20,17 @@ pub const MAX_CHANNELS: u8 = 8;
 
 /// The rail, seen in the direction of travel (increasing run chainage).
 #[derive(
-    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    PartialOrd,
+    Ord,
+    Hash,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[serde(rename_all = "lowercase")]
 pub enum Rail {
@@ -31,6 +41,14 @@ pub enum Rail {
 }
 
 impl Rail {
+    /// As written in records: `left`, `right`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Rail::Left => "left",
+            Rail::Right => "right",
+        }
+    }
+
     /// The other rail.
     pub fn other(self) -> Rail {
         match self {

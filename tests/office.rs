@@ -1,0 +1,362 @@
+//! The back office with the real parts: trains' replays publish through a Mosquitto broker
+//! (`--uplink`) to `axlewatch office serve`, which keeps the records in SQLite and merges the
+//! passes over one track into its defects. Passes of one simulated track (its own seed) by two
+//! trains, out and back, months apart: every defect confirmed where it is, with its class; a
+//! pass sent twice counts once; a false alarm of one pass is never confirmed, and is cleared
+//! by the clean passes after it; the office killed with `kill -9` loses nothing (the broker
+//! keeps its messages for its persistent session; what it had not acknowledged comes again).
+
+mod common;
+use common::{bin, free_port, Broker};
+
+use rumqttc::{Client, Event, MqttOptions, Packet, QoS};
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The track: 400 m of line "L1", track "1", with a squat that grows, a joint squat and a
+/// weld — sites the detector finds and names on single passes (this tests the back office;
+/// a plain rail joint, often called a weld by the model, would test the model instead:
+/// docs/results.md).
+const TRACK: &str = "[track]\nlength_m = 400.0\nseed = 21\nirregularity = \"good\"\n\
+    surveyed = \"2027-01-01\"\nheading_deg = 60.0\n\
+    [track.location]\nline = \"L1\"\ntrack = \"1\"\n\
+    [[defect]]\nkind = \"squat\"\nat_m = 100.0\nrail = \"left\"\nlength_mm = 50.0\ndepth_mm = 0.25\n\
+    [[growth]]\nat_m = 100.0\nrail = \"left\"\ndepth_mm_per_month = 0.05\n\
+    [[defect]]\nkind = \"joint_squat\"\nat_m = 220.0\nrail = \"right\"\n\
+    [[defect]]\nkind = \"weld\"\nat_m = 320.0\nrail = \"left\"\nlength_mm = 500.0\nheight_mm = 1.2\n";
+
+/// Where the track's defects are on its map (route chainage, rail, class).
+const SITES: [(f64, &str, u64); 3] = [(100.0, "left", 2), (220.0, "right", 5), (320.0, "left", 6)];
+
+/// A pass: (name, run seed, date, direction, payload, speed m/s).
+const PASSES: [(&str, u64, &str, &str, &str, f64); 3] = [
+    ("p1", 31, "2027-01-10T08:00:00Z", "increasing", "aw0", 15.0),
+    ("p2", 32, "2027-03-10T09:00:00Z", "decreasing", "aw3", 19.0),
+    ("p3", 33, "2027-05-10T10:00:00Z", "increasing", "aw2", 17.0),
+];
+
+/// Renders the passes over one track file; returns each pass's log.
+fn render_passes(d: &Path) -> Vec<PathBuf> {
+    std::fs::write(d.join("line.toml"), TRACK).unwrap();
+    PASSES
+        .iter()
+        .map(|(name, seed, date, direction, payload, mps)| {
+            let scenario = d.join(format!("{name}.toml"));
+            std::fs::write(
+                &scenario,
+                format!(
+                    "track_file = \"line.toml\"\nseed = {seed}\ndate = \"{date}\"\n\
+                     direction = \"{direction}\"\n[vehicle]\npreset = \"metro-b\"\npayload = \"{payload}\"\n\
+                     [[speed]]\nat_m = 0.0\nmps = {mps}\n"
+                ),
+            )
+            .unwrap();
+            let log = d.join(format!("{name}.log"));
+            let o = Command::new(bin("axlewatch-sim"))
+                .args(["render", "--quiet", "--out"])
+                .arg(&log)
+                .arg(&scenario)
+                .output()
+                .unwrap();
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            log
+        })
+        .collect()
+}
+
+/// Replays `log` on its own journal, sending it to the broker as train `train`.
+fn replay_to(log: &Path, journal: &Path, port: u16, train: &str) {
+    let o = Command::new(bin("axlewatch"))
+        .arg("replay")
+        .arg(log)
+        .arg("--route")
+        .arg(log.with_extension("route.geojson"))
+        .args(["--route-start", "gnss", "--quiet", "--journal"])
+        .arg(journal)
+        .args([
+            "--uplink",
+            &format!("mqtt://127.0.0.1:{port}"),
+            "--train",
+            train,
+        ])
+        .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "replay {}: {}",
+        log.display(),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// Records a journal holds (each once, whatever its revisions).
+fn records_in(journal: &Path) -> u64 {
+    let c = rusqlite::Connection::open(journal).unwrap();
+    ["alarms", "vehicle_alarms", "coverage"]
+        .iter()
+        .map(|t| {
+            c.query_row(&format!("SELECT count(*) FROM {t}"), [], |r| {
+                r.get::<_, i64>(0)
+            })
+            .unwrap() as u64
+        })
+        .sum()
+}
+
+/// `axlewatch office serve` with its configuration in `dir`, stopped (SIGKILL) when dropped.
+struct Office {
+    child: Child,
+    http: u16,
+}
+
+impl Office {
+    fn start(dir: &Path, broker: u16, http: u16) -> Office {
+        let conf = dir.join("office.toml");
+        std::fs::write(
+            &conf,
+            format!(
+                "[office]\nbroker = \"mqtt://127.0.0.1:{broker}\"\ndatabase = \"sqlite://office.db\"\n\
+                 http = \"127.0.0.1:{http}\"\nclient_id = \"office-under-test\"\nretry_s = 0.3\n\
+                 clear_after_passes = 2\n"
+            ),
+        )
+        .unwrap();
+        let child = Command::new(bin("axlewatch"))
+            .args(["office", "serve", "--config"])
+            .arg(&conf)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let o = Office { child, http };
+        until("the office's HTTP", || o.get("/status").is_some());
+        until("the office's subscription", || {
+            o.status()["ingest"]["connected"] == true
+        });
+        // The subscription is sent after the connection: give the broker a moment to take it.
+        std::thread::sleep(Duration::from_millis(500));
+        o
+    }
+
+    /// The body of a GET, or `None` while nothing answers.
+    fn get(&self, path: &str) -> Option<String> {
+        let mut s = TcpStream::connect(("127.0.0.1", self.http)).ok()?;
+        s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+        write!(s, "GET {path} HTTP/1.0\r\nHost: localhost\r\n\r\n").ok()?;
+        let mut r = String::new();
+        s.read_to_string(&mut r).ok()?;
+        let (head, body) = r.split_once("\r\n\r\n")?;
+        assert!(
+            head.starts_with("HTTP/1.") && head.contains(" 200 "),
+            "{path}: {head}"
+        );
+        Some(body.to_string())
+    }
+
+    fn status(&self) -> serde_json::Value {
+        serde_json::from_str(&self.get("/status").unwrap()).unwrap()
+    }
+
+    fn kill(mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Office {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Publishes `payload` on `topic` at QoS 1 and waits for the broker's acknowledgement.
+fn publish(port: u16, topic: &str, payload: Vec<u8>) {
+    let (client, mut conn) = Client::new(
+        MqttOptions::new(format!("test-{}", std::process::id()), "127.0.0.1", port),
+        10,
+    );
+    client
+        .publish(topic, QoS::AtLeastOnce, false, payload)
+        .unwrap();
+    for e in conn.iter() {
+        if let Event::Incoming(Packet::PubAck(_)) = e.unwrap() {
+            return;
+        }
+    }
+}
+
+/// A false alarm on pass 1 of train A where the track has no defect: its squat alarm moved
+/// to 160 m (the id keeps the run's, so it belongs to that pass).
+fn false_alarm_of(journal: &Path) -> Vec<u8> {
+    let c = rusqlite::Connection::open(journal).unwrap();
+    let record: String = c
+        .query_row("SELECT record FROM alarms WHERE tss = 2", [], |r| r.get(0))
+        .unwrap();
+    let mut a: serde_json::Value = serde_json::from_str(&record).unwrap();
+    let source = a["id"]
+        .as_str()
+        .unwrap()
+        .split(':')
+        .next()
+        .unwrap()
+        .to_string();
+    a["id"] = format!("{source}:L:160.000:{}", a["time_s"]).into();
+    a["route_chainage_m"] = 160.0.into();
+    a["route_rail"] = "left".into();
+    // The journal keeps the alarm; the uplink sends it as a record.
+    a["target"] = "track".into();
+    serde_json::to_vec(&a).unwrap()
+}
+
+fn until(what: &str, done: impl Fn() -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !done() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Every stored record once: the database's rows number the journals' records.
+fn stored(o: &Office) -> u64 {
+    let d = &o.status()["database"];
+    ["track_alarms", "vehicle_alarms", "coverage"]
+        .iter()
+        .map(|k| d[*k].as_u64().unwrap())
+        .sum()
+}
+
+#[test]
+fn passes_of_two_trains_over_one_track_confirm_its_defects_and_nothing_is_lost_or_counted_twice() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let logs = render_passes(d);
+    let port = free_port();
+    let _broker = Broker::start(port);
+    let http = free_port();
+    let office = Office::start(d, port, http);
+
+    // Pass 1 by train A.
+    replay_to(&logs[0], &d.join("a1.db"), port, "A");
+    let mut want = records_in(&d.join("a1.db"));
+    until("pass 1 at the office", || stored(&office) == want);
+    // A false alarm of that pass, and a message that is no record.
+    publish(
+        port,
+        "axlewatch/v1/A/track",
+        false_alarm_of(&d.join("a1.db")),
+    );
+    publish(
+        port,
+        "axlewatch/v1/A/track",
+        b"{\"target\": \"track\"}".to_vec(),
+    );
+    want += 1;
+    until("the false alarm at the office", || stored(&office) == want);
+    assert_eq!(office.status()["database"]["rejected"], 1);
+
+    // The office dies (-9); pass 2 by train B goes to the broker meanwhile and is held there
+    // for the office's session; the restarted office takes it.
+    office.kill();
+    replay_to(&logs[1], &d.join("b2.db"), port, "B");
+    want += records_in(&d.join("b2.db"));
+    let office = Office::start(d, port, http);
+    until("pass 2 at the office after its restart", || {
+        stored(&office) == want
+    });
+
+    // Pass 3 by train A; then pass 1 sent again from a fresh journal (the same log gives
+    // the same ids): every message a duplicate, nothing added.
+    replay_to(&logs[2], &d.join("a3.db"), port, "A");
+    want += records_in(&d.join("a3.db"));
+    until("pass 3 at the office", || stored(&office) == want);
+    let before = office.status()["ingest"]["duplicates"].as_u64().unwrap();
+    replay_to(&logs[0], &d.join("a1-again.db"), port, "A");
+    let again = records_in(&d.join("a1-again.db"));
+    until("pass 1 again at the office", || {
+        office.status()["ingest"]["duplicates"].as_u64().unwrap() >= before + again
+    });
+    assert_eq!(stored(&office), want, "a pass sent twice is stored once");
+
+    // What the office serves is what `office defects` reads from its database (with the
+    // same settings).
+    let served: serde_json::Value =
+        serde_json::from_str(&office.get("/defects.json").unwrap()).unwrap();
+    let o = Command::new(bin("axlewatch"))
+        .args(["office", "defects", "--format", "json", "--config"])
+        .arg(d.join("office.toml"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let read: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(served, read);
+    let defects = read.as_array().unwrap();
+
+    // Every site: one confirmed defect within 3σ (its σ, the passes' combined), on its rail,
+    // of its class, seen on two passes or more.
+    for (at_m, rail, tss) in SITES {
+        let here: Vec<&serde_json::Value> = defects
+            .iter()
+            .filter(|x| {
+                let off = (x["route_chainage_m"].as_f64().unwrap() - at_m).abs();
+                x["rail"] == rail && off <= 3.0 * x["sigma_m"].as_f64().unwrap()
+            })
+            .collect();
+        assert_eq!(here.len(), 1, "one defect at {at_m} m {rail}: {defects:#?}");
+        let x = here[0];
+        assert_eq!(
+            (
+                x["state"].as_str(),
+                x["tss"].as_u64(),
+                x["line"].as_str(),
+                x["track"].as_str()
+            ),
+            (Some("confirmed"), Some(tss), Some("L1"), Some("1")),
+            "{x:#}"
+        );
+        assert!(x["passes_seen"].as_u64().unwrap() >= 2, "{x:#}");
+        assert!(
+            x["passes_covered"].as_u64() >= x["passes_seen"].as_u64(),
+            "{x:#}"
+        );
+    }
+    // The false alarm: seen once, then not on the two passes that inspected its place.
+    let fa: Vec<&serde_json::Value> = defects
+        .iter()
+        .filter(|x| {
+            x["rail"] == "left" && (x["route_chainage_m"].as_f64().unwrap() - 160.0).abs() < 0.01
+        })
+        .collect();
+    assert_eq!(fa.len(), 1, "{defects:#?}");
+    assert_eq!(
+        (
+            fa[0]["state"].as_str(),
+            fa[0]["passes_seen"].as_u64(),
+            fa[0]["passes_covered"].as_u64()
+        ),
+        (Some("cleared"), Some(1), Some(3)),
+        "{:#}",
+        fa[0]
+    );
+    // Nothing confirmed where the track has no defect.
+    for x in defects.iter().filter(|x| x["state"] == "confirmed") {
+        let m = x["route_chainage_m"].as_f64().unwrap();
+        assert!(
+            SITES.iter().any(|(at, rail, _)| x["rail"] == *rail
+                && (m - at).abs() <= 3.0 * x["sigma_m"].as_f64().unwrap()),
+            "confirmed where no defect is: {x:#}"
+        );
+    }
+    // The GeoJSON holds the same defects.
+    let g: serde_json::Value =
+        serde_json::from_str(&office.get("/defects.geojson").unwrap()).unwrap();
+    assert_eq!(g["features"].as_array().unwrap().len(), defects.len());
+    assert!(office
+        .get("/")
+        .unwrap()
+        .contains("Track defects from every pass"));
+}
