@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The full test suite, as CI runs it. Installs what it needs: a C toolchain (setup.sh), a
 # Python venv with the small test-only packages (target/pyenv: cantools, onnxruntime,
-# iceoryx2, numpy), systemd-analyze, Chromium for the report's browser test, Mosquitto for
-# the uplink's broker test, cargo-deb for the package tests, cargo-fuzz for the fuzz smoke
+# iceoryx2, numpy), systemd-analyze, Chromium for the report's browser test, Mosquitto and
+# PostgreSQL for the uplink's and back office's tests, cargo-deb for the package tests, cargo-fuzz for the fuzz smoke
 # run, and — for the vcan tests — QEMU, busybox and can-utils through apt (tests/vcan/vm.sh),
 # since this kernel has no CAN.
 # AXLEWATCH_SKIP_VCAN=1 skips the VM tests, and says so loudly.
@@ -32,11 +32,13 @@ if ! command -v chromium >/dev/null 2>&1; then
   if [ "$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium >/dev/null
   else sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium >/dev/null; fi
 fi
-# tests/uplink.rs sends the journal to a real MQTT broker (Mosquitto).
-if { ! command -v mosquitto >/dev/null 2>&1 && [ ! -x /usr/sbin/mosquitto ]; } || ! command -v openssl >/dev/null 2>&1; then
-  echo "installing mosquitto and openssl (for the uplink's broker tests, TLS certificates) ..." >&2
-  if [ "$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends mosquitto openssl >/dev/null
-  else sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends mosquitto openssl >/dev/null; fi
+# tests/uplink.rs and tests/office.rs send records to a real MQTT broker (Mosquitto);
+# tests/office.rs keeps them in a PostgreSQL server of its own too.
+if { ! command -v mosquitto >/dev/null 2>&1 && [ ! -x /usr/sbin/mosquitto ]; } || ! command -v openssl >/dev/null 2>&1 \
+   || ! ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then
+  echo "installing mosquitto, openssl and postgresql (for the uplink's and back office's tests) ..." >&2
+  if [ "$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends mosquitto openssl postgresql >/dev/null
+  else sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends mosquitto openssl postgresql >/dev/null; fi
 fi
 # tests/deploy.rs and tests/systemd.rs build the Debian package with cargo-deb.
 if ! cargo deb --version 2>/dev/null | grep -qx 'cargo-deb 3.8.0'; then

@@ -20,7 +20,7 @@ pub struct OfficeSettings {
     /// The broker the trains publish to, `mqtt://HOST[:PORT]` (1883 by default).
     pub broker: String,
     /// The database: `sqlite://PATH` (relative to the configuration file;
-    /// `sqlite:///ABSOLUTE/PATH`).
+    /// `sqlite:///ABSOLUTE/PATH`) or `postgres://USER[:PASSWORD]@HOST[:PORT]/DATABASE`.
     pub database: String,
     /// Where to serve the defects over HTTP, `ADDR:PORT`; empty: not served.
     pub http: String,
@@ -65,7 +65,8 @@ struct OfficeFile {
 
 impl OfficeSettings {
     /// Loads `file` with the environment's `AXLEWATCH__OFFICE__KEY` overrides; a relative
-    /// SQLite path is made absolute against the file's directory; every value checked.
+    /// SQLite path is made absolute against the file's directory; every value checked (a
+    /// PostgreSQL password is never shown in a refusal).
     pub fn load(
         file: &Path,
         env: impl IntoIterator<Item = (String, String)>,
@@ -89,9 +90,12 @@ impl OfficeSettings {
             reason,
         };
         let base = file.parent().unwrap_or(Path::new(""));
-        let db = store::sqlite_path(&s.database, base)
-            .map_err(|e| bad("office.database", s.database.clone(), e.to_string()))?;
-        s.database = format!("sqlite://{}", db.display());
+        s.database = store::Database::parse(&s.database, base)
+            .map_err(|e| match e {
+                store::StoreError::Url { url, reason } => bad("office.database", url, reason),
+                e => bad("office.database", s.database.clone(), e.to_string()),
+            })?
+            .url();
         crate::uplink::broker_of(&s.broker)
             .map_err(|e| bad("office.broker", s.broker.clone(), e.to_string()))?;
         if !s.http.is_empty() && s.http.parse::<std::net::SocketAddr>().is_err() {
@@ -149,7 +153,10 @@ impl OfficeSettings {
 }
 
 /// The defects the database's records make, in order of place and chainage.
-pub fn defects_in(db: &store::Store, rules: &MergeRules) -> Result<Vec<Defect>, store::StoreError> {
+pub fn defects_in(
+    db: &mut store::Store,
+    rules: &MergeRules,
+) -> Result<Vec<Defect>, store::StoreError> {
     let p = db.placed()?;
     Ok(merge::defects(&p.sightings, &p.coverage, rules))
 }
@@ -243,7 +250,10 @@ mod tests {
                 "[office]\nbroker = \"http://x\"\n",
                 "office.broker = http://x",
             ),
-            ("[office]\ndatabase = \"postgres://u@h/d\"\n", "PostgreSQL"),
+            (
+                "[office]\ndatabase = \"postgres://u:pw@h:port/d\"\n",
+                "office.database = postgres://u:***@h:port/d",
+            ),
             (
                 "[office]\nhttp = \"localhost\"\n",
                 "office.http = localhost",

@@ -4,7 +4,7 @@
 use anyhow::{bail, Context, Result};
 use axlewatch::office::ingest::{ingest, IngestReport};
 use axlewatch::office::merge::{Defect, DefectState};
-use axlewatch::office::store::{sqlite_path, Store};
+use axlewatch::office::store::{Database, Store};
 use axlewatch::office::{
     defect_json, defects_geojson, defects_in, OfficeSettings, OFFICE_CONFIG_PATH,
 };
@@ -30,7 +30,8 @@ pub enum OfficeCommand {
 /// `axlewatch office defects`.
 #[derive(Debug, clap::Args)]
 pub struct DefectsArgs {
-    /// The database, `sqlite://PATH` or a path; default: the configuration's.
+    /// The database, `sqlite://PATH` (or a path) or `postgres://USER@HOST/DATABASE`; default:
+    /// the configuration's.
     #[arg(long, value_name = "URL")]
     db: Option<String>,
     /// The configuration whose `[office]` names the database and the merge's settings.
@@ -70,7 +71,7 @@ pub fn run(c: OfficeCommand, shutdown: Shutdown) -> Result<()> {
 }
 
 fn serve(s: &OfficeSettings, shutdown: Shutdown) -> Result<()> {
-    let db = sqlite_path(&s.database, Path::new(""))?;
+    let db = Database::parse(&s.database, Path::new(""))?;
     let mut store = Store::open(&db)?;
     let report = Arc::new(Mutex::new(IngestReport::default()));
     let http = (!s.http.is_empty())
@@ -90,14 +91,17 @@ fn serve(s: &OfficeSettings, shutdown: Shutdown) -> Result<()> {
     eprintln!(
         "axlewatch office: records from {} into {}{}",
         s.broker,
-        db.display(),
+        db.shown(),
         if s.http.is_empty() {
             String::new()
         } else {
             format!("; defects on http://{}/", s.http)
         }
     );
-    let rt = tokio::runtime::Builder::new_current_thread()
+    // Multi-threaded for `block_in_place`: the database's calls block (the PostgreSQL client
+    // runs a runtime of its own, which cannot start inside this one's thread otherwise).
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
         .enable_all()
         .build()
         .context("cannot start the office's runtime")?;
@@ -117,7 +121,7 @@ fn serve(s: &OfficeSettings, shutdown: Shutdown) -> Result<()> {
 fn defects(a: DefectsArgs) -> Result<()> {
     let (db, rules) = match (&a.db, &a.config) {
         (Some(url), c) => (
-            sqlite_path(url, Path::new(""))?,
+            Database::parse(url, Path::new(""))?,
             match c {
                 Some(c) => settings(c)?.rules(),
                 None => OfficeSettings::default().rules(),
@@ -128,16 +132,18 @@ fn defects(a: DefectsArgs) -> Result<()> {
                 .clone()
                 .unwrap_or_else(|| PathBuf::from(OFFICE_CONFIG_PATH));
             if a.config.is_none() && !c.exists() {
-                bail!("no database: give --db sqlite://PATH, or --config FILE (else {OFFICE_CONFIG_PATH})");
+                bail!("no database: give --db sqlite://PATH (or postgres://USER@HOST/DATABASE), or --config FILE (else {OFFICE_CONFIG_PATH})");
             }
             let s = settings(&c)?;
-            (sqlite_path(&s.database, Path::new(""))?, s.rules())
+            (Database::parse(&s.database, Path::new(""))?, s.rules())
         }
     };
-    if !db.exists() {
-        bail!("no back-office database at {}", db.display());
+    if let Database::Sqlite(path) = &db {
+        if !path.exists() {
+            bail!("no back-office database at {}", path.display());
+        }
     }
-    let mut got = defects_in(&Store::open(&db)?, &rules)?;
+    let mut got = defects_in(&mut Store::open(&db)?, &rules)?;
     if let Some(want) = a.state {
         let want = match want {
             StateArg::Suspected => DefectState::Suspected,

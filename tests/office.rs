@@ -1,13 +1,13 @@
 //! The back office with the real parts: trains' replays publish through a Mosquitto broker
-//! (`--uplink`) to `axlewatch office serve`, which keeps the records in SQLite and merges the
-//! passes over one track into its defects. Passes of one simulated track (its own seed) by two
+//! (`--uplink`) to `axlewatch office serve`, which keeps the records in SQLite, or in a
+//! PostgreSQL server started here, and merges the passes over one track into its defects. Passes of one simulated track (its own seed) by two
 //! trains, out and back, months apart: every defect confirmed where it is, with its class; a
 //! pass sent twice counts once; a false alarm of one pass is never confirmed, and is cleared
 //! by the clean passes after it; the office killed with `kill -9` loses nothing (the broker
 //! keeps its messages for its persistent session; what it had not acknowledged comes again).
 
 mod common;
-use common::{bin, free_port, Broker};
+use common::{bin, free_port, Broker, Postgres};
 
 use rumqttc::{Client, Event, MqttOptions, Packet, QoS};
 use std::io::{Read, Write};
@@ -114,12 +114,13 @@ struct Office {
 }
 
 impl Office {
-    fn start(dir: &Path, broker: u16, http: u16) -> Office {
+    /// With its records in `database` (a URL).
+    fn start(dir: &Path, broker: u16, http: u16, database: &str) -> Office {
         let conf = dir.join("office.toml");
         std::fs::write(
             &conf,
             format!(
-                "[office]\nbroker = \"mqtt://127.0.0.1:{broker}\"\ndatabase = \"sqlite://office.db\"\n\
+                "[office]\nbroker = \"mqtt://127.0.0.1:{broker}\"\ndatabase = \"{database}\"\n\
                  http = \"127.0.0.1:{http}\"\nclient_id = \"office-under-test\"\nretry_s = 0.3\n\
                  clear_after_passes = 2\n"
             ),
@@ -232,13 +233,33 @@ fn stored(o: &Office) -> u64 {
 
 #[test]
 fn passes_of_two_trains_over_one_track_confirm_its_defects_and_nothing_is_lost_or_counted_twice() {
+    passes_of_two_trains_over_one_track("sqlite://office.db");
+}
+
+/// The same with the records in PostgreSQL.
+#[test]
+fn the_same_passes_kept_in_postgresql_make_the_same_defects() {
+    let pg = Postgres::start();
+    passes_of_two_trains_over_one_track(&pg.create("office"));
+    // Kept there, not in a file beside the configuration.
+    let mut c = postgres::Client::connect(&pg.url("office"), postgres::NoTls).unwrap();
+    for table in ["track_alarms", "coverage", "rejected"] {
+        let n: i64 = c
+            .query_one(&format!("SELECT count(*) FROM {table}"), &[])
+            .unwrap()
+            .get(0);
+        assert!(n > 0, "{table}: no rows in PostgreSQL");
+    }
+}
+
+fn passes_of_two_trains_over_one_track(database: &str) {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let logs = render_passes(d);
     let port = free_port();
     let _broker = Broker::start(port);
     let http = free_port();
-    let office = Office::start(d, port, http);
+    let office = Office::start(d, port, http, database);
 
     // Pass 1 by train A.
     replay_to(&logs[0], &d.join("a1.db"), port, "A");
@@ -264,7 +285,7 @@ fn passes_of_two_trains_over_one_track_confirm_its_defects_and_nothing_is_lost_o
     office.kill();
     replay_to(&logs[1], &d.join("b2.db"), port, "B");
     want += records_in(&d.join("b2.db"));
-    let office = Office::start(d, port, http);
+    let office = Office::start(d, port, http, database);
     until("pass 2 at the office after its restart", || {
         stored(&office) == want
     });
@@ -359,4 +380,78 @@ fn passes_of_two_trains_over_one_track_confirm_its_defects_and_nothing_is_lost_o
         .get("/")
         .unwrap()
         .contains("Track defects from every pass"));
+}
+
+/// PostgreSQL keeps records as SQLite does (src/office/store.rs's tests): once, a later
+/// revision replacing an earlier one, an earlier arriving late ignored; the schema migrated
+/// once, and a database of a newer axlewatch refused, naming it without its password.
+#[test]
+fn a_postgresql_database_keeps_each_record_once_and_is_migrated_once() {
+    use axlewatch::alarm::Record;
+    use axlewatch::office::store::{Database, Store, Stored};
+    let pg = Postgres::start();
+    let db = Database::Postgres(pg.create("fleet"));
+    let alarm = |revision: u32, route_m: f64| -> Record {
+        serde_json::from_value(serde_json::json!({
+            "target": "track", "id": "r:L:1", "revision": revision,
+            "time_utc": "2027-01-10T08:00:00Z", "time_s": 1_799_568_000.0,
+            "chainage_m": 100.0, "route_chainage_m": route_m, "route_rail": "left",
+            "lat": 31.2, "lon": 121.4, "position_sigma_m": 0.3, "speed_mps": 15.0,
+            "rail": "left", "axles": [1, 2], "tss": 2, "class": "local squats",
+            "confidence": 0.9, "probabilities": ([0.0f64; 10]), "confirmations": 2, "model": "m"
+        }))
+        .unwrap()
+    };
+    let mut s = Store::open(&db).unwrap();
+    let puts: Vec<Stored> = [(0, 100.0), (0, 100.0), (2, 101.0), (1, 99.0)]
+        .into_iter()
+        .map(|(revision, m)| s.put("t1", &alarm(revision, m)).unwrap())
+        .collect();
+    assert_eq!(
+        puts,
+        [
+            Stored::New,
+            Stored::Duplicate,
+            Stored::Revised,
+            Stored::Duplicate
+        ]
+    );
+    assert_eq!(s.put("t2", &alarm(0, 100.0)).unwrap(), Stored::New);
+    s.reject("axlewatch/v1/t1/track", "not a record", b"\xff")
+        .unwrap();
+    drop(s);
+
+    let mut s = Store::open(&db).unwrap();
+    let c = s.counts().unwrap();
+    assert_eq!((c.track_alarms, c.rejected), (2, 1));
+    let t1: Vec<f64> = s
+        .placed()
+        .unwrap()
+        .sightings
+        .iter()
+        .filter(|x| x.train == "t1")
+        .map(|x| x.route_m)
+        .collect();
+    assert_eq!(t1, [101.0]);
+    drop(s);
+
+    let mut c = postgres::Client::connect(&pg.url("fleet"), postgres::NoTls).unwrap();
+    assert_eq!(
+        c.query_one("SELECT count(*) FROM axlewatch_schema", &[])
+            .unwrap()
+            .get::<_, i64>(0),
+        1
+    );
+    c.batch_execute("UPDATE axlewatch_schema SET version = 99")
+        .unwrap();
+    let with_password =
+        Database::Postgres(pg.url("fleet").replace("axlewatch@", "axlewatch:s3cret@"));
+    let e = Store::open(&with_password)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        e.contains("version 99") && e.contains("axlewatch:***@127.0.0.1") && !e.contains("s3cret"),
+        "{e}"
+    );
 }

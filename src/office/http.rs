@@ -4,16 +4,15 @@
 
 use super::ingest::IngestReport;
 use super::merge::MergeRules;
-use super::store::Store;
+use super::store::{Database, Store};
 use crate::shutdown::Shutdown;
-use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// What the server reads.
 pub struct Served {
     /// The database.
-    pub db: PathBuf,
+    pub db: Database,
     /// How sightings merge.
     pub rules: MergeRules,
     /// The ingest's counts.
@@ -69,7 +68,7 @@ fn answer(rq: tiny_http::Request, s: &Served) {
 
 fn page(path: &str, s: &Served) -> Result<Option<(&'static str, String)>, String> {
     let db = || Store::open(&s.db).map_err(|e| e.to_string());
-    let defects = || super::defects_in(&db()?, &s.rules).map_err(|e| e.to_string());
+    let defects = || super::defects_in(&mut db()?, &s.rules).map_err(|e| e.to_string());
     Ok(Some(match path {
         "/defects.geojson" => (
             "application/geo+json",

@@ -66,7 +66,8 @@ pub fn record_of(prefix: &str, topic: &str, payload: &[u8]) -> Result<(String, R
     Ok((train.to_string(), record))
 }
 
-/// Subscribes to every train's records and stores them until the shutdown.
+/// Subscribes to every train's records and stores them until the shutdown. Runs on a
+/// multi-threaded runtime: the database's calls block (`block_in_place`).
 pub async fn ingest(
     s: &OfficeSettings,
     store: &mut Store,
@@ -109,14 +110,15 @@ pub async fn ingest(
             }
             Ok(Event::Incoming(Packet::Publish(p))) => {
                 let _span = tracing::info_span!("ingest", topic = %p.topic).entered();
-                let stored = match record_of(&s.topic_prefix, &p.topic, &p.payload) {
-                    Ok((train, record)) => Some(store.put(&train, &record)?),
-                    Err(why) => {
-                        tracing::warn!("refused: {why}");
-                        store.reject(&p.topic, &why, &p.payload)?;
-                        None
+                let stored = tokio::task::block_in_place(|| {
+                    match record_of(&s.topic_prefix, &p.topic, &p.payload) {
+                        Ok((train, record)) => store.put(&train, &record).map(Some),
+                        Err(why) => {
+                            tracing::warn!("refused: {why}");
+                            store.reject(&p.topic, &why, &p.payload).map(|()| None)
+                        }
                     }
-                };
+                })?;
                 set(&|r| {
                     r.received += 1;
                     match stored {

@@ -233,3 +233,118 @@ impl Drop for Broker {
         let _ = self.child.wait();
     }
 }
+
+/// A PostgreSQL server of its own (Debian's package: `initdb` and `postgres` of the newest
+/// version under /usr/lib/postgresql) on 127.0.0.1:`port`, user `axlewatch` trusted, its data
+/// in a temporary directory; stopped when dropped. As root, it runs as the package's
+/// `postgres` user (PostgreSQL refuses root).
+pub struct Postgres {
+    child: std::process::Child,
+    pub port: u16,
+    _dir: tempfile::TempDir,
+}
+
+impl Postgres {
+    pub fn start() -> Postgres {
+        use std::os::unix::process::CommandExt;
+        let bin = std::fs::read_dir("/usr/lib/postgresql")
+            .expect("PostgreSQL (Debian package postgresql; scripts/test.sh installs it)")
+            .filter_map(|e| e.ok())
+            .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
+            .max()
+            .map(|v| PathBuf::from(format!("/usr/lib/postgresql/{v}/bin")))
+            .expect("a version under /usr/lib/postgresql");
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("data");
+        std::fs::create_dir(&data).unwrap();
+        // PostgreSQL refuses to run as root: as root, run it as the package's user.
+        let user = (unsafe { libc::geteuid() } == 0).then(|| {
+            let id = |flag: &str| -> u32 {
+                let o = std::process::Command::new("id")
+                    .args([flag, "postgres"])
+                    .output()
+                    .unwrap();
+                assert!(
+                    o.status.success(),
+                    "no user postgres (Debian's package makes it)"
+                );
+                String::from_utf8(o.stdout).unwrap().trim().parse().unwrap()
+            };
+            let (uid, gid) = (id("-u"), id("-g"));
+            std::os::unix::fs::chown(&data, Some(uid), Some(gid)).unwrap();
+            std::fs::set_permissions(
+                dir.path(),
+                std::os::unix::fs::PermissionsExt::from_mode(0o755),
+            )
+            .unwrap();
+            (uid, gid)
+        });
+        let command = |program: &str| {
+            let mut c = std::process::Command::new(bin.join(program));
+            if let Some((uid, gid)) = user {
+                c.uid(uid).gid(gid);
+            }
+            c.stdout(std::process::Stdio::null());
+            c
+        };
+        let o = command("initdb")
+            .args(["--auth=trust", "--username=axlewatch", "--no-sync"])
+            .args(["--locale=C", "--encoding=UTF8", "-D"])
+            .arg(&data)
+            .stderr(std::process::Stdio::piped())
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "initdb: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let port = free_port();
+        let child = command("postgres")
+            .arg("-D")
+            .arg(&data)
+            .args(["-p", &port.to_string(), "-k"])
+            .arg(&data)
+            // Speed over durability: the tests kill the office, never this server.
+            .args(["-c", "listen_addresses=127.0.0.1", "-c", "fsync=off"])
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("start postgres");
+        let pg = Postgres {
+            child,
+            port,
+            _dir: dir,
+        };
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+        while postgres::Client::connect(&pg.url("postgres"), postgres::NoTls).is_err() {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "PostgreSQL not answering on {port}"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        pg
+    }
+
+    /// The URL of its database `name`.
+    pub fn url(&self, name: &str) -> String {
+        format!("postgres://axlewatch@127.0.0.1:{}/{name}", self.port)
+    }
+
+    /// Makes database `name`; its URL.
+    pub fn create(&self, name: &str) -> String {
+        postgres::Client::connect(&self.url("postgres"), postgres::NoTls)
+            .unwrap()
+            .batch_execute(&format!("CREATE DATABASE {name}"))
+            .unwrap();
+        self.url(name)
+    }
+}
+
+impl Drop for Postgres {
+    fn drop(&mut self) {
+        // A fast shutdown (SIGINT) stops its other processes too.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGINT) };
+        let _ = self.child.wait();
+    }
+}
