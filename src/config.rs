@@ -311,6 +311,14 @@ pub struct UplinkSettings {
 }
 
 impl UplinkSettings {
+    /// The TLS files, with their settings' names.
+    pub fn tls_files(&self) -> crate::uplink::TlsFiles<'_> {
+        crate::uplink::TlsFiles {
+            keys: ["uplink.ca_file", "uplink.cert_file", "uplink.key_file"],
+            paths: [&self.ca_file, &self.cert_file, &self.key_file],
+        }
+    }
+
     /// These settings with a command line's `--url`/`--uplink` and `--train`, checked.
     pub fn overridden(
         mut self,
@@ -330,45 +338,8 @@ impl UplinkSettings {
 
     /// The first value that cannot be used, as (key, value, why).
     pub fn check(&self) -> Result<(), (&'static str, String, String)> {
-        let tls_file = [
-            ("uplink.ca_file", &self.ca_file),
-            ("uplink.cert_file", &self.cert_file),
-            ("uplink.key_file", &self.key_file),
-        ]
-        .into_iter()
-        .find(|(_, p)| !p.as_os_str().is_empty());
         if !self.url.is_empty() {
-            let tls = match crate::uplink::broker_of(&self.url) {
-                Err(crate::uplink::UplinkError::Url { reason, .. }) => {
-                    return Err(("uplink.url", format!("{:?}", self.url), reason))
-                }
-                Err(e) => return Err(("uplink.url", format!("{:?}", self.url), e.to_string())),
-                Ok(b) => b.tls,
-            };
-            if tls && self.ca_file.as_os_str().is_empty() {
-                return Err((
-                    "uplink.ca_file",
-                    "\"\"".into(),
-                    format!(
-                        "{} is TLS: name the certificate authority the broker's certificate is signed by",
-                        self.url
-                    ),
-                ));
-            }
-            if let (false, Some((key, path))) = (tls, tls_file) {
-                return Err((
-                    key,
-                    format!("{:?}", path.display().to_string()),
-                    format!("a TLS file for {}: use mqtts:// for TLS", self.url),
-                ));
-            }
-            if self.cert_file.as_os_str().is_empty() != self.key_file.as_os_str().is_empty() {
-                return Err((
-                    "uplink.cert_file",
-                    format!("{:?}", self.cert_file.display().to_string()),
-                    "a client certificate needs its key_file, and a key_file its cert_file".into(),
-                ));
-            }
+            self.tls_files().check("uplink.url", &self.url)?;
             if self.train.is_empty() || self.train.contains(['/', '+', '#']) {
                 return Err((
                     "uplink.train",

@@ -11,14 +11,23 @@ pub mod store;
 use crate::config::SettingsError;
 use merge::{Defect, MergeRules};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// `[office]`: where the records come from, where they are kept, how they merge.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OfficeSettings {
-    /// The broker the trains publish to, `mqtt://HOST[:PORT]` (1883 by default).
+    /// The broker the trains publish to, `mqtt://HOST[:PORT]` (1883 by default) or over TLS
+    /// `mqtts://HOST[:PORT]` (8883).
     pub broker: String,
+    /// With `mqtts://`: the certificate authority (PEM) the broker's certificate must be
+    /// signed by; relative to the configuration file when relative.
+    pub ca_file: PathBuf,
+    /// With `mqtts://`, optional: the office's client certificate (PEM), for a broker that
+    /// asks for one; with `key_file`.
+    pub cert_file: PathBuf,
+    /// The client certificate's private key (PEM).
+    pub key_file: PathBuf,
     /// The database: `sqlite://PATH` (relative to the configuration file;
     /// `sqlite:///ABSOLUTE/PATH`) or `postgres://USER[:PASSWORD]@HOST[:PORT]/DATABASE`.
     pub database: String,
@@ -42,6 +51,9 @@ impl Default for OfficeSettings {
         let rules = MergeRules::default();
         OfficeSettings {
             broker: "mqtt://localhost:1883".into(),
+            ca_file: PathBuf::new(),
+            cert_file: PathBuf::new(),
+            key_file: PathBuf::new(),
             database: "sqlite:///var/lib/axlewatch/office.db".into(),
             http: "127.0.0.1:8470".into(),
             client_id: "axlewatch-office".into(),
@@ -96,8 +108,14 @@ impl OfficeSettings {
                 e => bad("office.database", s.database.clone(), e.to_string()),
             })?
             .url();
-        crate::uplink::broker_of(&s.broker)
-            .map_err(|e| bad("office.broker", s.broker.clone(), e.to_string()))?;
+        for p in [&mut s.ca_file, &mut s.cert_file, &mut s.key_file] {
+            if !p.as_os_str().is_empty() && p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
+        s.tls_files()
+            .check("office.broker", &s.broker)
+            .map_err(|(key, value, reason)| bad(key, value, reason))?;
         if !s.http.is_empty() && s.http.parse::<std::net::SocketAddr>().is_err() {
             return Err(bad(
                 "office.http",
@@ -141,6 +159,14 @@ impl OfficeSettings {
             ));
         }
         Ok(s)
+    }
+
+    /// The TLS files, with their settings' names.
+    pub fn tls_files(&self) -> crate::uplink::TlsFiles<'_> {
+        crate::uplink::TlsFiles {
+            keys: ["office.ca_file", "office.cert_file", "office.key_file"],
+            paths: [&self.ca_file, &self.cert_file, &self.key_file],
+        }
     }
 
     /// How sightings merge.
@@ -215,7 +241,10 @@ mod tests {
                 s.database = s.database.replace(&dir.path().display().to_string(), "DIR");
                 s
             })
-            .map_err(|e| e.to_string())
+            .map_err(|e| {
+                e.to_string()
+                    .replace(&dir.path().display().to_string(), "DIR")
+            })
     }
 
     #[test]
@@ -248,7 +277,19 @@ mod tests {
         for (text, want) in [
             (
                 "[office]\nbroker = \"http://x\"\n",
-                "office.broker = http://x",
+                "office.broker = \"http://x\"",
+            ),
+            (
+                "[office]\nbroker = \"mqtts://x\"\n",
+                "office.ca_file = \"\": mqtts://x is TLS",
+            ),
+            (
+                "[office]\nca_file = \"ca.pem\"\n",
+                "office.ca_file = \"DIR/ca.pem\": a TLS file for mqtt://localhost:1883",
+            ),
+            (
+                "[office]\nbroker = \"mqtts://x\"\nca_file = \"ca.pem\"\nkey_file = \"k.pem\"\n",
+                "office.cert_file",
             ),
             (
                 "[office]\ndatabase = \"postgres://u:pw@h:port/d\"\n",

@@ -92,35 +92,91 @@ pub fn broker_of(url: &str) -> Result<Broker, UplinkError> {
     })
 }
 
-/// The TLS settings of an `mqtts://` broker, its files read now so that a missing one is
-/// named at the start rather than as a failed connection every `retry_s`.
-fn tls_of(s: &UplinkSettings) -> Result<TlsConfiguration, UplinkError> {
-    let read = |key: &'static str, path: &Path| {
-        let bad = |reason: String| UplinkError::TlsFile {
-            key,
-            path: path.to_path_buf(),
-            reason,
+/// The TLS files of a connection to a broker, with the names of their settings.
+#[derive(Debug, Clone, Copy)]
+pub struct TlsFiles<'a> {
+    /// `TABLE.ca_file`, `TABLE.cert_file`, `TABLE.key_file`.
+    pub keys: [&'static str; 3],
+    /// The certificate authority (PEM) the broker's certificate must be signed by, the
+    /// client's certificate and its key (both or neither); empty: not given.
+    pub paths: [&'a Path; 3],
+}
+
+impl TlsFiles<'_> {
+    /// Whether the broker of `url` (its setting `url_key`) is TLS, the files being right for
+    /// it: an authority for `mqtts://`, none for `mqtt://`, a certificate with its key; else
+    /// the first value that is not, as (key, value, why).
+    pub fn check(
+        &self,
+        url_key: &'static str,
+        url: &str,
+    ) -> Result<bool, (&'static str, String, String)> {
+        let tls = match broker_of(url) {
+            Err(UplinkError::Url { reason, .. }) => {
+                return Err((url_key, format!("{url:?}"), reason))
+            }
+            Err(e) => return Err((url_key, format!("{url:?}"), e.to_string())),
+            Ok(b) => b.tls,
         };
-        let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read it: {e}")))?;
-        if !bytes.windows(11).any(|w| w == b"-----BEGIN ") {
-            return Err(bad("no PEM in it (-----BEGIN …)".into()));
+        let [ca, cert, key] = self.paths;
+        let given = |p: &Path| !p.as_os_str().is_empty();
+        if tls && !given(ca) {
+            return Err((
+                self.keys[0],
+                "\"\"".into(),
+                format!(
+                    "{url} is TLS: name the certificate authority the broker's certificate is signed by"
+                ),
+            ));
         }
-        Ok(bytes)
-    };
-    let ca = read("uplink.ca_file", &s.ca_file)?;
-    let client_auth = if s.cert_file.as_os_str().is_empty() {
-        None
-    } else {
-        Some((
-            read("uplink.cert_file", &s.cert_file)?,
-            read("uplink.key_file", &s.key_file)?,
-        ))
-    };
-    Ok(TlsConfiguration::Simple {
-        ca,
-        alpn: None,
-        client_auth,
-    })
+        if let (false, Some((k, p))) = (
+            tls,
+            self.keys.iter().zip(self.paths).find(|(_, p)| given(p)),
+        ) {
+            return Err((
+                k,
+                format!("{:?}", p.display().to_string()),
+                format!("a TLS file for {url}: use mqtts:// for TLS"),
+            ));
+        }
+        if given(cert) != given(key) {
+            return Err((
+                self.keys[1],
+                format!("{:?}", cert.display().to_string()),
+                "a client certificate needs its key_file, and a key_file its cert_file".into(),
+            ));
+        }
+        Ok(tls)
+    }
+
+    /// The TLS settings, the files read now so that a missing one is named at the start
+    /// rather than as a failed connection every `retry_s`.
+    pub fn read(&self) -> Result<TlsConfiguration, UplinkError> {
+        let read = |i: usize| {
+            let (key, path) = (self.keys[i], self.paths[i]);
+            let bad = |reason: String| UplinkError::TlsFile {
+                key,
+                path: path.to_path_buf(),
+                reason,
+            };
+            let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read it: {e}")))?;
+            if !bytes.windows(11).any(|w| w == b"-----BEGIN ") {
+                return Err(bad("no PEM in it (-----BEGIN …)".into()));
+            }
+            Ok(bytes)
+        };
+        let ca = read(0)?;
+        let client_auth = if self.paths[1].as_os_str().is_empty() {
+            None
+        } else {
+            Some((read(1)?, read(2)?))
+        };
+        Ok(TlsConfiguration::Simple {
+            ca,
+            alpn: None,
+            client_auth,
+        })
+    }
 }
 
 /// The topic of a record: `{prefix}/{train}/track`, `/vehicle` or `/coverage`.
@@ -200,7 +256,7 @@ pub async fn forward(
     mut until: Until,
 ) -> Result<UplinkReport, UplinkError> {
     let broker = broker_of(&s.url)?;
-    let tls = broker.tls.then(|| tls_of(s)).transpose()?;
+    let tls = broker.tls.then(|| s.tls_files().read()).transpose()?;
     let mut journal = Journal::open(db)?;
     let mut report = UplinkReport::default();
     loop {

@@ -7,7 +7,7 @@
 //! keeps its messages for its persistent session; what it had not acknowledged comes again).
 
 mod common;
-use common::{bin, free_port, Broker, Postgres};
+use common::{bin, certificates, free_port, readable_by_all, Broker, Postgres};
 
 use rumqttc::{Client, Event, MqttOptions, Packet, QoS};
 use std::io::{Read, Write};
@@ -114,15 +114,32 @@ struct Office {
 }
 
 impl Office {
-    /// With its records in `database` (a URL).
+    /// With its records in `database` (a URL), subscribed.
     fn start(dir: &Path, broker: u16, http: u16, database: &str) -> Office {
+        let o = Office::start_with(
+            dir,
+            &format!("mqtt://127.0.0.1:{broker}"),
+            http,
+            database,
+            "",
+        );
+        until("the office's subscription", || {
+            o.status()["ingest"]["connected"] == true
+        });
+        // The subscription is sent after the connection: give the broker a moment to take it.
+        std::thread::sleep(Duration::from_millis(500));
+        o
+    }
+
+    /// With more `[office]` lines, serving over HTTP (connected to the broker or not).
+    fn start_with(dir: &Path, broker: &str, http: u16, database: &str, more: &str) -> Office {
         let conf = dir.join("office.toml");
         std::fs::write(
             &conf,
             format!(
-                "[office]\nbroker = \"mqtt://127.0.0.1:{broker}\"\ndatabase = \"{database}\"\n\
+                "[office]\nbroker = \"{broker}\"\ndatabase = \"{database}\"\n\
                  http = \"127.0.0.1:{http}\"\nclient_id = \"office-under-test\"\nretry_s = 0.3\n\
-                 clear_after_passes = 2\n"
+                 clear_after_passes = 2\n{more}"
             ),
         )
         .unwrap();
@@ -135,11 +152,6 @@ impl Office {
             .unwrap();
         let o = Office { child, http };
         until("the office's HTTP", || o.get("/status").is_some());
-        until("the office's subscription", || {
-            o.status()["ingest"]["connected"] == true
-        });
-        // The subscription is sent after the connection: give the broker a moment to take it.
-        std::thread::sleep(Duration::from_millis(500));
         o
     }
 
@@ -392,15 +404,7 @@ fn a_postgresql_database_keeps_each_record_once_and_is_migrated_once() {
     let pg = Postgres::start();
     let db = Database::Postgres(pg.create("fleet"));
     let alarm = |revision: u32, route_m: f64| -> Record {
-        serde_json::from_value(serde_json::json!({
-            "target": "track", "id": "r:L:1", "revision": revision,
-            "time_utc": "2027-01-10T08:00:00Z", "time_s": 1_799_568_000.0,
-            "chainage_m": 100.0, "route_chainage_m": route_m, "route_rail": "left",
-            "lat": 31.2, "lon": 121.4, "position_sigma_m": 0.3, "speed_mps": 15.0,
-            "rail": "left", "axles": [1, 2], "tss": 2, "class": "local squats",
-            "confidence": 0.9, "probabilities": ([0.0f64; 10]), "confirmations": 2, "model": "m"
-        }))
-        .unwrap()
+        serde_json::from_value(track_alarm(revision, route_m)).unwrap()
     };
     let mut s = Store::open(&db).unwrap();
     let puts: Vec<Stored> = [(0, 100.0), (0, 100.0), (2, 101.0), (1, 99.0)]
@@ -454,4 +458,76 @@ fn a_postgresql_database_keeps_each_record_once_and_is_migrated_once() {
         e.contains("version 99") && e.contains("axlewatch:***@127.0.0.1") && !e.contains("s3cret"),
         "{e}"
     );
+}
+
+/// A track alarm `r:L:1` as a train sends it, at its `revision`, placed at `route_m`.
+fn track_alarm(revision: u32, route_m: f64) -> serde_json::Value {
+    serde_json::json!({
+        "target": "track", "id": "r:L:1", "revision": revision,
+        "time_utc": "2027-01-10T08:00:00Z", "time_s": 1_799_568_000.0,
+        "chainage_m": 100.0, "route_chainage_m": route_m, "route_rail": "left",
+        "lat": 31.2, "lon": 121.4, "position_sigma_m": 0.3, "speed_mps": 15.0,
+        "rail": "left", "axles": [1, 2], "tss": 2, "class": "local squats",
+        "confidence": 0.9, "probabilities": ([0.0f64; 10]), "confirmations": 2, "model": "m"
+    })
+}
+
+/// Over TLS to a broker that asks for a client certificate: with its own certificate the
+/// office takes the trains' records; without one it is refused, and its status says it is
+/// not connected.
+#[test]
+fn over_tls_the_office_takes_records_from_a_broker_that_asks_for_its_certificate() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    certificates(
+        d,
+        "fleet-ca",
+        &[
+            ("broker", "/CN=localhost", "DNS:localhost,IP:127.0.0.1"),
+            ("office", "/CN=office", ""),
+        ],
+    );
+    readable_by_all(d);
+    let (port, plain) = (free_port(), free_port());
+    let p = |f: &str| d.join(f).display().to_string();
+    // The test's train publishes over plain MQTT, on a second listener.
+    let _broker = Broker::start_with(
+        port,
+        &format!(
+            "cafile {}\ncertfile {}\nkeyfile {}\nrequire_certificate true\nlistener {plain} 127.0.0.1\n",
+            p("fleet-ca.pem"),
+            p("broker.pem"),
+            p("broker.key")
+        ),
+    );
+    let url = format!("mqtts://localhost:{port}");
+    let http = free_port();
+    let without = Office::start_with(
+        d,
+        &url,
+        http,
+        "sqlite://office.db",
+        "ca_file = \"fleet-ca.pem\"\n",
+    );
+    std::thread::sleep(Duration::from_secs(3));
+    assert_eq!(without.status()["ingest"]["connected"], false);
+    without.kill();
+
+    let office = Office::start_with(
+        d,
+        &url,
+        http,
+        "sqlite://office.db",
+        "ca_file = \"fleet-ca.pem\"\ncert_file = \"office.pem\"\nkey_file = \"office.key\"\n",
+    );
+    until("the office connected over TLS", || {
+        office.status()["ingest"]["connected"] == true
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    publish(
+        plain,
+        "axlewatch/v1/T7/track",
+        serde_json::to_vec(&track_alarm(0, 100.0)).unwrap(),
+    );
+    until("the train's record at the office", || stored(&office) == 1);
 }

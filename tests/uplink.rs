@@ -5,7 +5,7 @@
 //! flight costs nothing but that record sent twice, under the same id.
 
 mod common;
-use common::{bin, free_port, Broker};
+use common::{bin, certificates, free_port, readable_by_all, Broker};
 
 use rumqttc::{Client, Event, MqttOptions, Packet, QoS};
 use std::io::{Read, Write};
@@ -501,81 +501,6 @@ fn a_broker_killed_with_a_record_in_flight_loses_nothing_and_repeats_only_that_r
     drop(broker);
 }
 
-/// `openssl ARGS` in `dir`.
-fn openssl(dir: &Path, args: &[&str]) {
-    let o = Command::new("openssl")
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("openssl (Debian package openssl)");
-    assert!(
-        o.status.success(),
-        "openssl {args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
-
-/// A certificate authority, and certificates it signed (ECDSA P-256): `NAME.pem` and
-/// `NAME.key` for each (name, subject, subjectAltName or "").
-fn certificates(dir: &Path, ca: &str, leaves: &[(&str, &str, &str)]) {
-    let ec = [
-        "-newkey",
-        "ec",
-        "-pkeyopt",
-        "ec_paramgen_curve:prime256v1",
-        "-nodes",
-    ];
-    let (ca_key, ca_pem, ca_subj) = (
-        format!("{ca}.key"),
-        format!("{ca}.pem"),
-        format!("/CN={ca}"),
-    );
-    let mut args = vec!["req", "-x509", "-days", "2", "-subj", &ca_subj];
-    args.extend(ec);
-    args.extend(["-keyout", &ca_key, "-out", &ca_pem]);
-    openssl(dir, &args);
-    for (name, subject, san) in leaves {
-        let (key, csr, pem, ext) = (
-            format!("{name}.key"),
-            format!("{name}.csr"),
-            format!("{name}.pem"),
-            format!("{name}.ext"),
-        );
-        let mut args = vec!["req", "-subj", subject, "-keyout", &key, "-out", &csr];
-        args.extend(ec);
-        openssl(dir, &args);
-        std::fs::write(
-            dir.join(&ext),
-            if san.is_empty() {
-                "basicConstraints=CA:FALSE\n".to_string()
-            } else {
-                format!("basicConstraints=CA:FALSE\nsubjectAltName={san}\n")
-            },
-        )
-        .unwrap();
-        openssl(
-            dir,
-            &[
-                "x509",
-                "-req",
-                "-days",
-                "2",
-                "-in",
-                &csr,
-                "-CA",
-                &ca_pem,
-                "-CAkey",
-                &ca_key,
-                "-CAcreateserial",
-                "-extfile",
-                &ext,
-                "-out",
-                &pem,
-            ],
-        );
-    }
-}
-
 /// Over TLS to a broker that asks for a client certificate: with the train's certificate
 /// every record goes; without it, or trusting another authority than the broker's, the
 /// connection is refused and everything keeps waiting; a missing file is named at once.
@@ -592,13 +517,7 @@ fn over_tls_a_broker_takes_the_records_of_a_train_with_its_certificate_only() {
         ],
     );
     certificates(d, "other-ca", &[]);
-    // Mosquitto started as root reads its files as the user `mosquitto`.
-    use std::os::unix::fs::PermissionsExt;
-    std::fs::set_permissions(d, std::fs::Permissions::from_mode(0o755)).unwrap();
-    for e in std::fs::read_dir(d).unwrap() {
-        std::fs::set_permissions(e.unwrap().path(), std::fs::Permissions::from_mode(0o644))
-            .unwrap();
-    }
+    readable_by_all(d);
     let n = journalled(&db).len();
     let (port, office) = (free_port(), free_port());
     let p = |f: &str| d.join(f).display().to_string();

@@ -76,6 +76,9 @@ pub async fn ingest(
 ) -> Result<(), IngestError> {
     let broker = crate::uplink::broker_of(&s.broker)?;
     let mut options = MqttOptions::new(&s.client_id, broker.host.as_str(), broker.port);
+    if broker.tls {
+        options.set_transport(rumqttc::Transport::tls_with_config(s.tls_files().read()?));
+    }
     options
         .set_clean_session(false)
         .set_manual_acks(true)

@@ -348,3 +348,89 @@ impl Drop for Postgres {
         let _ = self.child.wait();
     }
 }
+
+/// `openssl ARGS` in `dir`.
+pub fn openssl(dir: &Path, args: &[&str]) {
+    let o = std::process::Command::new("openssl")
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("openssl (Debian package openssl)");
+    assert!(
+        o.status.success(),
+        "openssl {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// A certificate authority, and certificates it signed (ECDSA P-256): `NAME.pem` and
+/// `NAME.key` for each (name, subject, subjectAltName or "").
+pub fn certificates(dir: &Path, ca: &str, leaves: &[(&str, &str, &str)]) {
+    let ec = [
+        "-newkey",
+        "ec",
+        "-pkeyopt",
+        "ec_paramgen_curve:prime256v1",
+        "-nodes",
+    ];
+    let (ca_key, ca_pem, ca_subj) = (
+        format!("{ca}.key"),
+        format!("{ca}.pem"),
+        format!("/CN={ca}"),
+    );
+    let mut args = vec!["req", "-x509", "-days", "2", "-subj", &ca_subj];
+    args.extend(ec);
+    args.extend(["-keyout", &ca_key, "-out", &ca_pem]);
+    openssl(dir, &args);
+    for (name, subject, san) in leaves {
+        let (key, csr, pem, ext) = (
+            format!("{name}.key"),
+            format!("{name}.csr"),
+            format!("{name}.pem"),
+            format!("{name}.ext"),
+        );
+        let mut args = vec!["req", "-subj", subject, "-keyout", &key, "-out", &csr];
+        args.extend(ec);
+        openssl(dir, &args);
+        std::fs::write(
+            dir.join(&ext),
+            if san.is_empty() {
+                "basicConstraints=CA:FALSE\n".to_string()
+            } else {
+                format!("basicConstraints=CA:FALSE\nsubjectAltName={san}\n")
+            },
+        )
+        .unwrap();
+        openssl(
+            dir,
+            &[
+                "x509",
+                "-req",
+                "-days",
+                "2",
+                "-in",
+                &csr,
+                "-CA",
+                &ca_pem,
+                "-CAkey",
+                &ca_key,
+                "-CAcreateserial",
+                "-extfile",
+                &ext,
+                "-out",
+                &pem,
+            ],
+        );
+    }
+}
+
+/// Makes `dir` and its files readable by every user: Mosquitto started as root reads its
+/// files as the user `mosquitto`.
+pub fn readable_by_all(dir: &Path) {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    for e in std::fs::read_dir(dir).unwrap() {
+        std::fs::set_permissions(e.unwrap().path(), std::fs::Permissions::from_mode(0o644))
+            .unwrap();
+    }
+}
