@@ -4,13 +4,14 @@
 //! trains, out and back, months apart: every defect confirmed where it is, with its class; a
 //! pass sent twice counts once; a false alarm of one pass is never confirmed, and is cleared
 //! by the clean passes after it; the office killed with `kill -9` loses nothing (the broker
-//! keeps its messages for its persistent session; what it had not acknowledged comes again).
+//! keeps its messages for its persistent session; what it had not acknowledged comes again);
+//! nor does a run cut off from the broker, or the broker killed -9 and started again.
 
 mod common;
 use common::{bin, certificates, free_port, readable_by_all, Broker, Postgres};
 
 use rumqttc::{Client, Event, MqttOptions, Packet, QoS};
-use std::io::{Read, Write};
+use std::io::{BufRead, Read, Write};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -67,22 +68,24 @@ fn render_passes(d: &Path) -> Vec<PathBuf> {
         .collect()
 }
 
-/// Replays `log` on its own journal, sending it to the broker as train `train`.
-fn replay_to(log: &Path, journal: &Path, port: u16, train: &str) {
-    let o = Command::new(bin("axlewatch"))
-        .arg("replay")
+/// `axlewatch replay` of `log` on its own journal, sending it to `url` as train `train`.
+fn replay(log: &Path, journal: &Path, url: &str, train: &str) -> Command {
+    let mut c = Command::new(bin("axlewatch"));
+    c.arg("replay")
         .arg(log)
         .arg("--route")
         .arg(log.with_extension("route.geojson"))
         .args(["--route-start", "gnss", "--quiet", "--journal"])
         .arg(journal)
-        .args([
-            "--uplink",
-            &format!("mqtt://127.0.0.1:{port}"),
-            "--train",
-            train,
-        ])
+        .args(["--uplink", url, "--train", train])
         .env("AXLEWATCH__ICEORYX2__ENABLED", "false")
+        .env("AXLEWATCH__UPLINK__RETRY_S", "0.3");
+    c
+}
+
+/// Replays `log` on its own journal, sending it to the broker as train `train`.
+fn replay_to(log: &Path, journal: &Path, port: u16, train: &str) {
+    let o = replay(log, journal, &format!("mqtt://127.0.0.1:{port}"), train)
         .output()
         .unwrap();
     assert!(
@@ -328,35 +331,8 @@ fn passes_of_two_trains_over_one_track(database: &str) {
     let read: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(served, read);
     let defects = read.as_array().unwrap();
+    assert_every_site_confirmed(defects);
 
-    // Every site: one confirmed defect within 3σ (its σ, the passes' combined), on its rail,
-    // of its class, seen on two passes or more.
-    for (at_m, rail, tss) in SITES {
-        let here: Vec<&serde_json::Value> = defects
-            .iter()
-            .filter(|x| {
-                let off = (x["route_chainage_m"].as_f64().unwrap() - at_m).abs();
-                x["rail"] == rail && off <= 3.0 * x["sigma_m"].as_f64().unwrap()
-            })
-            .collect();
-        assert_eq!(here.len(), 1, "one defect at {at_m} m {rail}: {defects:#?}");
-        let x = here[0];
-        assert_eq!(
-            (
-                x["state"].as_str(),
-                x["tss"].as_u64(),
-                x["line"].as_str(),
-                x["track"].as_str()
-            ),
-            (Some("confirmed"), Some(tss), Some("L1"), Some("1")),
-            "{x:#}"
-        );
-        assert!(x["passes_seen"].as_u64().unwrap() >= 2, "{x:#}");
-        assert!(
-            x["passes_covered"].as_u64() >= x["passes_seen"].as_u64(),
-            "{x:#}"
-        );
-    }
     // The false alarm: seen once, then not on the two passes that inspected its place.
     let fa: Vec<&serde_json::Value> = defects
         .iter()
@@ -530,4 +506,120 @@ fn over_tls_the_office_takes_records_from_a_broker_that_asks_for_its_certificate
         serde_json::to_vec(&track_alarm(0, 100.0)).unwrap(),
     );
     until("the train's record at the office", || stored(&office) == 1);
+}
+
+/// Every site of the track: one confirmed defect within 3σ (its σ, the passes' combined), on
+/// its rail, of its class, seen on two passes or more and covered by as many.
+fn assert_every_site_confirmed(defects: &[serde_json::Value]) {
+    for (at_m, rail, tss) in SITES {
+        let here: Vec<&serde_json::Value> = defects
+            .iter()
+            .filter(|x| {
+                let off = (x["route_chainage_m"].as_f64().unwrap() - at_m).abs();
+                x["rail"] == rail && off <= 3.0 * x["sigma_m"].as_f64().unwrap()
+            })
+            .collect();
+        assert_eq!(here.len(), 1, "one defect at {at_m} m {rail}: {defects:#?}");
+        let x = here[0];
+        assert_eq!(
+            (
+                x["state"].as_str(),
+                x["tss"].as_u64(),
+                x["line"].as_str(),
+                x["track"].as_str()
+            ),
+            (Some("confirmed"), Some(tss), Some("L1"), Some("1")),
+            "{x:#}"
+        );
+        assert!(x["passes_seen"].as_u64().unwrap() >= 2, "{x:#}");
+        assert!(
+            x["passes_covered"].as_u64() >= x["passes_seen"].as_u64(),
+            "{x:#}"
+        );
+    }
+}
+
+/// The faults of a fleet's links: a train cut off from the broker for a whole run sends its
+/// records when it reaches it again; the broker killed -9 while it held a pass for the
+/// stopped office (saved after every change, as docs/deploy.md advises) still holds it when
+/// started again; the broker killed -9 as a train's run ends and started again while the
+/// train's uplink retries loses nothing. Every record stored once; the defects as without
+/// faults.
+#[test]
+fn a_run_cut_off_and_a_broker_killed_and_restarted_lose_nothing_and_count_nothing_twice() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let logs = render_passes(d);
+    let saved = d.join("broker");
+    std::fs::create_dir(&saved).unwrap();
+    let port = free_port();
+    let url = format!("mqtt://127.0.0.1:{port}");
+    let broker = Broker::start_saving(port, &saved);
+    let http = free_port();
+    let office = Office::start(d, port, http, "sqlite://office.db");
+
+    // Pass 1 by train A, its link down for the whole run.
+    let cut = format!("mqtt://127.0.0.1:{}", free_port());
+    let o = replay(&logs[0], &d.join("a1.db"), &cut, "A")
+        .args(["--uplink-wait-s", "1"])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && out.contains("0 records acknowledged"),
+        "{out}"
+    );
+    assert_eq!(stored(&office), 0);
+    let o = Command::new(bin("axlewatch"))
+        .args(["uplink", "--db"])
+        .arg(d.join("a1.db"))
+        .args(["--url", &url, "--train", "A"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{o:?}");
+    let mut want = records_in(&d.join("a1.db"));
+    until("pass 1 at the office, sent after the run", || {
+        stored(&office) == want
+    });
+
+    // Pass 2 by train B while the office is stopped; the broker, killed -9 once it saved
+    // what it holds for the office's session, and started again, gives it to the office.
+    office.kill();
+    replay_to(&logs[1], &d.join("b2.db"), port, "B");
+    want += records_in(&d.join("b2.db"));
+    std::thread::sleep(Duration::from_secs(2));
+    drop(broker);
+    let broker = Broker::start_saving(port, &saved);
+    let office = Office::start(d, port, http, "sqlite://office.db");
+    until("pass 2 at the office after the broker's restart", || {
+        stored(&office) == want
+    });
+
+    // Pass 3 by train A: the broker killed -9 before the run ends, started again while the
+    // train's uplink retries (its summary line is printed when the run is over and the
+    // sending begins).
+    drop(broker);
+    let mut train = replay(&logs[2], &d.join("a3.db"), &url, "A")
+        .args(["--uplink-wait-s", "60"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(train.stdout.take().unwrap()).lines();
+    assert!(lines.next().is_some(), "the replay printed nothing");
+    std::thread::sleep(Duration::from_secs(1));
+    let _broker = Broker::start_saving(port, &saved);
+    let rest: Vec<String> = lines.map_while(Result::ok).collect();
+    assert!(train.wait().unwrap().success(), "{rest:?}");
+    want += records_in(&d.join("a3.db"));
+    until("pass 3 at the office after the broker's restart", || {
+        stored(&office) == want
+    });
+
+    let defects: serde_json::Value =
+        serde_json::from_str(&office.get("/defects.json").unwrap()).unwrap();
+    let defects = defects.as_array().unwrap();
+    assert_every_site_confirmed(defects);
+    for x in defects {
+        assert!(x["passes_seen"].as_u64() <= Some(3), "counted twice: {x:#}");
+    }
 }

@@ -199,15 +199,33 @@ impl Broker {
 
     /// With more lines for the listener (TLS).
     pub fn start_with(port: u16, listener: &str) -> Broker {
-        let dir = tempfile::tempdir().unwrap();
-        let conf = dir.path().join("mosquitto.conf");
-        std::fs::write(
-            &conf,
-            format!(
-                "listener {port} 127.0.0.1\n{listener}allow_anonymous true\npersistence false\n"
+        Broker::spawn(
+            port,
+            &format!("{listener}allow_anonymous true\npersistence false\n"),
+        )
+    }
+
+    /// Keeping its sessions and the messages it holds in `saved` (persistence, saved after
+    /// every change, as docs/deploy.md advises for a fleet): a broker started again on it
+    /// after a `kill -9` holds what it had saved.
+    pub fn start_saving(port: u16, saved: &Path) -> Broker {
+        // Started as root, Mosquitto writes as the user `mosquitto`.
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(saved, std::fs::Permissions::from_mode(0o777)).unwrap();
+        Broker::spawn(
+            port,
+            &format!(
+                "allow_anonymous true\npersistence true\npersistence_location {}/\n\
+                 autosave_on_changes true\nautosave_interval 1\n",
+                saved.display()
             ),
         )
-        .unwrap();
+    }
+
+    fn spawn(port: u16, settings: &str) -> Broker {
+        let dir = tempfile::tempdir().unwrap();
+        let conf = dir.path().join("mosquitto.conf");
+        std::fs::write(&conf, format!("listener {port} 127.0.0.1\n{settings}")).unwrap();
         let child = std::process::Command::new(mosquitto())
             .arg("-c")
             .arg(&conf)
