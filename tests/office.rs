@@ -8,7 +8,7 @@
 //! nor does a run cut off from the broker, or the broker killed -9 and started again.
 
 mod common;
-use common::{bin, certificates, free_port, readable_by_all, Broker, Postgres};
+use common::{bin, certificates, free_port, Broker, Postgres};
 
 use rumqttc::{Client, Event, MqttOptions, Packet, QoS};
 use std::io::{BufRead, Read, Write};
@@ -463,19 +463,9 @@ fn over_tls_the_office_takes_records_from_a_broker_that_asks_for_its_certificate
             ("office", "/CN=office", ""),
         ],
     );
-    readable_by_all(d);
     let (port, plain) = (free_port(), free_port());
-    let p = |f: &str| d.join(f).display().to_string();
-    // The test's train publishes over plain MQTT, on a second listener.
-    let _broker = Broker::start_with(
-        port,
-        &format!(
-            "cafile {}\ncertfile {}\nkeyfile {}\nrequire_certificate true\nlistener {plain} 127.0.0.1\n",
-            p("fleet-ca.pem"),
-            p("broker.pem"),
-            p("broker.key")
-        ),
-    );
+    // The test's train publishes over plain MQTT, on the second listener.
+    let _broker = Broker::start_tls(port, plain, d, "fleet-ca");
     let url = format!("mqtts://localhost:{port}");
     let http = free_port();
     let without = Office::start_with(

@@ -5,7 +5,7 @@
 //! flight costs nothing but that record sent twice, under the same id.
 
 mod common;
-use common::{bin, certificates, free_port, readable_by_all, Broker};
+use common::{bin, certificates, free_port, Broker};
 
 use rumqttc::{Client, Event, MqttOptions, Packet, QoS};
 use std::io::{Read, Write};
@@ -517,20 +517,11 @@ fn over_tls_a_broker_takes_the_records_of_a_train_with_its_certificate_only() {
         ],
     );
     certificates(d, "other-ca", &[]);
-    readable_by_all(d);
     let n = journalled(&db).len();
     let (port, office) = (free_port(), free_port());
+    // The back office's own subscriber comes in over plain MQTT, on the second listener.
+    let _broker = Broker::start_tls(port, office, d, "office-ca");
     let p = |f: &str| d.join(f).display().to_string();
-    // The back office's own subscriber comes in over plain MQTT, on a second listener.
-    let _broker = Broker::start_with(
-        port,
-        &format!(
-            "cafile {}\ncertfile {}\nkeyfile {}\nrequire_certificate true\nlistener {office} 127.0.0.1\n",
-            p("office-ca.pem"),
-            p("broker.pem"),
-            p("broker.key")
-        ),
-    );
     let got = subscribe(office);
     let uplink = |tls: &[(&str, String)]| {
         let mut c = Command::new(bin("axlewatch"));

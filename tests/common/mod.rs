@@ -205,6 +205,23 @@ impl Broker {
         )
     }
 
+    /// Over TLS on `port`, asking every client for a certificate signed by `ca`
+    /// (`dir/{ca}.pem`; its own: `dir/broker.pem`, `dir/broker.key`, see [`certificates`]),
+    /// and over plain MQTT on `plain` (for a test's own client).
+    pub fn start_tls(port: u16, plain: u16, dir: &Path, ca: &str) -> Broker {
+        readable_by_all(dir);
+        let p = |f: &str| dir.join(f).display().to_string();
+        Broker::start_with(
+            port,
+            &format!(
+                "cafile {}\ncertfile {}\nkeyfile {}\nrequire_certificate true\nlistener {plain} 127.0.0.1\n",
+                p(&format!("{ca}.pem")),
+                p("broker.pem"),
+                p("broker.key")
+            ),
+        )
+    }
+
     /// Keeping its sessions and the messages it holds in `saved` (persistence, saved after
     /// every change, as docs/deploy.md advises for a fleet): a broker started again on it
     /// after a `kill -9` holds what it had saved.
