@@ -105,11 +105,12 @@ fn serve(s: &OfficeSettings, shutdown: Shutdown) -> Result<()> {
         .enable_all()
         .build()
         .context("cannot start the office's runtime")?;
-    let r = rt.block_on(ingest(s, &mut store, report.clone(), shutdown.clone()));
+    // A failed ingest (a TLS file, the database) ends the office with its error, the HTTP
+    // thread with it: what was not acknowledged waits at the broker for the next start.
+    rt.block_on(ingest(s, &mut store, report.clone(), shutdown.clone()))?;
     if let Some(h) = http {
         let _ = h.join();
     }
-    r?;
     let got = report.lock().expect("report lock").clone();
     eprintln!(
         "axlewatch office: stopped; {} messages received: {} new, {} revisions, {} already held, {} refused",

@@ -110,6 +110,26 @@ fn records_in(journal: &Path) -> u64 {
         .sum()
 }
 
+/// `axlewatch office serve` with its configuration written in `dir` (more `[office]` lines
+/// after the test's).
+fn serve(dir: &Path, broker: &str, http: u16, database: &str, more: &str) -> Command {
+    let conf = dir.join("office.toml");
+    std::fs::write(
+        &conf,
+        format!(
+            "[office]\nbroker = \"{broker}\"\ndatabase = \"{database}\"\n\
+             http = \"127.0.0.1:{http}\"\nclient_id = \"office-under-test\"\nretry_s = 0.3\n\
+             clear_after_passes = 2\n{more}"
+        ),
+    )
+    .unwrap();
+    let mut c = Command::new(bin("axlewatch"));
+    c.args(["office", "serve", "--config"])
+        .arg(&conf)
+        .stdout(Stdio::null());
+    c
+}
+
 /// `axlewatch office serve` with its configuration in `dir`, stopped (SIGKILL) when dropped.
 struct Office {
     child: Child,
@@ -136,20 +156,7 @@ impl Office {
 
     /// With more `[office]` lines, serving over HTTP (connected to the broker or not).
     fn start_with(dir: &Path, broker: &str, http: u16, database: &str, more: &str) -> Office {
-        let conf = dir.join("office.toml");
-        std::fs::write(
-            &conf,
-            format!(
-                "[office]\nbroker = \"{broker}\"\ndatabase = \"{database}\"\n\
-                 http = \"127.0.0.1:{http}\"\nclient_id = \"office-under-test\"\nretry_s = 0.3\n\
-                 clear_after_passes = 2\n{more}"
-            ),
-        )
-        .unwrap();
-        let child = Command::new(bin("axlewatch"))
-            .args(["office", "serve", "--config"])
-            .arg(&conf)
-            .stdout(Stdio::null())
+        let child = serve(dir, broker, http, database, more)
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
@@ -468,6 +475,33 @@ fn over_tls_the_office_takes_records_from_a_broker_that_asks_for_its_certificate
     let _broker = Broker::start_tls(port, plain, d, "fleet-ca");
     let url = format!("mqtts://localhost:{port}");
     let http = free_port();
+
+    // A TLS file that is not there: the office stops at once, naming it.
+    let mut missing = serve(
+        d,
+        &url,
+        http,
+        "sqlite://office.db",
+        "ca_file = \"missing.pem\"\n",
+    )
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while missing.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            let _ = missing.kill();
+            panic!("the office did not stop without its TLS file");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let o = missing.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("office.ca_file") && err.contains("missing.pem"),
+        "{err}"
+    );
+
     let without = Office::start_with(
         d,
         &url,
