@@ -67,6 +67,7 @@ fn the_package_installs_a_unit_that_waits_for_its_interface_runs_hardened_and_se
         "installed with dpkg",
         "the installed configuration checks",
         "waited for the late interfaces",
+        "the uplink may reach its broker over TCP",
         "runs as axlewatch",
         "no capabilities",
         "no new privileges",

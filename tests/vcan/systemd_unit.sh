@@ -51,6 +51,8 @@ mkdir -p /etc/systemd/system/axlewatch.service.d
 cat > /etc/systemd/system/axlewatch.service.d/test.conf <<EOF
 [Service]
 Environment=AXLEWATCH__CAN__INTERFACES=vcan2,vcan3
+# An uplink to a broker nobody runs here: refused (or unreachable), never forbidden.
+Environment=AXLEWATCH__UPLINK__URL=mqtt://127.0.0.1:9 AXLEWATCH__UPLINK__TRAIN=T1
 StandardOutput=append:$daemon_log
 StandardError=append:$daemon_log
 TimeoutStopSec=900
@@ -67,6 +69,13 @@ until grep -q "axlewatch running" "$daemon_log" 2>/dev/null; do
   sleep 0.5
 done
 ok "running after $((i / 2)) s"
+
+wait_log 60 "uplink: .*os error" || fail "no word from the uplink"
+uplink=$(grep -m1 -o 'uplink: [^;]*' "$daemon_log")
+case "$uplink" in
+  *"Address family not supported"*) fail "the unit forbids the uplink's TCP: $uplink" ;;
+esac
+ok "the uplink may reach its broker over TCP ($uplink)"
 
 # The CAN adapter comes late (a USB adapter enumerated after the unit started).
 grep -q "\"$iface\" does not exist yet; waiting for it" "$daemon_log" || fail "no word of the missing $iface"
