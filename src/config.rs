@@ -419,8 +419,12 @@ pub fn layered<T: serde::de::DeserializeOwned>(
     let mut env_source = config::Environment::with_prefix("AXLEWATCH")
         .prefix_separator("__")
         .separator("__")
-        .try_parsing(true)
-        .list_separator(",");
+        .try_parsing(true);
+    // Only the keys named are lists: with a separator and no key named, the config crate
+    // would split every value into one (a string setting would then be refused).
+    if !lists.is_empty() {
+        env_source = env_source.list_separator(",");
+    }
     for k in lists {
         env_source = env_source.with_list_parse_key(k);
     }

@@ -253,6 +253,8 @@ mod tests {
             "[office]\nbroker = \"mqtt://broker.example:1884\"\ndatabase = \"sqlite://office.db\"\n",
             &[
                 ("AXLEWATCH__OFFICE__CLEAR_AFTER_PASSES", "5"),
+                // A string (as a systemd drop-in gives a database with its password).
+                ("AXLEWATCH__OFFICE__HTTP", "0.0.0.0:8471"),
                 // The train's settings are not the office's.
                 ("AXLEWATCH__UPLINK__URL", "mqtt://elsewhere"),
             ],
@@ -261,7 +263,7 @@ mod tests {
         assert_eq!(s.broker, "mqtt://broker.example:1884");
         assert_eq!(s.database, "sqlite://DIR/office.db");
         assert_eq!(s.clear_after_passes, 5);
-        assert_eq!(s.http, OfficeSettings::default().http);
+        assert_eq!(s.http, "0.0.0.0:8471");
     }
 
     /// deploy/office.toml documents every key with its default: the two must not drift.

@@ -1,6 +1,7 @@
 //! `axlewatch office serve` (the back office: broker → database → defects over HTTP) and
 //! `axlewatch office defects` (the defects a database's records make).
 
+use crate::daemon::RunFailed;
 use anyhow::{bail, Context, Result};
 use axlewatch::office::ingest::{ingest, IngestReport};
 use axlewatch::office::merge::{Defect, DefectState};
@@ -72,7 +73,13 @@ pub fn run(c: OfficeCommand, shutdown: Shutdown) -> Result<()> {
 
 fn serve(s: &OfficeSettings, shutdown: Shutdown) -> Result<()> {
     let db = Database::parse(&s.database, Path::new(""))?;
-    let mut store = Store::open(&db)?;
+    // A TLS file that cannot be read is a refused configuration (exit 2); a database that
+    // cannot be opened, or an ingest that fails, may mend (exit 3: the service is restarted).
+    let tls = axlewatch::uplink::broker_of(&s.broker)?
+        .tls
+        .then(|| s.tls_files().read())
+        .transpose()?;
+    let mut store = Store::open(&db).map_err(|e| RunFailed(e.into()))?;
     let report = Arc::new(Mutex::new(IngestReport::default()));
     let http = (!s.http.is_empty())
         .then(|| {
@@ -105,9 +112,10 @@ fn serve(s: &OfficeSettings, shutdown: Shutdown) -> Result<()> {
         .enable_all()
         .build()
         .context("cannot start the office's runtime")?;
-    // A failed ingest (a TLS file, the database) ends the office with its error, the HTTP
-    // thread with it: what was not acknowledged waits at the broker for the next start.
-    rt.block_on(ingest(s, &mut store, report.clone(), shutdown.clone()))?;
+    // A failed ingest (the database failing) ends the office with its error, the HTTP thread
+    // with it: what was not acknowledged waits at the broker for the next start.
+    rt.block_on(ingest(s, tls, &mut store, report.clone(), shutdown.clone()))
+        .map_err(|e| RunFailed(e.into()))?;
     if let Some(h) = http {
         let _ = h.join();
     }

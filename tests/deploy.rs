@@ -1,4 +1,4 @@
-//! The deployment files: the systemd unit verifies clean, the example configuration loads.
+//! The deployment files: the systemd units verify clean, the example configuration loads.
 
 mod common;
 use common::{bin, repo};
@@ -6,15 +6,31 @@ use common::{bin, repo};
 use std::process::Command;
 
 #[test]
-fn systemd_unit_verifies_clean() {
-    let unit = std::fs::read_to_string(repo().join("deploy/axlewatch.service")).unwrap();
+fn systemd_units_verify_clean() {
+    for (name, exec) in [
+        (
+            "axlewatch.service",
+            "ExecStart=/usr/bin/axlewatch run --config /etc/axlewatch/axlewatch.toml",
+        ),
+        (
+            "axlewatch-office.service",
+            "ExecStart=/usr/bin/axlewatch office serve --config /etc/axlewatch/office.toml",
+        ),
+    ] {
+        unit_verifies_clean(name, exec);
+    }
+}
+
+fn unit_verifies_clean(name: &str, exec: &str) {
+    let unit = std::fs::read_to_string(repo().join("deploy").join(name)).unwrap();
+    assert!(unit.contains(exec), "{name}");
     assert!(
-        unit.contains("ExecStart=/usr/bin/axlewatch run --config /etc/axlewatch/axlewatch.toml")
+        unit.contains("User=axlewatch") && unit.contains("NoNewPrivileges=yes"),
+        "{name}"
     );
-    assert!(unit.contains("User=axlewatch") && unit.contains("NoNewPrivileges=yes"));
     // verify checks that ExecStart exists: point it at the binary just built.
     let dir = tempfile::tempdir().unwrap();
-    let p = dir.path().join("axlewatch.service");
+    let p = dir.path().join(name);
     std::fs::write(
         &p,
         unit.replace("/usr/bin/axlewatch", bin("axlewatch").to_str().unwrap()),
@@ -28,7 +44,7 @@ fn systemd_unit_verifies_clean() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         o.status.success() && err.trim().is_empty(),
-        "systemd-analyze verify: {err}"
+        "systemd-analyze verify {name}: {err}"
     );
 }
 
@@ -85,7 +101,9 @@ fn the_debian_package_holds_the_service_in_its_places() {
         "./usr/share/axlewatch/axlewatch-compact.onnx",
         "./usr/share/axlewatch/axlewatch.dbc",
         "./etc/axlewatch/axlewatch.toml",
+        "./etc/axlewatch/office.toml",
         "./usr/lib/systemd/system/axlewatch.service",
+        "./usr/lib/systemd/system/axlewatch-office.service",
         "./usr/share/doc/axlewatch/deploy.md",
         "./usr/share/doc/axlewatch/alarm-record.schema.json",
     ] {
@@ -110,7 +128,13 @@ fn the_debian_package_holds_the_service_in_its_places() {
         .unwrap();
     assert!(o.success());
     let conffiles = std::fs::read_to_string(x.join("conffiles")).unwrap();
-    assert_eq!(conffiles.trim(), "/etc/axlewatch/axlewatch.toml");
+    assert_eq!(
+        conffiles.lines().collect::<Vec<_>>(),
+        [
+            "/etc/axlewatch/axlewatch.toml",
+            "/etc/axlewatch/office.toml"
+        ]
+    );
     let postinst = std::fs::read_to_string(x.join("postinst")).unwrap();
     assert!(postinst.contains("useradd --system"), "{postinst}");
     // Installed, not enabled: the configuration names the train's interfaces first.
@@ -124,9 +148,18 @@ fn the_debian_package_holds_the_service_in_its_places() {
         .status()
         .unwrap();
     assert!(o.success());
+    for unit in ["axlewatch.service", "axlewatch-office.service"] {
+        assert_eq!(
+            std::fs::read(data.join("usr/lib/systemd/system").join(unit)).unwrap(),
+            std::fs::read(repo().join("deploy").join(unit)).unwrap(),
+            "{unit}"
+        );
+    }
+    // The installed office configuration is the example, which loads as the defaults
+    // (src/office.rs's tests).
     assert_eq!(
-        std::fs::read(data.join("usr/lib/systemd/system/axlewatch.service")).unwrap(),
-        std::fs::read(repo().join("deploy/axlewatch.service")).unwrap()
+        std::fs::read(data.join("etc/axlewatch/office.toml")).unwrap(),
+        std::fs::read(repo().join("deploy/office.toml")).unwrap()
     );
     // The packaged binary runs the demo anywhere, with the packaged simulator beside it.
     let elsewhere = dir.path().join("elsewhere");

@@ -476,7 +476,8 @@ fn over_tls_the_office_takes_records_from_a_broker_that_asks_for_its_certificate
     let url = format!("mqtts://localhost:{port}");
     let http = free_port();
 
-    // A TLS file that is not there: the office stops at once, naming it.
+    // A TLS file that is not there: the office stops at once, naming it (a refused
+    // configuration: exit status 2, which its unit does not restart).
     let mut missing = serve(
         d,
         &url,
@@ -498,7 +499,7 @@ fn over_tls_the_office_takes_records_from_a_broker_that_asks_for_its_certificate
     let o = missing.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        !o.status.success() && err.contains("office.ca_file") && err.contains("missing.pem"),
+        o.status.code() == Some(2) && err.contains("office.ca_file") && err.contains("missing.pem"),
         "{err}"
     );
 

@@ -81,6 +81,7 @@ fn the_package_installs_a_unit_that_waits_for_its_interface_runs_hardened_and_se
         "the unprivileged subscriber received all",
         "frames received, none lost",
         "a refused configuration stops the unit",
+        "the back office's unit runs as axlewatch",
     ] {
         assert!(
             lines

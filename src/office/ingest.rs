@@ -66,18 +66,20 @@ pub fn record_of(prefix: &str, topic: &str, payload: &[u8]) -> Result<(String, R
     Ok((train.to_string(), record))
 }
 
-/// Subscribes to every train's records and stores them until the shutdown. Runs on a
-/// multi-threaded runtime: the database's calls block (`block_in_place`).
+/// Subscribes to every train's records and stores them until the shutdown, over TLS with
+/// `tls` (`s.tls_files()`, read by the caller). Runs on a multi-threaded runtime: the
+/// database's calls block (`block_in_place`).
 pub async fn ingest(
     s: &OfficeSettings,
+    tls: Option<rumqttc::TlsConfiguration>,
     store: &mut Store,
     report: Arc<Mutex<IngestReport>>,
     mut stop: Shutdown,
 ) -> Result<(), IngestError> {
     let broker = crate::uplink::broker_of(&s.broker)?;
     let mut options = MqttOptions::new(&s.client_id, broker.host.as_str(), broker.port);
-    if broker.tls {
-        options.set_transport(rumqttc::Transport::tls_with_config(s.tls_files().read()?));
+    if let Some(tls) = tls {
+        options.set_transport(rumqttc::Transport::tls_with_config(tls));
     }
     options
         .set_clean_session(false)

@@ -182,4 +182,28 @@ restarts=$(systemctl show -p NRestarts --value axlewatch)
   fail "refused configuration: state $state, exit status $code, $restarts restarts"
 grep -q 'no/such/can0' "$daemon_log" || fail "the refusal does not name the interface"
 ok "a refused configuration stops the unit (exit status 2) without restarts"
+
+# The back office's unit, installed beside it, runs hardened as axlewatch: its database in
+# /var/lib/axlewatch, its broker tried over TCP (none runs here), its HTTP pages served.
+office_log=/run/axw-office.log
+mkdir -p /etc/systemd/system/axlewatch-office.service.d
+printf '[Service]\nEnvironment=AXLEWATCH__OFFICE__BROKER=mqtt://127.0.0.1:9\nStandardOutput=append:%s\nStandardError=append:%s\n' \
+  "$office_log" "$office_log" > /etc/systemd/system/axlewatch-office.service.d/test.conf
+[ "$(systemctl is-enabled axlewatch-office 2>&1)" = disabled ] || fail "the office's unit is $(systemctl is-enabled axlewatch-office 2>&1), not disabled"
+systemctl daemon-reload || fail "daemon-reload"
+systemctl start axlewatch-office || fail "systemctl start axlewatch-office"
+i=0
+until grep -q "broker not reachable" "$office_log" 2>/dev/null; do
+  i=$((i + 1))
+  [ $i -le 60 ] || { cat "$office_log"; fail "the office did not try its broker within 30 s"; }
+  sleep 0.5
+done
+sleep 2
+[ "$(systemctl show -p ActiveState --value axlewatch-office)" = active ] && [ "$(systemctl show -p NRestarts --value axlewatch-office)" = 0 ] \
+  || { cat "$office_log"; fail "the office's unit is $(systemctl show -p ActiveState --value axlewatch-office)"; }
+[ "$(stat -c %U /var/lib/axlewatch/office.db)" = axlewatch ] || fail "no office database of axlewatch's in /var/lib/axlewatch"
+grep -q "refused\|os error" "$office_log" && ! grep -q "Address family not supported" "$office_log" \
+  || { cat "$office_log"; fail "the office's broker: not tried over TCP"; }
+systemctl stop axlewatch-office || fail "systemctl stop axlewatch-office"
+ok "the back office's unit runs as axlewatch, its database in /var/lib/axlewatch, its broker tried over TCP"
 exit 0
