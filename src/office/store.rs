@@ -12,7 +12,7 @@ use super::merge::{Covered, Place, Sighting};
 use crate::alarm::Record;
 use crate::coverage::Inspection;
 use crate::wheel::VehicleAlarm;
-use rusqlite::Connection;
+use rusqlite::{Connection, OptionalExtension};
 use std::path::{Path, PathBuf};
 
 /// Why the store failed.
@@ -375,50 +375,28 @@ impl Store {
             Conn::Sqlite(c) => c
                 .execute(&sql.replace('$', "?"), rusqlite::params_from_iter(values))
                 .map(|n| n as u64)
-                .map_err(|cause| StoreError::Sqlite {
-                    at: self.at.clone(),
-                    cause,
-                }),
-            Conn::Postgres(c) => {
-                c.execute(sql, &postgres_values(values))
-                    .map_err(|cause| StoreError::Postgres {
-                        at: self.at.clone(),
-                        cause,
-                    })
-            }
+                .map_err(sqlite_error(&self.at)),
+            Conn::Postgres(c) => c
+                .execute(sql, &postgres_values(values))
+                .map_err(postgres_error(&self.at)),
         }
     }
 
     /// The first column of the first row `sql` gives, if any.
     fn first_int(&mut self, sql: &str, values: &[V]) -> Result<Option<i64>, StoreError> {
         match &mut self.conn {
-            Conn::Sqlite(c) => {
-                let mut q =
-                    c.prepare(&sql.replace('$', "?"))
-                        .map_err(|cause| StoreError::Sqlite {
-                            at: self.at.clone(),
-                            cause,
-                        })?;
-                let mut rows = q
-                    .query(rusqlite::params_from_iter(values))
-                    .map_err(|cause| StoreError::Sqlite {
-                        at: self.at.clone(),
-                        cause,
-                    })?;
-                rows.next()
-                    .and_then(|r| r.map(|r| r.get(0)).transpose())
-                    .map_err(|cause| StoreError::Sqlite {
-                        at: self.at.clone(),
-                        cause,
-                    })
-            }
+            Conn::Sqlite(c) => c
+                .query_row(
+                    &sql.replace('$', "?"),
+                    rusqlite::params_from_iter(values),
+                    |r| r.get(0),
+                )
+                .optional()
+                .map_err(sqlite_error(&self.at)),
             Conn::Postgres(c) => c
                 .query_opt(sql, &postgres_values(values))
                 .and_then(|r| r.map(|r| r.try_get(0)).transpose())
-                .map_err(|cause| StoreError::Postgres {
-                    at: self.at.clone(),
-                    cause,
-                }),
+                .map_err(postgres_error(&self.at)),
         }
     }
 
@@ -426,15 +404,12 @@ impl Store {
     fn texts(&mut self, sql: &str) -> Result<Vec<[String; 3]>, StoreError> {
         match &mut self.conn {
             Conn::Sqlite(c) => {
-                let sqlite = |cause| StoreError::Sqlite {
-                    at: self.at.clone(),
-                    cause,
-                };
-                let mut q = c.prepare(sql).map_err(sqlite)?;
+                let err = sqlite_error(&self.at);
+                let mut q = c.prepare(sql).map_err(err)?;
                 let rows = q
                     .query_map([], |r| Ok([r.get(0)?, r.get(1)?, r.get(2)?]))
-                    .map_err(sqlite)?;
-                rows.collect::<Result<_, _>>().map_err(sqlite)
+                    .map_err(err)?;
+                rows.collect::<Result<_, _>>().map_err(err)
             }
             Conn::Postgres(c) => c
                 .query(sql, &[])
@@ -443,10 +418,7 @@ impl Store {
                         .map(|r| Ok([r.try_get(0)?, r.try_get(1)?, r.try_get(2)?]))
                         .collect()
                 })
-                .map_err(|cause| StoreError::Postgres {
-                    at: self.at.clone(),
-                    cause,
-                }),
+                .map_err(postgres_error(&self.at)),
         }
     }
 
@@ -645,6 +617,22 @@ impl Store {
     }
 }
 
+/// An SQLite failure of the database `at`.
+fn sqlite_error(at: &str) -> impl Fn(rusqlite::Error) -> StoreError + Copy + '_ {
+    move |cause| StoreError::Sqlite {
+        at: at.to_string(),
+        cause,
+    }
+}
+
+/// A PostgreSQL failure of the database `at`.
+fn postgres_error(at: &str) -> impl Fn(postgres::Error) -> StoreError + Copy + '_ {
+    move |cause| StoreError::Postgres {
+        at: at.to_string(),
+        cause,
+    }
+}
+
 /// `values` as the PostgreSQL client takes them.
 fn postgres_values<'a>(values: &'a [V]) -> Vec<&'a (dyn postgres::types::ToSql + Sync)> {
     values
@@ -654,10 +642,7 @@ fn postgres_values<'a>(values: &'a [V]) -> Vec<&'a (dyn postgres::types::ToSql +
 }
 
 fn open_sqlite(path: &Path, at: &str) -> Result<Connection, StoreError> {
-    let err = |cause| StoreError::Sqlite {
-        at: at.to_string(),
-        cause,
-    };
+    let err = sqlite_error(at);
     let mut conn = Connection::open(path).map_err(err)?;
     conn.pragma_update(None, "journal_mode", "WAL")
         .map_err(err)?;
@@ -690,10 +675,7 @@ fn open_sqlite(path: &Path, at: &str) -> Result<Connection, StoreError> {
 }
 
 fn open_postgres(url: &str, at: &str) -> Result<postgres::Client, StoreError> {
-    let err = |cause| StoreError::Postgres {
-        at: at.to_string(),
-        cause,
-    };
+    let err = postgres_error(at);
     let mut client = postgres::Client::connect(url, postgres::NoTls).map_err(err)?;
     let mut tx = client.transaction().map_err(err)?;
     tx.execute("SELECT pg_advisory_xact_lock($1)", &[&MIGRATION_LOCK])
